@@ -1,0 +1,217 @@
+"""ALPS, the age-layered population structure (Hornby 2006), as ask/tell (thesis §4.3.1, Alg. 4.2, §6.4).
+
+One ``ask`` is one generation: for every layer, from the top down, the elites (the layer's best, unchanged)
+followed by offspring whose parents come from the layer and the layer below; every ``age_gap`` generations
+the bottom layer moves up into layer 2 and is replaced by random genomes. Every returned genome counts as one
+evaluation (the original code re-evaluates elites too); for a deterministic task an elite's known fitness is
+returned in ``known`` so it need not be simulated again.
+
+``tell`` stores the fitnesses, ages the parents (an individual ages by one only in a generation in which it
+was a parent), then moves individuals that reached their layer's age limit up one layer; a receiving layer
+keeps its best ``layer_size`` (ties to the older). The top layer (``max_layers``) has no age limit.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from protocol.spec import ALPSSpec
+
+__all__ = ["ALPS", "Layer", "age_limits"]
+
+_SCHEMES = {
+    "polynomial": [1, 2, 4, 9, 16, 25, 36, 49, 64, 81, 100],
+    "linear": list(range(1, 101)),
+    "fibonacci": [1, 2, 3, 5, 8, 13, 21, 34, 55, 89, 144],
+    "exponential": [2 ** i for i in range(12)],
+}
+
+
+def age_limits(spec: ALPSSpec) -> list[float]:
+    """Age limit of each layer: scheme[n] * age_gap; the last layer is unlimited (§4.3.1)."""
+    scheme = _SCHEMES[spec.aging]
+    limits = [float(scheme[min(i, len(scheme) - 1)] * spec.age_gap) for i in range(spec.max_layers - 1)]
+    return limits + [math.inf]
+
+
+@dataclass
+class Layer:
+    genomes: np.ndarray   # float64[n, G]
+    fitness: np.ndarray   # float64[n]
+    age: np.ndarray       # int64[n]
+
+    @staticmethod
+    def empty(size: int) -> "Layer":
+        return Layer(np.zeros((0, size)), np.zeros(0), np.zeros(0, dtype=np.int64))
+
+    def __len__(self) -> int:
+        return self.fitness.shape[0]
+
+    def ranked(self) -> np.ndarray:
+        """Indices best first; ties to the older individual, then to the earlier one."""
+        return np.lexsort((np.arange(len(self)), -self.age, -self.fitness))
+
+    def take(self, idx: np.ndarray) -> "Layer":
+        return Layer(self.genomes[idx], self.fitness[idx], self.age[idx])
+
+    def concat(self, other: "Layer") -> "Layer":
+        return Layer(np.concatenate([self.genomes, other.genomes]), np.concatenate([self.fitness, other.fitness]),
+                     np.concatenate([self.age, other.age]))
+
+
+class ALPS:
+    """ALPS over a :class:`models.registry.Model`, with an explicit ``np.random.Generator``."""
+
+    def __init__(self, spec: ALPSSpec, model, rng: np.random.Generator, *, elitism: bool = True,
+                 deterministic: bool = True) -> None:
+        self.spec = spec
+        self.model = model
+        self.rng = rng
+        self.elitism = spec.elitism if elitism else 0
+        self.deterministic = deterministic
+        self.limits = age_limits(spec)
+        self.layers: list[Layer] = []
+        self.generation = 0
+        # per layer of the coming generation: (layer index, new layer, elites' old indices, parents used)
+        self._pending: list[tuple[int, Layer, np.ndarray, np.ndarray]] | None = None
+        self._retired: Layer | None = None
+
+    # ---- ask / tell -------------------------------------------------------------------------------------
+    def ask(self) -> tuple[np.ndarray, np.ndarray]:
+        """Next generation's genomes float64[B, G] in evaluation order, and their known fitness (NaN = evaluate)."""
+        if self._pending is not None:
+            raise RuntimeError("ask() called twice without tell()")
+        size = self.model.layout.size
+        none = np.zeros(0, dtype=np.int64)
+        pending: list[tuple[int, Layer, np.ndarray, np.ndarray]] = []
+        if not self.layers:
+            pending.append((0, self._random_layer(), none, none))
+        else:
+            self.generation += 1
+            reset = self.generation % self.spec.age_gap == 0
+            for i in range(len(self.layers) - 1, -1, -1):
+                if i == 0 and reset:
+                    self._retired = self.layers[0]
+                    pending.append((0, self._random_layer(), none, none))
+                else:
+                    pending.append((i, *self._offspring(i)))
+        self._pending = pending
+        genomes = np.concatenate([p[1].genomes for p in pending]) if pending else np.zeros((0, size))
+        known = np.concatenate([p[1].fitness for p in pending])
+        return genomes, known
+
+    def tell(self, fitness: np.ndarray) -> None:
+        """Fitness of every genome returned by the last ``ask``, in the same order."""
+        if self._pending is None:
+            raise RuntimeError("tell() without ask()")
+        fitness = np.asarray(fitness, dtype=np.float64)
+        total = sum(len(p[1]) for p in self._pending)
+        if fitness.shape != (total,):
+            raise ValueError(f"expected {total} fitness values, got shape {fitness.shape}")
+        offset = 0
+        new_layers = list(self.layers) if self.layers else [Layer.empty(self.model.layout.size)]
+        for i, layer, elite_src, parents in self._pending:
+            layer.fitness = fitness[offset:offset + len(layer)].copy()
+            offset += len(layer)
+            # an individual ages by one in a generation in which it was a parent; of the old layer only
+            # the elites live on
+            layer.age[: len(elite_src)] += np.isin(elite_src, parents)
+            new_layers[i] = layer
+        self.layers = new_layers
+        if self._retired is not None:
+            self._insert(1, self._retired)
+            self._retired = None
+        self._promote()
+        self._pending = None
+
+    # ---- internals -------------------------------------------------------------------------------------
+    def _random_layer(self) -> Layer:
+        n = self.spec.layer_size
+        return Layer(self.model.random(self.rng, n), np.full(n, np.nan), np.zeros(n, dtype=np.int64))
+
+    def _offspring(self, i: int) -> tuple[Layer, np.ndarray, np.ndarray]:
+        """New layer i: elites of layer i, then children of parents from layers i and i - 1. Returns the
+        layer, the elites' indices in layer i and the indices of layer-i individuals used as parents."""
+        spec = self.spec
+        cur = self.layers[i]
+        below = self.layers[i - 1] if i > 0 else Layer.empty(cur.genomes.shape[1])
+        pool = cur.concat(below)
+        n_cur = len(cur)
+        n_elite = min(self.elitism, n_cur)
+        elite_idx = cur.ranked()[:n_elite]
+        n_children = spec.layer_size - n_elite
+        if len(pool) == 0:
+            child = self._random_layer().take(np.arange(n_children))
+            parents_used = np.zeros(0, dtype=np.int64)
+        else:
+            top = self._top(cur, 0)
+            if i > 0:
+                top = np.concatenate([top, self._top(below, n_cur)])
+            p1 = np.array([self._select(pool, top, -1) for _ in range(n_children)], dtype=np.int64)
+            p2 = np.array([self._select(pool, top, a) for a in p1], dtype=np.int64)
+            genomes = self.model.offspring(self.rng, pool.genomes[p1], pool.genomes[p2])
+            ages = np.maximum(pool.age[p1], pool.age[p2]) + 1
+            child = Layer(genomes, np.full(n_children, np.nan), ages)
+            parents_used = np.unique(np.concatenate([p1, p2]))
+            # parents in the layer below age too, but none of them survives this generation in place
+            parents_used = parents_used[parents_used < n_cur]
+        elites = cur.take(elite_idx)
+        known = elites.fitness.copy() if self.deterministic else np.full(n_elite, np.nan)
+        elites = Layer(elites.genomes.copy(), known, elites.age.copy())
+        return (elites.concat(child) if n_children else elites), elite_idx, parents_used
+
+    def _top(self, layer: Layer, offset: int) -> np.ndarray:
+        """Pool indices of the layer's best ``parent_pool_fraction`` (at least one)."""
+        k = max(1, math.ceil(self.spec.parent_pool_fraction * len(layer))) if len(layer) else 0
+        return layer.ranked()[:k] + offset
+
+    def _select(self, pool: Layer, top: np.ndarray, exclude: int) -> int:
+        """Tournament (with replacement) over ``top``; with a small probability a uniform pick from the
+        whole pool (§6.4). The second parent excludes the first when there is any choice."""
+        rng = self.rng
+        candidates = top if exclude < 0 or top.size < 2 else top[top != exclude]
+        if candidates.size == 0:
+            candidates = top
+        if rng.random() < self.spec.random_parent_probability:
+            everyone = np.arange(len(pool))
+            if exclude >= 0 and everyone.size > 1:
+                everyone = everyone[everyone != exclude]
+            return int(everyone[rng.integers(everyone.size)])
+        draws = candidates[rng.integers(candidates.size, size=self.spec.tournament)]
+        return int(draws[np.argmax(pool.fitness[draws])])
+
+    def _insert(self, i: int, movers: Layer) -> None:
+        """Move ``movers`` into layer i (created if needed); it keeps its best ``layer_size``."""
+        if len(movers) == 0:
+            return
+        if i >= self.spec.max_layers:
+            return
+        while len(self.layers) <= i:
+            self.layers.append(Layer.empty(movers.genomes.shape[1]))
+        merged = self.layers[i].concat(movers)
+        self.layers[i] = merged.take(merged.ranked()[: self.spec.layer_size])
+
+    def _promote(self) -> None:
+        """Individuals at or over their layer's age limit move up one layer (top layer excepted)."""
+        for i in range(min(len(self.layers), self.spec.max_layers - 1) - 1, -1, -1):
+            layer = self.layers[i]
+            old = layer.age >= self.limits[i]
+            if not old.any():
+                continue
+            self.layers[i] = layer.take(np.nonzero(~old)[0])
+            self._insert(i + 1, layer.take(np.nonzero(old)[0]))
+
+    # ---- inspection -------------------------------------------------------------------------------------
+    def best(self) -> tuple[np.ndarray, float]:
+        """Best genome and fitness over all layers."""
+        cands = [(layer.fitness[j], -i, layer.genomes[j]) for i, layer in enumerate(self.layers)
+                 for j in layer.ranked()[:1]]
+        f, _, g = max(cands, key=lambda c: (c[0], c[1]))
+        return g, float(f)
+
+    def summary(self) -> list[dict]:
+        """Per layer: size, best fitness, mean age."""
+        return [{"layer": i, "size": len(l), "best": float(l.fitness.max()) if len(l) else None,
+                 "mean_age": float(l.age.mean()) if len(l) else None} for i, l in enumerate(self.layers)]

@@ -1,0 +1,1 @@
+"""Genomes and the controllers they build: IMRO (§6), the RNN baseline (§4.6)."""

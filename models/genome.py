@@ -1,0 +1,119 @@
+"""Flat genomes: every model's genome is one float64 vector described by a :class:`GenomeLayout`.
+
+A layout gives, per position, the initialisation range, whether the value is an integer, the mutation
+half-range, clip bounds and the *unit* it belongs to. A unit is what uniform crossover picks from one
+parent and what one mutation event touches: a scalar parameter is its own unit; a promoter mask (IMRO §6.3.1)
+is one unit of N bits that mutates by flipping one randomly chosen bit. Genomes travel as plain arrays.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["GenomeLayout", "LayoutBuilder"]
+
+
+@dataclass(frozen=True, eq=False)
+class GenomeLayout:
+    """Per-position parameter rules of a flat genome (all arrays have shape (size,))."""
+
+    names: tuple[str, ...]
+    init_low: np.ndarray
+    init_high: np.ndarray
+    integer: np.ndarray
+    delta: np.ndarray
+    clip_low: np.ndarray
+    clip_high: np.ndarray
+    unit: np.ndarray
+    is_mask: np.ndarray
+
+    @property
+    def size(self) -> int:
+        return int(self.init_low.shape[0])
+
+    @property
+    def n_units(self) -> int:
+        return int(self.unit.max()) + 1 if self.size else 0
+
+    def random(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """``n`` random genomes, float64[n, size]: uniform reals, uniform integers (bounds inclusive)."""
+        u = rng.random((n, self.size))
+        real = self.init_low + u * (self.init_high - self.init_low)
+        ints = np.floor(self.init_low + u * (self.init_high - self.init_low + 1.0))
+        return np.where(self.integer, np.minimum(ints, self.init_high), real)
+
+    def mutate(self, rng: np.random.Generator, genomes: np.ndarray, rate: float) -> np.ndarray:
+        """Each unit mutates with probability ``rate``: scalars by +U(-delta, delta) (integers: an integer
+        in [-delta, delta]), then clipped; masks by flipping one random bit. Returns a new array."""
+        g = np.array(genomes, dtype=np.float64, copy=True)
+        n = g.shape[0]
+        hit = (rng.random((n, self.size)) < rate) & ~self.is_mask & (self.delta > 0)
+        u = rng.random((n, self.size))
+        step_real = (2.0 * u - 1.0) * self.delta
+        step_int = np.floor(u * (2.0 * self.delta + 1.0)) - self.delta
+        g += np.where(hit, np.where(self.integer, step_int, step_real), 0.0)
+        np.clip(g, self.clip_low, self.clip_high, out=g)
+        for positions in self._mask_units:
+            flip = rng.random(n) < rate
+            which = rng.integers(0, positions.shape[0], size=n)
+            rows = np.nonzero(flip)[0]
+            cols = positions[which[rows]]
+            g[rows, cols] = 1.0 - g[rows, cols]
+        return g
+
+    def crossover(self, rng: np.random.Generator, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Uniform crossover unit by unit: each unit of each child comes from ``a`` or ``b`` with p = 0.5."""
+        take_a = rng.random((a.shape[0], self.n_units)) < 0.5
+        return np.where(take_a[:, self.unit], a, b)
+
+    @property
+    def _mask_units(self) -> list[np.ndarray]:
+        cached = self.__dict__.get("_mask_cache")
+        if cached is None:
+            units = np.unique(self.unit[self.is_mask])
+            cached = [np.nonzero(self.unit == u)[0] for u in units]
+            object.__setattr__(self, "_mask_cache", cached)
+        return cached
+
+    def validate(self, genomes: np.ndarray) -> None:
+        """Raise ValueError unless ``genomes`` is float64[n, size] of finite values."""
+        if genomes.ndim != 2 or genomes.shape[1] != self.size:
+            raise ValueError(f"genomes must have shape (n, {self.size}), got {genomes.shape}")
+        if not np.isfinite(genomes).all():
+            raise ValueError("genomes contain NaN or infinite values")
+
+
+class LayoutBuilder:
+    """Accumulates parameters and produces a :class:`GenomeLayout`."""
+
+    def __init__(self) -> None:
+        self._rows: list[tuple] = []
+        self._unit = 0
+
+    def scalar(self, name: str, low: float, high: float, delta: float, *, integer: bool = False,
+               clip: tuple[float, float] = (-np.inf, np.inf)) -> None:
+        self._rows.append((name, low, high, integer, delta, clip[0], clip[1], self._unit, False))
+        self._unit += 1
+
+    def vector(self, name: str, n: int, low: float, high: float, delta: float, *, integer: bool = False) -> None:
+        for j in range(n):
+            self.scalar(f"{name}[{j}]", low, high, delta, integer=integer)
+
+    def fixed_vector(self, name: str, values: list[float], delta: float, *, integer: bool = False) -> None:
+        """Positions initialised to fixed values (low == high) that still mutate."""
+        for j, v in enumerate(values):
+            self.scalar(f"{name}[{j}]", v, v, delta, integer=integer)
+
+    def mask(self, name: str, n: int) -> None:
+        for j in range(n):
+            self._rows.append((f"{name}[{j}]", 0.0, 1.0, True, 0.0, 0.0, 1.0, self._unit, True))
+        self._unit += 1
+
+    def build(self) -> GenomeLayout:
+        cols = list(zip(*self._rows)) if self._rows else [()] * 9
+        f = lambda i: np.array(cols[i], dtype=np.float64)  # noqa: E731
+        return GenomeLayout(
+            names=tuple(cols[0]), init_low=f(1), init_high=f(2), integer=np.array(cols[3], dtype=bool),
+            delta=f(4), clip_low=f(5), clip_high=f(6), unit=np.array(cols[7], dtype=np.int64),
+            is_mask=np.array(cols[8], dtype=bool))

@@ -1,0 +1,213 @@
+"""The IMRO (Input-Merge-Regulate-Output) model (thesis §6.1-6.3, constants of §6.4).
+
+Genome: one float64 vector (:mod:`models.genome`), genes in the order inputs, regulatory, outputs.
+
+    input gene       levels L[N] (0 except L[i] = L_max, §6.3.3), beta            -> N + 1 values
+    regulatory gene  mask M[N], weights W[N], alpha, theta, levels L[N], beta, tau -> 3N + 4 values
+    output gene      mask M[N], weights W[N], alpha, theta, gamma                  -> 2N + 3 values
+
+Control step (Alg. 6.1): input proteins (value beta * x, lifespan 1) join the stored proteins; merge into the
+cell state S; age (tau - 1, expired removed); each regulatory/output gene computes its matching score
+m = sum_j M_j W_j S_j (§6.3.1), its activation a (§6.3.2), and regulatory genes with a > 1e-9 emit a protein
+(levels L, value beta * a, lifespan tau, §6.3.3) that is merged from the next step on.
+
+Merge (§6.2): for each position j, the proteins with the highest level L_j > 0 set S_j to the mean of their
+values; no level above 0 gives S_j = 0. Every protein of a regulatory gene shares that gene's levels, so the
+merge works on per-gene value sums and counts.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from models.genome import GenomeLayout, LayoutBuilder
+
+OUTPUT_BOOLEAN = 0
+OUTPUT_REAL = 1
+
+
+@dataclass(frozen=True)
+class IMROConfig:
+    """§6.4 constants; mutation ranges are half the initial ranges unless stated."""
+
+    n_inputs: int
+    n_outputs: int
+    n_regulatory: int = 2
+    state_size: int = 8          # N
+    level_max: int = 128         # L_max
+    lifespan_max: int = 4        # tau_max
+    weight_max: float = 8.0      # W_max
+    alpha_max: float = 8.0
+    beta_max: float = 8.0
+    gamma_delta: float = 0.1     # §6.3.4: gamma mutates by U(-0.1, 0.1)
+    output_mode: int = OUTPUT_BOOLEAN
+
+    def dims(self) -> np.ndarray:
+        return np.array([self.n_inputs, self.n_regulatory, self.n_outputs, self.state_size, self.output_mode],
+                        dtype=np.int64)
+
+    def layout(self) -> GenomeLayout:
+        n = self.state_size
+        if self.n_inputs > n:
+            raise ValueError(f"IMRO with N = {n} cannot take {self.n_inputs} inputs (one level each)")
+        b = LayoutBuilder()
+        half_l = self.level_max // 2
+        for i in range(self.n_inputs):
+            levels = [0.0] * n
+            levels[i] = float(self.level_max)
+            b.fixed_vector(f"in{i}.L", levels, half_l, integer=True)
+            b.scalar(f"in{i}.beta", -self.beta_max, self.beta_max, self.beta_max / 2)
+        for g in range(self.n_regulatory):
+            self._promoter(b, f"reg{g}")
+            b.vector(f"reg{g}.L", n, -self.level_max, self.level_max, half_l, integer=True)
+            b.scalar(f"reg{g}.beta", -self.beta_max, self.beta_max, self.beta_max / 2)
+            # tau in [0, tau_max], mutation +-tau_max/4 (§6.3.3); kept >= 0, a lifespan cannot be negative.
+            b.scalar(f"reg{g}.tau", 0, self.lifespan_max, max(self.lifespan_max // 4, 1), integer=True,
+                     clip=(0.0, np.inf))
+        for k in range(self.n_outputs):
+            self._promoter(b, f"out{k}")
+            b.scalar(f"out{k}.gamma", -1.0, 1.0, self.gamma_delta)
+        return b.build()
+
+    def _promoter(self, b: LayoutBuilder, name: str) -> None:
+        n = self.state_size
+        b.mask(f"{name}.M", n)
+        b.vector(f"{name}.W", n, -self.weight_max, self.weight_max, self.weight_max / 2)
+        b.scalar(f"{name}.alpha", -self.alpha_max, self.alpha_max, self.alpha_max / 2)
+        # theta in [-1, 1], mutation +-0.5, clipped back into [-1, 1] (§6.3.2).
+        b.scalar(f"{name}.theta", -1.0, 1.0, 0.5, clip=(-1.0, 1.0))
+
+
+@njit(cache=True)
+def activation(m: float, alpha: float, theta: float) -> float:
+    """§6.3.2: a in [0, 1] from the matching score m, scale alpha and threshold theta in [-1, 1]."""
+    v = (math.tanh(alpha * m) + 1.0) / 2.0
+    if theta >= 0.0:
+        if theta >= 0.999999:  # edge case of the original code: a step at the threshold
+            return 1.0 if v >= theta else 0.0
+        return (max(v, theta) - theta) / (1.0 - theta)
+    if -theta <= 1e-7:
+        return 0.0
+    return min(v, -theta) / -theta
+
+
+@njit(cache=True)
+def scalar_output(a: float, gamma: float, mode: int) -> float:
+    """§6.3.4. Boolean as 1.0/0.0. Real: max(a - g, 0) for g >= 0; for g < 0 the printed formula is garbled,
+    we use the original code's -(min(a, -g) + g), which lies in [0, |g|]."""
+    if mode == 0:
+        if gamma >= 0.0:
+            return 1.0 if a >= gamma else 0.0
+        return 1.0 if a <= -gamma else 0.0
+    if gamma >= 0.0:
+        return max(a - gamma, 0.0)
+    return -(min(a, -gamma) + gamma)
+
+
+@njit(cache=True)
+def max_lifespan(genome: np.ndarray, dims: np.ndarray) -> int:
+    """Largest regulatory lifespan tau in the genome (at least 1): the protein store's depth."""
+    n_in, n_reg, n = dims[0], dims[1], dims[3]
+    in_sz, reg_sz = n + 1, 3 * n + 4
+    t = 1
+    for g in range(n_reg):
+        tau = int(genome[n_in * in_sz + g * reg_sz + 3 * n + 3])
+        if tau > t:
+            t = tau
+    return t
+
+
+@njit(cache=True)
+def work_size(genome: np.ndarray, dims: np.ndarray) -> int:
+    """Length of the flat controller state: [T, ttl[n_reg*T], value[n_reg*T], sum[n_reg], count[n_reg], S[N]]."""
+    t = max_lifespan(genome, dims)
+    return 1 + 2 * dims[1] * t + 2 * dims[1] + dims[3]
+
+
+@njit(cache=True)
+def reset(genome: np.ndarray, dims: np.ndarray, work: np.ndarray) -> None:
+    """Empty protein store and cell state."""
+    work[:] = 0.0
+    work[0] = max_lifespan(genome, dims)
+
+
+@njit(cache=True)
+def step(genome: np.ndarray, dims: np.ndarray, work: np.ndarray, obs: np.ndarray, outputs: np.ndarray) -> None:
+    """One IMRO control iteration (Alg. 6.1); writes ``outputs`` (float64[n_out])."""
+    n_in, n_reg, n_out, n, mode = dims[0], dims[1], dims[2], dims[3], dims[4]
+    in_sz, reg_sz, out_sz = n + 1, 3 * n + 4, 2 * n + 3
+    reg0 = n_in * in_sz
+    out0 = reg0 + n_reg * reg_sz
+    t_cap = int(work[0])
+    ttl0 = 1
+    val0 = ttl0 + n_reg * t_cap
+    sum0 = val0 + n_reg * t_cap
+    cnt0 = sum0 + n_reg
+    cell0 = cnt0 + n_reg
+    # merge the input proteins and the stored regulatory proteins into the cell state (§6.2)
+    for j in range(n):
+        best = 0.0
+        total = 0.0
+        count = 0.0
+        for i in range(n_in):
+            lvl = genome[i * in_sz + j]
+            if lvl > best:
+                best = lvl
+                total = genome[i * in_sz + n] * obs[i]
+                count = 1.0
+            elif lvl == best and lvl > 0.0:
+                total += genome[i * in_sz + n] * obs[i]
+                count += 1.0
+        for g in range(n_reg):
+            c = work[cnt0 + g]
+            if c == 0.0:
+                continue
+            lvl = genome[reg0 + g * reg_sz + 2 * n + 2 + j]
+            if lvl > best:
+                best = lvl
+                total = work[sum0 + g]
+                count = c
+            elif lvl == best and lvl > 0.0:
+                total += work[sum0 + g]
+                count += c
+        work[cell0 + j] = total / count if count > 0.0 else 0.0
+    # age the stored proteins (input proteins have lifespan 1 and are never stored)
+    for s in range(ttl0, ttl0 + n_reg * t_cap):
+        if work[s] > 0.0:
+            work[s] -= 1.0
+    # regulatory genes: activation, then emission of a protein merged from the next step on (§6.3.3)
+    for g in range(n_reg):
+        base = reg0 + g * reg_sz
+        m = 0.0
+        for j in range(n):
+            if genome[base + j] > 0.5:
+                m += genome[base + n + j] * work[cell0 + j]
+        a = activation(m, genome[base + 2 * n], genome[base + 2 * n + 1])
+        tau = math.floor(genome[base + 3 * n + 3])
+        slots = ttl0 + g * t_cap
+        if a > 1e-9 and tau >= 1.0:  # a protein with lifespan 0 would expire before its first merge
+            for s in range(t_cap):
+                if work[slots + s] <= 0.0:
+                    work[slots + s] = tau
+                    work[val0 + g * t_cap + s] = genome[base + 3 * n + 2] * a
+                    break
+        total = 0.0
+        count = 0.0
+        for s in range(t_cap):
+            if work[slots + s] > 0.0:
+                total += work[val0 + g * t_cap + s]
+                count += 1.0
+        work[sum0 + g] = total
+        work[cnt0 + g] = count
+    # output genes: a deactivated gene outputs 0 (§6.1.2)
+    for k in range(n_out):
+        base = out0 + k * out_sz
+        m = 0.0
+        for j in range(n):
+            if genome[base + j] > 0.5:
+                m += genome[base + n + j] * work[cell0 + j]
+        a = activation(m, genome[base + 2 * n], genome[base + 2 * n + 1])
+        outputs[k] = scalar_output(a, genome[base + 2 * n + 2], mode) if a > 0.0 else 0.0

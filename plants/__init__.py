@@ -1,0 +1,1 @@
+"""The controlled systems: pole balancing, acrobot, mountain car, activation patterns."""

@@ -1,0 +1,171 @@
+"""Cart with N poles: single and double pole balancing (thesis §2.1.2, Tables 2.1, 2.2, 4.1-4.4).
+
+Equations of motion (Gomez et al. 2008, as printed in §2.1.2), for poles i = 1..N:
+
+    h''      = (F - mu_c sgn(h') + sum_i F~_i) / (M + sum_i m~_i)
+    theta_i'' = -3 / (4 l_i) * (h'' cos theta_i + g sin theta_i + mu_pi theta_i' / (m_i l_i))
+    F~_i     = m_i l_i theta_i'^2 sin theta_i + 3/4 m_i cos theta_i (mu_pi theta_i' / (m_i l_i) + g sin theta_i)
+    m~_i     = m_i (1 - 3/4 cos^2 theta_i)
+
+with g = -9.8 m/s^2 (the sign convention of the source), M = 1 kg, m_1 = 0.1 kg, m_2 = 0.01 kg,
+half-lengths l_1 = 0.5 m (full pole 1.0 m; 0.25 / 1.0 m for the 0.5 / 2.0 m poles), l_2 = 0.05 m,
+mu_c = 0.00005 (Table 2.2; Gomez et al. and the original code use 0.0005), mu_p = 0.000002, sgn(0) = 0.
+Integration: fourth-order Runge-Kutta, one 0.02 s control step = two 0.01 s sub-steps.
+
+State (float64[2 + 2N]): [x (m), x' (m/s), theta_1 (rad), theta_1' (rad/s), theta_2, theta_2', ...].
+
+Observation (Tables 4.1-4.4), each value times its scaling, giving [-1, 1]:
+
+    | SPB        | x/2.4, x'/6, theta/(12 deg), theta'/6                                   |
+    | SPB(NV)    | x/2.4, theta/(12 deg)                                                   |
+    | DPB        | x/2.4, x'/6, theta_1/(36 deg), theta_1'/6, theta_2/(36 deg), theta_2'/24 |
+    | DPB(NV)    | x/2.4, theta_1/(36 deg), theta_2/(36 deg)                               |
+
+optionally mapped linearly to [0, 1] (the FGRN concentration range of §4.2).
+
+Start: all zero, except the long pole of DPB at 4 deg; or (§7.3) uniform over x in [-2.4, 2.4] m,
+x' in [-1, 1] m/s, theta in [-12, 12] deg, theta' in [-1.5, 1.5] deg/s (the units as printed in §7.3).
+Failure: |x| > 2.4 m or any |theta_i| > 12 deg (SPB) / 36 deg (DPB). Reward: +1 per step balanced;
+fitness = steps balanced; success at 100,000 steps (120,000 for random starts, §7.3).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+# Layout of the float64 parameter vector.
+P_NPOLES = 0      # number of poles N
+P_FORCE = 1       # force magnitude (N)
+P_CART_MASS = 2   # M (kg)
+P_MU_C = 3        # cart friction coefficient
+P_G = 4           # gravity (m/s^2), negative by the source's convention
+P_DT = 5          # integration sub-step (s)
+P_SUBSTEPS = 6    # RK4 sub-steps per control step
+P_TRACK = 7       # track half-length (m)
+P_ANGLE = 8       # failure angle (rad)
+P_POLES = 9       # then per pole: mass (kg), half-length (m), hinge friction
+POLE_FIELDS = 3
+
+GRAVITY = -9.8            # m/s^2 (Table 2.2)
+CART_MASS = 1.0           # kg
+CART_FRICTION = 0.00005   # Table 2.2 (Gomez et al. and the ppsn2012 code: 0.0005)
+POLE_FRICTION = 0.000002
+FORCE = 10.0              # N
+CONTROL_DT = 0.02         # s, 50 Hz control
+SUBSTEPS = 2              # two RK4 steps of 0.01 s
+TRACK_LIMIT = 2.4         # m
+
+
+def make_params(pole_lengths: tuple[float, ...], pole_masses: tuple[float, ...], angle_limit_deg: float) -> np.ndarray:
+    """Parameter vector for poles of the given *full* lengths (m) and masses (kg)."""
+    n = len(pole_lengths)
+    p = np.zeros(P_POLES + POLE_FIELDS * n)
+    p[P_NPOLES] = n
+    p[P_FORCE] = FORCE
+    p[P_CART_MASS] = CART_MASS
+    p[P_MU_C] = CART_FRICTION
+    p[P_G] = GRAVITY
+    p[P_DT] = CONTROL_DT / SUBSTEPS
+    p[P_SUBSTEPS] = SUBSTEPS
+    p[P_TRACK] = TRACK_LIMIT
+    p[P_ANGLE] = math.radians(angle_limit_deg)
+    for i, (length, mass) in enumerate(zip(pole_lengths, pole_masses)):
+        base = P_POLES + POLE_FIELDS * i
+        p[base] = mass
+        p[base + 1] = length / 2.0
+        p[base + 2] = POLE_FRICTION
+    return p
+
+
+@njit(cache=True)
+def derivative(state: np.ndarray, params: np.ndarray, force: float, out: np.ndarray) -> None:
+    """Write d(state)/dt into ``out`` (Gomez et al. equations, §2.1.2)."""
+    n = int(params[P_NPOLES])
+    g = params[P_G]
+    xdot = state[1]
+    sgn = 0.0
+    if xdot > 0.0:
+        sgn = 1.0
+    elif xdot < 0.0:
+        sgn = -1.0
+    f_sum = 0.0
+    m_sum = 0.0
+    for i in range(n):
+        base = P_POLES + POLE_FIELDS * i
+        m = params[base]
+        hl = params[base + 1]
+        mu = params[base + 2]
+        th = state[2 + 2 * i]
+        thd = state[3 + 2 * i]
+        s = math.sin(th)
+        c = math.cos(th)
+        f_sum += m * hl * thd * thd * s + 0.75 * m * c * (mu * thd / (m * hl) + g * s)
+        m_sum += m * (1.0 - 0.75 * c * c)
+    xacc = (force - params[P_MU_C] * sgn + f_sum) / (params[P_CART_MASS] + m_sum)
+    out[0] = xdot
+    out[1] = xacc
+    for i in range(n):
+        base = P_POLES + POLE_FIELDS * i
+        m = params[base]
+        hl = params[base + 1]
+        mu = params[base + 2]
+        th = state[2 + 2 * i]
+        thd = state[3 + 2 * i]
+        out[2 + 2 * i] = thd
+        out[3 + 2 * i] = -0.75 / hl * (xacc * math.cos(th) + g * math.sin(th) + mu * thd / (m * hl))
+
+
+@njit(cache=True)
+def step(state: np.ndarray, params: np.ndarray, force: float, work: np.ndarray) -> None:
+    """Advance ``state`` in place by one control step. ``work`` is float64[5, len(state)] scratch."""
+    dim = state.shape[0]
+    dt = params[P_DT]
+    k1 = work[0]
+    k2 = work[1]
+    k3 = work[2]
+    k4 = work[3]
+    tmp = work[4]
+    for _ in range(int(params[P_SUBSTEPS])):
+        derivative(state, params, force, k1)
+        for j in range(dim):
+            tmp[j] = state[j] + 0.5 * dt * k1[j]
+        derivative(tmp, params, force, k2)
+        for j in range(dim):
+            tmp[j] = state[j] + 0.5 * dt * k2[j]
+        derivative(tmp, params, force, k3)
+        for j in range(dim):
+            tmp[j] = state[j] + dt * k3[j]
+        derivative(tmp, params, force, k4)
+        for j in range(dim):
+            state[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+
+
+@njit(cache=True)
+def failed(state: np.ndarray, params: np.ndarray) -> bool:
+    """True once the cart leaves the track or a pole passes the failure angle."""
+    if abs(state[0]) > params[P_TRACK]:
+        return True
+    lim = params[P_ANGLE]
+    for i in range(int(params[P_NPOLES])):
+        if abs(state[2 + 2 * i]) > lim:
+            return True
+    return False
+
+
+def observation_scales(n_poles: int, velocities: bool, angle_limit_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """State indices observed and their scalings (Tables 4.1-4.4)."""
+    ang = 1.0 / math.radians(angle_limit_deg)
+    idx = [0]
+    scale = [1.0 / TRACK_LIMIT]
+    if velocities:
+        idx.append(1)
+        scale.append(1.0 / 6.0)
+    for i in range(n_poles):
+        idx.append(2 + 2 * i)
+        scale.append(ang)
+        if velocities:
+            idx.append(3 + 2 * i)
+            scale.append(1.0 / 6.0 if i == 0 else 1.0 / 24.0)
+    return np.array(idx, dtype=np.float64), np.array(scale)

@@ -1,0 +1,19 @@
+"""Integer codes shared by the plant registry and the compiled rollout loop."""
+
+PLANT_CARTPOLE = 0
+PLANT_ACROBOT = 1
+PLANT_MOUNTAIN_CAR = 2
+PLANT_PATTERN = 3
+
+ACTION_BANG_BANG = 0   # boolean output -> +F / -F
+ACTION_REAL = 1        # real output clipped to [0, 1] -> [-F, +F] (§7.2)
+ACTION_ARGMAX3 = 2     # argmax of three outputs -> [0, -1, +1] (ties to the first)
+ACTION_PATTERN = 3     # outputs are compared with the target pattern
+
+STATUS_TIMEOUT = 0     # ran max_steps (for pole balancing: success)
+STATUS_FAILED = 1      # the plant failed (pole fell, cart left the track)
+STATUS_GOAL = 2        # goal reached (acrobot, mountain car, whole pattern matched)
+STATUS_NAN = 3         # non-finite state: fitness -inf
+
+STATUS_NAMES = {STATUS_TIMEOUT: "timeout", STATUS_FAILED: "failed", STATUS_GOAL: "goal",
+                STATUS_NAN: "non-finite plant state"}

@@ -1,0 +1,53 @@
+"""Mountain car (thesis §2.1.4, §7.4; Sutton & Barto 1998).
+
+    v_{t+1} = bound_v[v_t + 0.001 a_t - 0.0025 cos(3 x_t)]
+    x_{t+1} = bound_x[x_t + v_{t+1}]
+
+a in {+1, -1, 0}; x in [-1.2, 0.5], v in [-0.07, 0.07]; on reaching the left bound the velocity is reset to 0.
+§2.1.4 prints "+ 0.0025 cos 3x": a sign slip, the cited source (and its Figure 2.6 hill) has the minus sign.
+
+State (float64[2]): [x, v]. Start: uniform over the full ranges (each evaluation its own draw).
+Observation: [(x + 1.2) / 1.7, (v + 0.07) / 0.14], both in [0, 1].
+Goal: x >= 0.5. Reward -1 per step before the goal, 0 on it; at most 1,000 steps.
+Actions: bang-zero-bang, argmax of three outputs mapped to [0, -1, +1] (as the acrobot).
+Generalisation grid (§7.4): 10 x 10 start states at 0.05, 0.15, ..., 0.95 of each normalised range.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+X_MIN, X_MAX = -1.2, 0.5
+V_MAX = 0.07
+MAX_STEPS = 1000
+
+
+@njit(cache=True)
+def step(state: np.ndarray, action: float) -> None:
+    """Advance ``state`` in place by one step."""
+    x = state[0]
+    v = state[1] + 0.001 * action - 0.0025 * math.cos(3.0 * x)
+    v = min(max(v, -V_MAX), V_MAX)
+    x = x + v
+    if x <= X_MIN:
+        x = X_MIN
+        v = 0.0
+    elif x > X_MAX:
+        x = X_MAX
+    state[0] = x
+    state[1] = v
+
+
+@njit(cache=True)
+def goal_reached(state: np.ndarray) -> bool:
+    return state[0] >= X_MAX
+
+
+def grid_states(n: int = 10) -> np.ndarray:
+    """The §7.4 generalisation start states, float64[n*n, 2], position-major."""
+    fr = 0.05 + 0.9 * np.arange(n) / (n - 1)
+    xs = X_MIN + fr * (X_MAX - X_MIN)
+    vs = -V_MAX + fr * 2 * V_MAX
+    return np.array([[x, v] for x in xs for v in vs])

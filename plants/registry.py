@@ -1,0 +1,144 @@
+"""Plant spec -> Task: the arrays a rollout needs, the start states, success and the generalisation test.
+
+Observation scalings follow Tables 4.1-4.4; the action mapping follows the plant's control scheme (bang-bang,
+real force §7.2, bang-zero-bang argmax). Start states are a pure function of (seed, run, evaluation index).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from plants import acrobot, cartpole, mountain_car, patterns
+from plants.kinds import (ACTION_ARGMAX3, ACTION_BANG_BANG, ACTION_PATTERN, ACTION_REAL, PLANT_ACROBOT,
+                         PLANT_CARTPOLE, PLANT_MOUNTAIN_CAR, PLANT_PATTERN)
+from protocol.spec import AcrobotSpec, MountainCarSpec, PatternSpec, PoleSpec
+
+
+# §7.3 random start ranges for a cart-pole: x (m), x' (m/s), theta (deg), theta' (deg/s, as printed).
+RANDOM_START_RANGES = ((-2.4, 2.4), (-1.0, 1.0), (-12.0, 12.0), (-1.5, 1.5))
+WHITLEY_FRACTIONS = (0.05, 0.275, 0.5, 0.725, 0.95)
+GENERALISATION_STEPS = 1000
+
+
+@dataclass(frozen=True, eq=False)
+class Task:
+    """Everything a worker needs to evaluate genomes on one plant configuration."""
+
+    plant: int
+    params: np.ndarray
+    obs_spec: np.ndarray
+    action_mode: int
+    n_inputs: int
+    n_outputs: int
+    real_outputs: bool
+    max_steps: int
+    fixed_start: np.ndarray
+    random_start: bool
+    target: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    grid: np.ndarray | None = None
+    grid_steps: int = 0
+
+    @property
+    def deterministic(self) -> bool:
+        """Same genome, same fitness: elites need no re-evaluation."""
+        return not self.random_start
+
+    def starts(self, seed: int, run: int, indices: np.ndarray) -> np.ndarray:
+        """Start states float64[len(indices), S] for the given evaluation indices."""
+        out = np.repeat(self.fixed_start[None, :], len(indices), axis=0)
+        if self.random_start:
+            for row, idx in enumerate(indices):
+                rng = np.random.default_rng(np.random.SeedSequence([seed, run, int(idx)]))
+                out[row] = self._draw(rng)
+        return out
+
+    def _draw(self, rng: np.random.Generator) -> np.ndarray:
+        if self.plant == PLANT_MOUNTAIN_CAR:
+            return np.array([rng.uniform(mountain_car.X_MIN, mountain_car.X_MAX),
+                             rng.uniform(-mountain_car.V_MAX, mountain_car.V_MAX)])
+        s = self.fixed_start.copy()
+        (x0, x1), (v0, v1), (t0, t1), (w0, w1) = RANDOM_START_RANGES
+        s[0] = rng.uniform(x0, x1)
+        s[1] = rng.uniform(v0, v1)
+        s[2] = math.radians(rng.uniform(t0, t1))
+        s[3] = math.radians(rng.uniform(w0, w1))
+        return s
+
+    def solved(self, fitness: np.ndarray) -> np.ndarray:
+        """Success is a function of fitness alone: balanced ``max_steps`` steps; every pattern activation
+        matched; goal reached (fitness -(k - 1) for a goal at step k, -max_steps when never reached)."""
+        fitness = np.asarray(fitness, dtype=np.float64)
+        if self.plant == PLANT_CARTPOLE:
+            return fitness >= self.max_steps
+        if self.plant == PLANT_PATTERN:
+            return fitness >= self.target.size
+        return np.isfinite(fitness) & (fitness > -self.max_steps)
+
+    def steps_of(self, fitness: np.ndarray) -> np.ndarray:
+        """Control steps of an evaluation with this fitness (the trajectory length for goal tasks)."""
+        fitness = np.asarray(fitness, dtype=np.float64)
+        if self.plant == PLANT_CARTPOLE:
+            return np.where(np.isfinite(fitness), fitness, 0).astype(np.int64)
+        if self.plant == PLANT_PATTERN:
+            return np.full(fitness.shape, self.max_steps, dtype=np.int64)
+        return np.where(self.solved(fitness), 1 - np.where(np.isfinite(fitness), fitness, 0),
+                        self.max_steps).astype(np.int64)
+
+
+def whitley_grid(n_poles: int) -> np.ndarray:
+    """The 625 start states of §7.3 (values at 0.05 .. 0.95 of each random-start range)."""
+    axes = []
+    for lo, hi in RANDOM_START_RANGES:
+        axes.append([lo + f * (hi - lo) for f in WHITLEY_FRACTIONS])
+    rows = []
+    for x in axes[0]:
+        for v in axes[1]:
+            for t in axes[2]:
+                for w in axes[3]:
+                    s = np.zeros(2 + 2 * n_poles)
+                    s[:4] = (x, v, math.radians(t), math.radians(w))
+                    rows.append(s)
+    return np.array(rows)
+
+
+def build_task(spec) -> Task:
+    """Task for a validated plant spec (:mod:`protocol.spec`)."""
+    if isinstance(spec, PoleSpec):
+        return _pole_task(spec)
+    if isinstance(spec, AcrobotSpec):
+        obs = np.array([[1, 0, 0, 0], [2, 0, 0, 0], [1, 1, 0, 0], [2, 1, 0, 0],
+                        [0, 2, 1 / (4 * math.pi), 0], [0, 3, 1 / (9 * math.pi), 0]], dtype=np.float64)
+        return Task(PLANT_ACROBOT, acrobot.make_params(), obs, ACTION_ARGMAX3, 6, 3, True, spec.max_steps,
+                    np.zeros(4), False)
+    if isinstance(spec, MountainCarSpec):
+        span = mountain_car.X_MAX - mountain_car.X_MIN
+        obs = np.array([[0, 0, 1 / span, -mountain_car.X_MIN / span],
+                        [0, 1, 1 / (2 * mountain_car.V_MAX), 0.5]])
+        grid = mountain_car.grid_states() if spec.generalisation else None
+        return Task(PLANT_MOUNTAIN_CAR, np.zeros(1), obs, ACTION_ARGMAX3, 2, 3, True, spec.max_steps,
+                    np.zeros(2), True, grid=grid, grid_steps=spec.max_steps)
+    if isinstance(spec, PatternSpec):
+        tgt = patterns.target(spec.pattern)
+        return Task(PLANT_PATTERN, np.zeros(1), np.zeros((0, 4)), ACTION_PATTERN, 0, tgt.shape[0], False,
+                    tgt.shape[1], np.zeros(1), False, target=tgt)
+    raise TypeError(f"unknown plant spec {type(spec).__name__}")
+
+
+def _pole_task(spec: PoleSpec) -> Task:
+    if spec.name == "single-pole":
+        lengths, masses, limit = (spec.pole_length,), (0.1,), 12.0
+    else:
+        lengths, masses, limit = (1.0, 0.1), (0.1, 0.01), 36.0
+    params = cartpole.make_params(lengths, masses, limit)
+    idx, scale = cartpole.observation_scales(len(lengths), spec.velocities, limit)
+    a, b = (1.0, 0.0) if spec.input_range == "symmetric" else (0.5, 0.5)
+    obs = np.stack([np.zeros_like(idx), idx, scale * a, np.full_like(idx, b)], axis=1)
+    start = np.zeros(2 + 2 * len(lengths))
+    if spec.name == "double-pole":
+        start[2] = math.radians(4.0)  # the long pole starts at 4 degrees (§2.1.2)
+    mode = ACTION_REAL if spec.output == "real" else ACTION_BANG_BANG
+    grid = whitley_grid(len(lengths)) if spec.generalisation else None
+    return Task(PLANT_CARTPOLE, params, obs, mode, len(idx), 1, spec.output == "real", spec.steps, start,
+                spec.start == "random", grid=grid, grid_steps=GENERALISATION_STEPS)

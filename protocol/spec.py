@@ -1,0 +1,150 @@
+"""ExperimentSpec: what to evolve, on what, with which search and budget (frozen pydantic, loaded from TOML).
+
+Every part is a discriminated union keyed by ``name``; unknown fields are refused, so a misspelt option is an
+error naming the field, never a silently ignored setting.
+"""
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Annotated, Literal, Union
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+__all__ = ["ExperimentSpec", "load_spec", "parse_spec", "PlantSpec", "ModelSpec", "SearchSpec", "Budget"]
+
+SCHEMA_VERSION = 1
+
+
+class _Frozen(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+class PoleSpec(_Frozen):
+    """Pole balancing (§2.1.2): single pole of full length ``pole_length``, or the double-pole system."""
+
+    name: Literal["single-pole", "double-pole"]
+    pole_length: float = Field(1.0, gt=0, le=10, description="full length (m) of the (long) pole")
+    velocities: bool = True
+    output: Literal["bang-bang", "real"] = "bang-bang"
+    start: Literal["fixed", "random"] = "fixed"
+    input_range: Literal["symmetric", "unit"] = "symmetric"
+    success_steps: int | None = Field(None, gt=0, description="default 100,000 (120,000 with random starts)")
+    generalisation: bool = Field(False, description="run Whitley's 625-state test (§7.3) on the final controller")
+
+    @model_validator(mode="after")
+    def _check(self) -> "PoleSpec":
+        if self.name == "double-pole" and self.pole_length != 1.0:
+            raise ValueError("double-pole: pole_length is fixed at 1.0 m (with the 0.1 m short pole)")
+        return self
+
+    @property
+    def steps(self) -> int:
+        return self.success_steps or (120_000 if self.start == "random" else 100_000)
+
+
+class AcrobotSpec(_Frozen):
+    """Acrobot swing-up at 20 Hz (§2.1.3)."""
+
+    name: Literal["acrobot"]
+    max_steps: int = Field(4000, gt=0)
+
+
+class MountainCarSpec(_Frozen):
+    """Mountain car (§2.1.4) from a random start; optional 10 x 10 generalisation grid (§7.4)."""
+
+    name: Literal["mountain-car"]
+    max_steps: int = Field(1000, gt=0)
+    generalisation: bool = False
+
+
+class PatternSpec(_Frozen):
+    """Activation patterns 1-3 (Fig. 6.5, Figs. 3.8-3.9), no inputs; fitness = matching activations."""
+
+    name: Literal["pattern"]
+    pattern: Literal[1, 2, 3] = 1
+
+
+PlantSpec = Annotated[Union[PoleSpec, AcrobotSpec, MountainCarSpec, PatternSpec], Field(discriminator="name")]
+
+
+class IMROSpec(_Frozen):
+    """IMRO (§6.1-6.3) with the §6.4 constants."""
+
+    name: Literal["imro"]
+    regulatory_genes: int = Field(2, ge=0, le=64)
+    state_size: int = Field(8, ge=1, le=64)
+    level_max: int = Field(128, ge=1)
+    lifespan_max: int = Field(4, ge=0, le=1000)
+    weight_max: float = Field(8.0, gt=0)
+    alpha_max: float = Field(8.0, gt=0)
+    beta_max: float = Field(8.0, gt=0)
+    gamma_mutation: float = Field(0.1, ge=0)
+    mutation_rate: float = Field(0.1, ge=0, le=1)
+
+
+class RNNSpec(_Frozen):
+    """Fully recurrent tanh network baseline (§4.6)."""
+
+    name: Literal["rnn"]
+    neurons: int = Field(5, ge=1, le=256)
+    mutation_rate: float = Field(0.1, ge=0, le=1)
+
+
+ModelSpec = Annotated[Union[IMROSpec, RNNSpec], Field(discriminator="name")]
+
+
+class ALPSSpec(_Frozen):
+    """ALPS (Hornby 2006) as in §4.3.1 / §6.4. The §4.3 experiments (and the RNN, Table 4.11) use
+    elitism 4 with plain tournaments; §6.4 uses elitism 3 and parents from each layer's top 40%."""
+
+    name: Literal["alps"]
+    layer_size: int = Field(25, ge=2)
+    age_gap: int = Field(10, ge=1)
+    max_layers: int = Field(10, ge=1, le=64)
+    aging: Literal["polynomial", "exponential", "fibonacci", "linear"] = "polynomial"
+    tournament: int = Field(4, ge=1)
+    elitism: int = Field(3, ge=0)
+    parent_pool_fraction: float = Field(0.4, gt=0, le=1)
+    random_parent_probability: float = Field(0.01, ge=0, le=1)
+
+    @model_validator(mode="after")
+    def _check(self) -> "ALPSSpec":
+        if self.elitism >= self.layer_size:
+            raise ValueError("elitism must be smaller than layer_size")
+        return self
+
+
+SearchSpec = Annotated[Union[ALPSSpec], Field(discriminator="name")]
+
+
+class Budget(_Frozen):
+    """When a run ends: first success (plus ``after_success`` evaluations, Table 7.6) or the budget."""
+
+    evaluations: int = Field(10_000, gt=0)
+    stop_at_success: bool = True
+    after_success: int = Field(0, ge=0)
+
+
+class ExperimentSpec(_Frozen):
+    """R independent runs of one (plant, model, search) triple; results depend only on this and ``seed``."""
+
+    schema_version: Literal[1] = SCHEMA_VERSION
+    title: str = ""
+    plant: PlantSpec
+    model: ModelSpec
+    search: SearchSpec = ALPSSpec(name="alps")
+    budget: Budget = Budget()
+    runs: int = Field(50, ge=1, le=100_000)
+    seed: int = Field(0, ge=0, lt=2**63)
+
+
+def parse_spec(data: dict) -> ExperimentSpec:
+    """Validate a mapping; raises pydantic.ValidationError naming the offending field."""
+    return ExperimentSpec.model_validate(data)
+
+
+def load_spec(path: str | Path) -> ExperimentSpec:
+    """Read and validate a TOML spec file."""
+    with open(path, "rb") as fh:
+        return parse_spec(tomllib.load(fh))
