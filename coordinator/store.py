@@ -1,0 +1,94 @@
+"""SQLite store: experiments (spec, status) and runs (outcome, best-so-far curve, final genome, tests).
+
+One file holds any number of experiments; an experiment id is ``<slug>-<8 hex>`` from the spec's hash, so the
+same spec and seed always map to the same id and re-running it replaces its rows.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+import sqlite3
+import time
+from pathlib import Path
+
+from coordinator.experiment import RunResult
+from protocol.spec import ExperimentSpec, parse_spec
+
+SCHEMA = """
+CREATE TABLE IF NOT EXISTS experiments (
+    id TEXT PRIMARY KEY, spec TEXT NOT NULL, created REAL NOT NULL, status TEXT NOT NULL, finished REAL);
+CREATE TABLE IF NOT EXISTS runs (
+    experiment TEXT NOT NULL REFERENCES experiments(id), run INTEGER NOT NULL, solved INTEGER NOT NULL,
+    evaluations_to_success INTEGER, evaluations INTEGER NOT NULL, best_fitness REAL NOT NULL,
+    best_steps INTEGER NOT NULL, curve TEXT NOT NULL, final_genome TEXT NOT NULL, final_is_success INTEGER,
+    generalisation TEXT, void_evaluations INTEGER NOT NULL DEFAULT 0, PRIMARY KEY (experiment, run));
+"""
+
+
+def experiment_id(spec: ExperimentSpec) -> str:
+    """Stable id from the spec (including runs and seed)."""
+    digest = hashlib.sha256(spec.model_dump_json().encode()).hexdigest()[:8]
+    base = spec.title or f"{spec.model.name}-{spec.plant.name}"
+    slug = re.sub(r"[^a-z0-9]+", "-", base.lower()).strip("-")[:40] or "exp"
+    return f"{slug}-{digest}"
+
+
+class Store:
+    """Thin wrapper over one SQLite file."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.db = sqlite3.connect(self.path, timeout=30)
+        self.db.executescript(SCHEMA)
+
+    def close(self) -> None:
+        self.db.close()
+
+    def begin(self, spec: ExperimentSpec) -> str:
+        eid = experiment_id(spec)
+        with self.db:
+            self.db.execute("DELETE FROM runs WHERE experiment = ?", (eid,))
+            self.db.execute("INSERT OR REPLACE INTO experiments VALUES (?, ?, ?, 'running', NULL)",
+                            (eid, spec.model_dump_json(), time.time()))
+        return eid
+
+    def add_run(self, eid: str, r: RunResult) -> None:
+        with self.db:
+            self.db.execute(
+                "INSERT OR REPLACE INTO runs VALUES (?,?,?,?,?,?,?,?,?,?,?,?)",
+                (eid, r.run, int(r.solved), r.evaluations_to_success, r.evaluations, r.best_fitness, r.best_steps,
+                 json.dumps(r.curve), json.dumps(r.final_genome), int(r.final_is_success),
+                 json.dumps(r.generalisation) if r.generalisation is not None else None, r.void_evaluations))
+
+    def finish(self, eid: str) -> None:
+        with self.db:
+            self.db.execute("UPDATE experiments SET status = 'done', finished = ? WHERE id = ?", (time.time(), eid))
+
+    def spec(self, eid: str) -> ExperimentSpec:
+        row = self.db.execute("SELECT spec FROM experiments WHERE id = ?", (eid,)).fetchone()
+        if row is None:
+            raise KeyError(f"no experiment {eid!r} in {self.path}")
+        return parse_spec(json.loads(row[0]))
+
+    def runs(self, eid: str) -> list[RunResult]:
+        cur = self.db.execute("SELECT run, solved, evaluations_to_success, evaluations, best_fitness, best_steps, "
+                              "curve, final_genome, final_is_success, generalisation, void_evaluations FROM runs "
+                              "WHERE experiment = ? ORDER BY run", (eid,))
+        return [RunResult(run=r[0], solved=bool(r[1]), evaluations_to_success=r[2], evaluations=r[3],
+                          best_fitness=r[4], best_steps=r[5], curve=[tuple(c) for c in json.loads(r[6])],
+                          final_genome=json.loads(r[7]), final_is_success=bool(r[8]),
+                          generalisation=json.loads(r[9]) if r[9] else None, void_evaluations=r[10])
+                for r in cur.fetchall()]
+
+    def experiments(self) -> list[tuple[str, str, str]]:
+        """(id, status, title) of every stored experiment, newest first."""
+        rows = self.db.execute("SELECT id, status, spec FROM experiments ORDER BY created DESC").fetchall()
+        return [(r[0], r[1], json.loads(r[2]).get("title", "")) for r in rows]
+
+    def latest(self) -> str:
+        rows = self.experiments()
+        if not rows:
+            raise KeyError(f"no experiments in {self.path}")
+        return rows[0][0]

@@ -1,0 +1,218 @@
+"""The ``grn`` command: run experiments, report thesis tables, replay plants, draw figures."""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+DEFAULT_DB = os.environ.get("GRN_DB", "results/grn.sqlite")
+
+
+def _spec_with_overrides(path: str, runs: int | None, seed: int | None):
+    from pydantic import ValidationError
+
+    from protocol.spec import load_spec
+    try:
+        spec = load_spec(path)
+        if runs is not None or seed is not None:
+            data = spec.model_dump()
+            if runs is not None:
+                data["runs"] = runs
+            if seed is not None:
+                data["seed"] = seed
+            spec = type(spec).model_validate(data)
+    except ValidationError as exc:
+        raise SystemExit(_fail(f"invalid spec {path}:\n{exc}"))
+    except (OSError, ValueError) as exc:
+        raise SystemExit(_fail(f"cannot read spec {path}: {exc}"))
+    return spec
+
+
+def _fail(msg: str) -> int:
+    print(msg, file=sys.stderr)
+    return 2
+
+
+def cmd_run(args) -> int:
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from coordinator.local import run_experiment
+    from coordinator.report import format_table, summarise
+    from coordinator.store import Store
+    from grn.summary import summary_object
+
+    spec = _spec_with_overrides(args.spec, args.runs, args.seed)
+    store = Store(args.db)
+    console = Console(stderr=True)
+    solved = 0
+    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} runs"),
+                  TextColumn("{task.fields[solved]} solved"), TimeElapsedColumn(), console=console,
+                  disable=args.json or not console.is_terminal) as progress:
+        bar = progress.add_task(spec.title or args.spec, total=spec.runs, solved=0)
+
+        def on_run(res) -> None:
+            nonlocal solved
+            solved += int(res.solved)
+            progress.update(bar, advance=1, solved=solved)
+            if not console.is_terminal and not args.json:
+                print(f"run {res.run}: solved={res.solved} evaluations={res.evaluations} "
+                      f"best={res.best_fitness:g}", file=sys.stderr)
+
+        eid, runs = run_experiment(spec, store, jobs=args.jobs, on_run=on_run)
+    if args.json:
+        print(json.dumps(summary_object(eid, spec, runs)))
+    else:
+        print(format_table(f"{eid}  ({spec.title or args.spec})", summarise(runs)))
+        print(f"\nstored in {args.db}; `grn report {eid}` prints it again")
+    return 0
+
+
+def cmd_report(args) -> int:
+    from coordinator.report import format_table, summarise
+    from coordinator.store import Store
+    from grn.summary import summary_object
+    store = Store(args.db)
+    try:
+        eid = args.experiment or store.latest()
+        spec, runs = store.spec(eid), store.runs(eid)
+    except KeyError as exc:
+        return _fail(str(exc.args[0]))
+    if args.json:
+        print(json.dumps(summary_object(eid, spec, runs)))
+    else:
+        print(format_table(f"{eid}  ({spec.title})", summarise(runs)))
+    return 0
+
+
+def cmd_list(args) -> int:
+    from coordinator.store import Store
+    for eid, status, title in Store(args.db).experiments():
+        print(f"{eid}\t{status}\t{title}")
+    return 0
+
+
+def cmd_genome(args) -> int:
+    from coordinator.store import Store
+    store = Store(args.db)
+    try:
+        spec, runs = store.spec(args.experiment), store.runs(args.experiment)
+    except KeyError as exc:
+        return _fail(str(exc.args[0]))
+    pick = [r for r in runs if r.run == args.run] if args.run is not None else sorted(
+        runs, key=lambda r: (-r.best_fitness, r.run))[:1]
+    if not pick:
+        return _fail(f"no run {args.run} in {args.experiment}")
+    r = pick[0]
+    print(json.dumps({"experiment": args.experiment, "run": r.run, "model": spec.model.model_dump(mode="json"),
+                      "plant": spec.plant.model_dump(mode="json"), "genome": r.final_genome}))
+    return 0
+
+
+def cmd_simulate(args) -> int:
+    import numpy as np
+
+    from grn.simulate import plant_spec, replay_actions, replay_controller, task_for
+    from pydantic import ValidationError
+    try:
+        options = dict(o.split("=", 1) for o in args.option)
+    except ValueError:
+        return _fail("--option takes KEY=VALUE")
+    try:
+        spec, start = plant_spec(args.plant, options)
+        task = task_for(spec)
+        if args.actions is not None:
+            actions = [float(a) for a in args.actions.split(",") if a.strip()]
+            steps = replay_actions(task, actions, start)
+        else:
+            steps = replay_controller(task, args.controller, start, args.max_steps)
+        for row in steps:
+            print(json.dumps(row))
+    except ValidationError as exc:
+        return _fail(f"invalid plant options:\n{exc}")
+    except (ValueError, OSError, KeyError) as exc:
+        return _fail(str(exc))
+    del np
+    return 0
+
+
+def cmd_plot(args) -> int:
+    from coordinator.store import Store
+    from grn import plots
+    store = Store(args.db)
+    try:
+        eid = args.experiment or store.latest()
+        files = plots.plot_experiment(store, eid, Path(args.out))
+    except KeyError as exc:
+        return _fail(str(exc.args[0]))
+    except ImportError:
+        return _fail("plotting needs matplotlib: pip install 'grn-control[plot]'")
+    for f in files:
+        print(f)
+    return 0
+
+
+def cmd_reproduce(args) -> int:
+    from grn.reproduce import main as reproduce_main
+    return reproduce_main(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="grn", description=__doc__)
+    p.add_argument("--db", default=DEFAULT_DB, help=f"results database (default {DEFAULT_DB}, env GRN_DB)")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    r = sub.add_parser("run", help="run an experiment spec (TOML) and print its table")
+    r.add_argument("spec")
+    r.add_argument("--runs", type=int)
+    r.add_argument("--seed", type=int)
+    r.add_argument("--jobs", type=int, default=None, help="local processes (default: one per core)")
+    r.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    r.set_defaults(func=cmd_run)
+
+    rep = sub.add_parser("report", help="print a stored experiment's thesis-style table")
+    rep.add_argument("experiment", nargs="?")
+    rep.add_argument("--json", action="store_true")
+    rep.set_defaults(func=cmd_report)
+
+    ls = sub.add_parser("list", help="list stored experiments")
+    ls.set_defaults(func=cmd_list)
+
+    g = sub.add_parser("genome", help="print a run's final controller as JSON (for simulate --controller)")
+    g.add_argument("experiment")
+    g.add_argument("--run", type=int)
+    g.set_defaults(func=cmd_genome)
+
+    s = sub.add_parser("simulate", help="replay a plant, one JSON line per control step")
+    s.add_argument("plant", help="single-pole, double-pole, acrobot, mountain-car, pattern-1..3")
+    s.add_argument("--option", action="append", default=[], metavar="KEY=VALUE")
+    how = s.add_mutually_exclusive_group(required=True)
+    how.add_argument("--actions", help="comma-separated raw actions, e.g. 10,-10,10")
+    how.add_argument("--controller", metavar="GENOME_FILE", help="output of `grn genome`")
+    s.add_argument("--max-steps", type=int)
+    s.set_defaults(func=cmd_simulate)
+
+    pl = sub.add_parser("plot", help="draw an experiment's figures (PNG)")
+    pl.add_argument("experiment", nargs="?")
+    pl.add_argument("--out", default="results/figures")
+    pl.set_defaults(func=cmd_plot)
+
+    rp = sub.add_parser("reproduce", help="run thesis tables and compare with the thesis's numbers")
+    rp.add_argument("tables", nargs="*", help="e.g. 6.2 6.3 (default: all known)")
+    rp.add_argument("--runs", type=int)
+    rp.add_argument("--jobs", type=int)
+    rp.add_argument("--markdown", help="write the comparison as markdown to this file")
+    rp.add_argument("--list", action="store_true")
+    rp.set_defaults(func=cmd_reproduce)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,143 @@
+"""``grn reproduce``: run thesis table rows (examples/thesis/*.toml) and print ours beside the thesis's,
+with Welch's t-test p-values computed from the summary statistics (n = 50 unless the table says otherwise)."""
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+from coordinator.local import run_experiment
+from coordinator.report import describe, summarise, welch_p
+from coordinator.store import Store
+from grn.thesis_tables import ROWS, Row
+from protocol.spec import load_spec, parse_spec
+
+SPEC_DIR = Path(__file__).resolve().parents[1] / "examples" / "thesis"
+
+
+def to_toml(data: dict, prefix: str = "") -> str:
+    """A small TOML writer for specs (nested tables of scalars)."""
+    scalars = {k: v for k, v in data.items() if not isinstance(v, dict)}
+    tables = {k: v for k, v in data.items() if isinstance(v, dict)}
+    lines = [f"[{prefix}]"] if prefix and scalars else []
+    for k, v in scalars.items():
+        lines.append(f"{k} = {_toml_value(v)}")
+    out = "\n".join(lines)
+    for k, v in tables.items():
+        sub = to_toml(v, f"{prefix}.{k}" if prefix else k)
+        out += ("\n\n" if out else "") + sub
+    return out
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    return repr(v)
+
+
+def spec_path(row: Row) -> Path:
+    return SPEC_DIR / f"{row.slug}.toml"
+
+
+def write_specs() -> None:
+    SPEC_DIR.mkdir(parents=True, exist_ok=True)
+    for row in ROWS:
+        parse_spec(row.spec)
+        text = f"# Thesis Table {row.table}: {row.label}\n" + to_toml(row.spec) + "\n"
+        spec_path(row).write_text(text)
+
+
+def _fmt(x, d=0) -> str:
+    return "-" if x is None else f"{x:.{d}f}"
+
+
+def _p(p) -> str:
+    return "-" if p is None else (f"{p:.3f}" if p >= 0.001 else "<0.001")
+
+
+def compare(row: Row, summary: dict) -> dict:
+    """Ours vs the thesis for one row: cells for the markdown table."""
+    t = row.thesis
+    n_thesis = 100 if row.table == "7.7" else 50
+    cells = {"table": row.table, "row": row.label, "runs": summary["runs"]}
+    if row.metric in ("evaluations", "generalisation") and "mean" in t or row.metric == "evaluations":
+        e = summary["evaluations_to_success"]
+        ours = describe([])
+        if e["n"]:
+            from coordinator.report import Stat
+            ours = Stat(e["mean"], e["sd"], e["median"], e["best"], e["worst"], e["n"])
+        cells["success"] = f"{100 * summary['success_rate']:.0f}% / {_fmt(t.get('success'))}%"
+        cells["ours"] = f"{ours.mean_sd()} med {_fmt(ours.median)} [{_fmt(ours.best)}, {_fmt(ours.worst)}]"
+        cells["thesis"] = (f"{_fmt(t.get('mean'))}({_fmt(t.get('sd'))})"
+                           + (f" med {_fmt(t['median'])}" if t.get("median") is not None else "")
+                           + (f" [{_fmt(t.get('best'))}, {_fmt(t.get('worst'))}]" if "best" in t else ""))
+        n_b = round(n_thesis * (t.get("success") or 0) / 100)
+        cells["p"] = _p(welch_p(ours, t["mean"], t["sd"], n_b)) if t.get("mean") is not None else "-"
+    if row.metric == "trajectory":
+        tr = summary["best_trajectory"]
+        from coordinator.report import Stat
+        ours = Stat(tr["mean"], tr["sd"], tr["median"], tr["best"], tr["worst"], tr["n"])
+        cells["success"] = f"{100 * summary['success_rate']:.0f}% / -"
+        cells["ours"] = f"{ours.mean_sd(1)} [{_fmt(ours.best)}, {_fmt(ours.worst)}]"
+        cells["thesis"] = f"{t['mean']}({t['sd']}) [{t['best']}, {t['worst']}]"
+        cells["p"] = _p(welch_p(ours, t["mean"], t["sd"], n_thesis))
+    if row.metric in ("generalisation", "mountain"):
+        key = "generalisation" if row.metric == "generalisation" else "generalisation_percent"
+        g = summary.get(key)
+        if g:
+            from coordinator.report import Stat
+            ours = Stat(g["mean"], g["sd"], g["median"], g["best"], g["worst"], g["n"])
+            cells["gen_ours"] = f"{ours.mean_sd(1)} med {_fmt(ours.median, 1)}"
+            cells["gen_thesis"] = f"{t['gen_mean']}({t['gen_sd']}) med {t['gen_median']}"
+            cells["gen_p"] = _p(welch_p(ours, t["gen_mean"], t["gen_sd"], n_thesis))
+        if row.metric == "mountain":
+            cells["success"] = f"{100 * summary['success_rate']:.0f}% / -"
+            gl = summary.get("generalisation_length", {})
+            gs = summary.get("generalisation_length_solved", {})
+            cells["ours"] = f"length {_fmt(gl.get('mean'), 1)}({_fmt(gl.get('sd'), 1)}); solved runs " \
+                            f"{_fmt(gs.get('mean'), 1)}({_fmt(gs.get('sd'), 1)})"
+            cells["thesis"] = f"length {t['len_mean']}({t['len_sd']}); solved runs " \
+                              f"{t['len_solved_mean']}({t['len_solved_sd']})"
+            cells["p"] = "-"
+    return cells
+
+
+HEADER = ("| Table | Row | Runs | Success ours / thesis | Ours: mean(SD) median [best, worst] | Thesis | Welch p "
+          "| Generalisation ours | Thesis | p |\n|---|---|---|---|---|---|---|---|---|---|")
+
+
+def markdown_row(c: dict) -> str:
+    return (f"| {c['table']} | {c['row']} | {c['runs']} | {c.get('success', '-')} | {c.get('ours', '-')} | "
+            f"{c.get('thesis', '-')} | {c.get('p', '-')} | {c.get('gen_ours', '-')} | {c.get('gen_thesis', '-')} | "
+            f"{c.get('gen_p', '-')} |")
+
+
+def main(args) -> int:
+    write_specs()
+    rows = [r for r in ROWS if not args.tables or r.table in args.tables]
+    if args.list:
+        for r in rows:
+            print(f"{r.table}\t{r.label}\t{spec_path(r)}")
+        return 0
+    if not rows:
+        print(f"no rows for tables {args.tables}", file=sys.stderr)
+        return 2
+    store = Store(args.db)
+    lines = [HEADER]
+    print(HEADER, flush=True)
+    for row in rows:
+        spec = load_spec(spec_path(row))
+        if args.runs:
+            spec = type(spec).model_validate({**spec.model_dump(), "runs": args.runs})
+        t0 = time.time()
+        eid, runs = run_experiment(spec, store, jobs=args.jobs)
+        cells = compare(row, summarise(runs))
+        cells["row"] = f"{row.label} (`{eid}`, {time.time() - t0:.0f} s)"
+        line = markdown_row(cells)
+        lines.append(line)
+        print(line, flush=True)
+        if args.markdown:
+            Path(args.markdown).write_text("\n".join(lines) + "\n")
+    return 0

@@ -1,0 +1,380 @@
+"""ALPS layers and ages (coordinator.alps; thesis §4.3.1, Alg. 4.2, §6.4) on a toy problem: maximise the sum
+of a small real genome."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from coordinator.alps import ALPS, Layer, age_limits
+from models.genome import LayoutBuilder
+from protocol.spec import ALPSSpec
+
+LAYER = 25
+GAP = 10
+
+
+class ToyModel:
+    """Stands in for models.registry.Model: .layout, .random, .offspring (crossover then mutation)."""
+
+    def __init__(self, size: int = 6, rate: float = 0.1) -> None:
+        b = LayoutBuilder()
+        b.vector("x", size, -1.0, 1.0, 0.5)
+        self.layout = b.build()
+        self.mutation_rate = rate
+        self.calls: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def random(self, rng, n):
+        return self.layout.random(rng, n)
+
+    def offspring(self, rng, a, b):
+        self.calls.append((a.copy(), b.copy()))
+        return self.layout.mutate(rng, self.layout.crossover(rng, a, b), self.mutation_rate)
+
+
+def toy_fitness(genomes: np.ndarray) -> np.ndarray:
+    return genomes.sum(axis=1)
+
+
+def make(seed: int = 0, *, deterministic: bool = True, elitism: bool = True, **spec) -> ALPS:
+    return ALPS(ALPSSpec(name="alps", **spec), ToyModel(), np.random.default_rng(seed), elitism=elitism,
+                deterministic=deterministic)
+
+
+def generation(search: ALPS):
+    """One ask/tell; returns (genomes, known, fitness) of the generation."""
+    genomes, known = search.ask()
+    fitness = np.where(np.isnan(known), toy_fitness(genomes), known)
+    search.tell(fitness)
+    return genomes, known, fitness
+
+
+def snapshot(search: ALPS) -> list[Layer]:
+    return [Layer(l.genomes.copy(), l.fitness.copy(), l.age.copy()) for l in search.layers]
+
+
+def rows_in(rows: np.ndarray, pool: np.ndarray) -> np.ndarray:
+    """For each row of ``rows``, whether it appears in ``pool``."""
+    if len(pool) == 0:
+        return np.zeros(len(rows), dtype=bool)
+    return (rows[:, None, :] == pool[None, :, :]).all(axis=2).any(axis=1)
+
+
+def segments(search_layers_before: int, batch: np.ndarray) -> dict[int, slice]:
+    """The batch lists the layers from the top down, each fully regenerated (layer_size genomes)."""
+    n = search_layers_before
+    return {i: slice((n - 1 - i) * LAYER, (n - i) * LAYER) for i in range(n)}
+
+
+# ---- first generation ---------------------------------------------------------------------------------
+def test_first_ask_tell_fills_layer_0_with_25_random_genomes_of_age_0():
+    s = make()
+    genomes, known = s.ask()
+    assert genomes.shape == (LAYER, 6) and np.isnan(known).all()
+    assert genomes.min() >= -1 and genomes.max() <= 1
+    s.tell(toy_fitness(genomes))
+    assert len(s.layers) == 1 and len(s.layers[0]) == LAYER
+    np.testing.assert_array_equal(s.layers[0].genomes, genomes)
+    np.testing.assert_array_equal(s.layers[0].fitness, toy_fitness(genomes))
+    assert (s.layers[0].age == 0).all()
+    g, f = s.best()
+    assert f == toy_fitness(genomes).max()
+    np.testing.assert_array_equal(g, genomes[np.argmax(toy_fitness(genomes))])
+
+
+def test_ask_tell_protocol_errors():
+    s = make()
+    with pytest.raises(RuntimeError):
+        s.tell(np.zeros(LAYER))
+    genomes, _ = s.ask()
+    with pytest.raises(RuntimeError):
+        s.ask()
+    with pytest.raises(ValueError):
+        s.tell(np.zeros(LAYER - 1))
+    s.tell(toy_fitness(genomes))
+    s.ask()
+
+
+# ---- age limits -----------------------------------------------------------------------------------------
+def test_age_limits_polynomial_times_age_gap():
+    assert age_limits(ALPSSpec(name="alps")) == [10, 20, 40, 90, 160, 250, 360, 490, 640, math.inf]
+    assert age_limits(ALPSSpec(name="alps", max_layers=3, age_gap=5)) == [5, 10, math.inf]
+    assert age_limits(ALPSSpec(name="alps", max_layers=1)) == [math.inf]
+    assert age_limits(ALPSSpec(name="alps", aging="exponential", max_layers=5)) == [10, 20, 40, 80, math.inf]
+    assert age_limits(ALPSSpec(name="alps", aging="fibonacci", max_layers=6)) == [10, 20, 30, 50, 80, math.inf]
+    assert age_limits(ALPSSpec(name="alps", aging="linear", max_layers=4)) == [10, 20, 30, math.inf]
+
+
+# ---- bottom-layer reset -------------------------------------------------------------------------------
+def test_first_reset_at_generation_10_moves_the_bottom_up_exactly():
+    s = make(1)
+    generation(s)
+    for gen in range(1, GAP):
+        generation(s)
+        assert s.generation == gen and len(s.layers) == 1   # ages stay below 10 before the first reset
+    old = snapshot(s)[0]
+    genomes, known, fitness = generation(s)
+    assert s.generation == GAP
+    # only the (single) bottom layer exists: the whole generation is the fresh layer, nothing is bred
+    assert genomes.shape[0] == LAYER and np.isnan(known).all()
+    assert not rows_in(genomes, old.genomes).any()
+    assert len(s.layers) == 2
+    np.testing.assert_array_equal(s.layers[0].genomes, genomes)
+    assert (s.layers[0].age == 0).all()
+    # the old bottom layer is now layer 2 (index 1), unchanged: genomes, fitness and ages
+    new1 = s.layers[1]
+    assert len(new1) == LAYER
+    order = old.ranked()
+    np.testing.assert_array_equal(new1.genomes, old.genomes[order])
+    np.testing.assert_array_equal(new1.fitness, old.fitness[order])
+    np.testing.assert_array_equal(new1.age, old.age[order])
+
+
+def test_every_age_gap_generations_the_bottom_is_replaced_and_moves_to_layer_2():
+    s = make(2)
+    generation(s)
+    resets = 0
+    for gen in range(1, 101):
+        before = snapshot(s)
+        n = len(before)
+        genomes, known, fitness = generation(s)
+        seg = segments(n, genomes)
+        bottom = genomes[seg[0]]
+        if gen % GAP == 0:
+            resets += 1
+            assert np.isnan(known[seg[0]]).all()
+            assert not rows_in(bottom, before[0].genomes).any()
+            np.testing.assert_array_equal(s.layers[0].genomes, bottom)
+            np.testing.assert_array_equal(s.layers[0].fitness, fitness[seg[0]])
+            assert (s.layers[0].age == 0).all()
+            # old bottom + layer 2's offspring, best 25 kept in layer 2 (old bottom ages < 10 < 20: none
+            # of them is promoted further in this generation)
+            cand_f = np.concatenate([fitness[seg[1]], before[0].fitness]) if n > 1 else before[0].fitness
+            cut = np.sort(cand_f)[::-1][LAYER - 1]
+            kept = rows_in(before[0].genomes, s.layers[1].genomes)
+            np.testing.assert_array_equal(kept, before[0].fitness >= cut)
+            assert kept.any()
+        else:
+            # the bottom layer is bred from itself: its elites lead the batch segment
+            assert not np.isnan(known[seg[0]]).all()
+            assert (s.layers[0].age <= gen % GAP).all()
+    assert resets == 10
+
+
+# ---- sizes ----------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("max_layers", [3, 10])
+def test_layers_never_exceed_layer_size_or_max_layers(max_layers):
+    s = make(3, max_layers=max_layers)
+    generation(s)
+    seen = 0
+    for _ in range(250):
+        generation(s)
+        seen = max(seen, len(s.layers))
+        assert len(s.layers) <= max_layers
+        assert all(len(l) <= LAYER for l in s.layers)
+        for l in s.layers:
+            assert l.genomes.shape == (len(l), 6) and l.age.shape == (len(l),)
+            assert np.isfinite(l.fitness).all()
+    assert seen == max_layers
+
+
+def test_evaluations_per_generation_is_the_sum_of_the_layer_sizes():
+    s = make(4)
+    genomes, known = s.ask()
+    assert len(genomes) == LAYER
+    s.tell(toy_fitness(genomes))
+    for _ in range(120):
+        n = len(s.layers)
+        genomes, known = s.ask()
+        assert len(genomes) == len(known) == LAYER * n       # every layer is regenerated at full size
+        fitness = np.where(np.isnan(known), toy_fitness(genomes), known)
+        s.tell(fitness)
+        # of the generation's genomes, the bottom layer(s) that were not promoted are stored as evaluated
+        total = sum(len(l) for l in s.layers)
+        assert total <= LAYER * len(s.layers)
+
+
+# ---- ageing and promotion ---------------------------------------------------------------------------------
+def test_ages_below_each_layers_limit_after_every_generation():
+    s = make(5)
+    generation(s)
+    limits = age_limits(s.spec)
+    promoted_up = False
+    for _ in range(300):
+        generation(s)
+        for i, l in enumerate(s.layers[:-1] if len(s.layers) == s.spec.max_layers else s.layers):
+            assert (l.age < limits[i]).all(), f"layer {i} holds age {l.age.max()} >= {limits[i]}"
+        if len(s.layers) > 2 and len(s.layers[2]):
+            promoted_up = True
+    assert promoted_up   # layer 3 is reached only by age promotion out of layer 2
+
+
+def _seeded_single_layer(age: int, seed: int = 6) -> tuple[ALPS, Layer]:
+    s = make(seed)
+    generation(s)
+    l0 = s.layers[0]
+    s.layers = [Layer(l0.genomes.copy(), l0.fitness.copy(), np.full(LAYER, age, dtype=np.int64))]
+    return s, s.layers[0]
+
+
+def test_individuals_reaching_the_age_limit_move_up():
+    s, old = _seeded_single_layer(GAP - 1)       # one short of layer 0's limit of 10
+    genomes, known, fitness = generation(s)
+    assert s.generation == 1 and len(genomes) == LAYER
+    assert len(s.layers) == 2
+    l0, l1 = s.layers
+    # children are aged max(parents) + 1 = 10 = the limit: all move up; elites move up iff they were parents
+    assert len(l0) + len(l1) == LAYER
+    assert len(l1) >= LAYER - 3
+    assert (l1.age == GAP).all() and (l0.age == GAP - 1).all()
+    union = np.concatenate([l0.genomes, l1.genomes])
+    assert rows_in(genomes, union).all()
+    # a mover keeps its genome and fitness
+    for l in (l0, l1):
+        for g, f in zip(l.genomes, l.fitness):
+            k = np.nonzero((genomes == g).all(axis=1))[0]
+            assert k.size and fitness[k[0]] == f
+
+
+def test_individuals_over_the_age_limit_move_up_and_the_bottom_refills():
+    s, old = _seeded_single_layer(15)
+    generation(s)
+    l0, l1 = s.layers
+    assert len(l0) == 0 and len(l1) == LAYER and (l1.age >= 15).all()
+    # an empty bottom layer is refilled with random genomes of age 0
+    genomes, known, fitness = generation(s)
+    assert len(genomes) == 2 * LAYER
+    assert len(s.layers[0]) == LAYER and (s.layers[0].age == 0).all()
+    assert s.layers[0].genomes.min() >= -1 and s.layers[0].genomes.max() <= 1
+
+
+def test_age_increments_only_for_parents():
+    s = make(7)
+    generation(s)
+    for _ in range(5):
+        before = snapshot(s)[0]
+        s.model.calls.clear()
+        genomes, known, fitness = generation(s)
+        parents = np.concatenate([np.concatenate([a, b]) for a, b in s.model.calls])
+        l0 = s.layers[0]
+        elites = before.ranked()[:3]
+        for e in elites:
+            k = np.nonzero((l0.genomes == before.genomes[e]).all(axis=1))[0]
+            assert k.size == 1
+            was_parent = rows_in(before.genomes[e:e + 1], parents)[0]
+            assert l0.age[k[0]] == before.age[e] + int(was_parent)
+        # children: max(parents' ages) + 1 (ages in layer 0 all equal here, so = the generation number)
+        assert set(l0.age[3:]) <= {int(before.age.max()) + 1, int(before.age.min()) + 1}
+
+
+@pytest.mark.xfail(strict=True, reason="BUG coordinator/alps.py _offspring: a layer-below elite used as a "
+                                        "parent for the layer above does not age (parents_used < n_cur)")
+def test_a_parent_ages_even_when_it_breeds_only_for_the_layer_above():
+    """Alg. 4.2 / 'ALPS as coded': an individual ages by one in every generation in which it was a parent
+    - also when it was the parent of a child of the layer above. Elites of layer i-1 survive in place."""
+    for seed in range(40):
+        s = make(seed)
+        generation(s)
+        for _ in range(60):
+            n = len(s.layers)
+            before = snapshot(s)
+            s.model.calls.clear()
+            generation(s)
+            if s.generation % GAP == 0 or n < 2:
+                continue
+            parents = np.concatenate([np.concatenate([a, b]) for a, b in s.model.calls])
+            l0 = s.layers[0]
+            for e in before[0].ranked()[:3]:
+                g = before[0].genomes[e]
+                k = np.nonzero((l0.genomes == g).all(axis=1))[0]
+                if k.size == 0:
+                    continue   # promoted
+                was_parent = rows_in(g[None, :], parents)[0]
+                assert l0.age[k[0]] == before[0].age[e] + int(was_parent), (seed, s.generation)
+
+
+# ---- elitism ---------------------------------------------------------------------------------------------
+def _check_elites(deterministic: bool):
+    s = make(8, deterministic=deterministic)
+    generation(s)
+    checked = 0
+    for gen in range(1, 80):
+        before = snapshot(s)
+        n = len(before)
+        genomes, known = s.ask()
+        seg = segments(n, genomes)
+        for i in range(n):
+            part, kn = genomes[seg[i]], known[seg[i]]
+            if i == 0 and gen % GAP == 0:
+                assert np.isnan(kn).all()
+                continue
+            layer = before[i]
+            e = min(3, len(layer))
+            top = layer.ranked()[:e]
+            np.testing.assert_array_equal(part[:e], layer.genomes[top])   # unchanged, at the front
+            if deterministic:
+                np.testing.assert_array_equal(kn[:e], layer.fitness[top])
+            else:
+                assert np.isnan(kn[:e]).all()
+            assert np.isnan(kn[e:]).all()
+            checked += 1
+        fitness = np.where(np.isnan(known), toy_fitness(genomes), known)
+        s.tell(fitness)
+    assert checked > 100
+
+
+def test_elites_unchanged_at_front_with_known_fitness_when_deterministic():
+    _check_elites(True)
+
+
+def test_elites_unchanged_at_front_with_nan_fitness_when_not_deterministic():
+    _check_elites(False)
+
+
+def test_elitism_off_means_every_genome_is_evaluated_and_bred():
+    s = make(9, elitism=False, deterministic=False)
+    generation(s)
+    for _ in range(15):
+        before = snapshot(s)
+        genomes, known = s.ask()
+        assert np.isnan(known).all()
+        assert not rows_in(genomes[-LAYER:], before[0].genomes).all()
+        s.tell(toy_fitness(genomes))
+
+
+def test_elite_ranking_ties_go_to_the_older():
+    layer = Layer(np.arange(8.0).reshape(4, 2), np.array([1.0, 2.0, 2.0, 0.5]), np.array([0, 1, 3, 9]))
+    np.testing.assert_array_equal(layer.ranked(), [2, 1, 0, 3])
+
+
+# ---- search behaviour ------------------------------------------------------------------------------------
+def test_best_fitness_improves_over_100_generations_and_never_drops():
+    s = make(10)
+    _, _, f0 = generation(s)
+    start = f0.max()
+    history = [s.best()[1]]
+    for _ in range(100):
+        generation(s)
+        history.append(s.best()[1])
+    assert all(b >= a for a, b in zip(history, history[1:]))   # deterministic elitism keeps the best
+    assert history[-1] > start + 3.0                              # genome of 6 genes in [-1, 1] at start
+    assert history[-1] > 6.0                                      # beyond the initial range's maximum
+
+
+def test_same_seed_same_asked_genomes_different_seed_differs():
+    def sequence(seed):
+        s = make(seed)
+        out = []
+        for _ in range(30):
+            genomes, known = s.ask()
+            out.append(genomes.copy())
+            s.tell(np.where(np.isnan(known), toy_fitness(genomes), known))
+        return out
+
+    a, b, c = sequence(11), sequence(11), sequence(12)
+    assert len(a) == len(b)
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x, y)
+    assert not np.array_equal(a[0], c[0])
+    assert any(x.shape != y.shape or not np.array_equal(x, y) for x, y in zip(a[1:], c[1:]))
