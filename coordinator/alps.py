@@ -74,8 +74,9 @@ class ALPS:
         self.limits = age_limits(spec)
         self.layers: list[Layer] = []
         self.generation = 0
-        # per layer of the coming generation: (layer index, new layer, elites' old indices, parents used)
-        self._pending: list[tuple[int, Layer, np.ndarray, np.ndarray]] | None = None
+        # per layer of the coming generation: (layer index, new layer, elites' old indices,
+        # parents used from this layer, parents used from the layer below)
+        self._pending: list[tuple[int, Layer, np.ndarray, np.ndarray, np.ndarray]] | None = None
         self._retired: Layer | None = None
 
     # ---- ask / tell -------------------------------------------------------------------------------------
@@ -85,16 +86,16 @@ class ALPS:
             raise RuntimeError("ask() called twice without tell()")
         size = self.model.layout.size
         none = np.zeros(0, dtype=np.int64)
-        pending: list[tuple[int, Layer, np.ndarray, np.ndarray]] = []
+        pending: list[tuple[int, Layer, np.ndarray, np.ndarray, np.ndarray]] = []
         if not self.layers:
-            pending.append((0, self._random_layer(), none, none))
+            pending.append((0, self._random_layer(), none, none, none))
         else:
             self.generation += 1
             reset = self.generation % self.spec.age_gap == 0
             for i in range(len(self.layers) - 1, -1, -1):
                 if i == 0 and reset:
                     self._retired = self.layers[0]
-                    pending.append((0, self._random_layer(), none, none))
+                    pending.append((0, self._random_layer(), none, none, none))
                 else:
                     pending.append((i, *self._offspring(i)))
         self._pending = pending
@@ -112,16 +113,23 @@ class ALPS:
             raise ValueError(f"expected {total} fitness values, got shape {fitness.shape}")
         offset = 0
         new_layers = list(self.layers) if self.layers else [Layer.empty(self.model.layout.size)]
-        for i, layer, elite_src, parents in self._pending:
+        # an individual ages by one in a generation in which it was a parent (for its own layer or the one
+        # above); of an old layer only the elites live on, and the retired bottom layer on reset generations
+        used: dict[int, list[np.ndarray]] = {}
+        for i, _, _, own, below in self._pending:
+            used.setdefault(i, []).append(own)
+            used.setdefault(i - 1, []).append(below)
+        parents_of = {i: np.concatenate(v) for i, v in used.items()}
+        for i, layer, elite_src, _, _ in self._pending:
             layer.fitness = fitness[offset:offset + len(layer)].copy()
             offset += len(layer)
-            # an individual ages by one in a generation in which it was a parent; of the old layer only
-            # the elites live on
-            layer.age[: len(elite_src)] += np.isin(elite_src, parents)
+            layer.age[: len(elite_src)] += np.isin(elite_src, parents_of.get(i, np.zeros(0)))
             new_layers[i] = layer
         self.layers = new_layers
         if self._retired is not None:
-            self._insert(1, self._retired)
+            retired = self._retired
+            retired.age = retired.age + np.isin(np.arange(len(retired)), parents_of.get(0, np.zeros(0)))
+            self._insert(1, retired)
             self._retired = None
         self._promote()
         self._pending = None
@@ -131,9 +139,9 @@ class ALPS:
         n = self.spec.layer_size
         return Layer(self.model.random(self.rng, n), np.full(n, np.nan), np.zeros(n, dtype=np.int64))
 
-    def _offspring(self, i: int) -> tuple[Layer, np.ndarray, np.ndarray]:
+    def _offspring(self, i: int) -> tuple[Layer, np.ndarray, np.ndarray, np.ndarray]:
         """New layer i: elites of layer i, then children of parents from layers i and i - 1. Returns the
-        layer, the elites' indices in layer i and the indices of layer-i individuals used as parents."""
+        layer, the elites' indices in layer i, and the parents used from layer i and from layer i - 1."""
         spec = self.spec
         cur = self.layers[i]
         below = self.layers[i - 1] if i > 0 else Layer.empty(cur.genomes.shape[1])
@@ -155,12 +163,11 @@ class ALPS:
             ages = np.maximum(pool.age[p1], pool.age[p2]) + 1
             child = Layer(genomes, np.full(n_children, np.nan), ages)
             parents_used = np.unique(np.concatenate([p1, p2]))
-            # parents in the layer below age too, but none of them survives this generation in place
-            parents_used = parents_used[parents_used < n_cur]
         elites = cur.take(elite_idx)
         known = elites.fitness.copy() if self.deterministic else np.full(n_elite, np.nan)
         elites = Layer(elites.genomes.copy(), known, elites.age.copy())
-        return (elites.concat(child) if n_children else elites), elite_idx, parents_used
+        new = elites.concat(child) if n_children else elites
+        return new, elite_idx, parents_used[parents_used < n_cur], parents_used[parents_used >= n_cur] - n_cur
 
     def _top(self, layer: Layer, offset: int) -> np.ndarray:
         """Pool indices of the layer's best ``parent_pool_fraction`` (at least one)."""

@@ -77,34 +77,43 @@ def run_one(spec: ExperimentSpec, run: int, evaluate: Evaluator,
     limit = budget.evaluations
     while used < limit:
         genomes, known = search.ask()
-        n = min(len(genomes), limit - used)
         fitness = known.copy()
-        todo = np.nonzero(np.isnan(known[:n]))[0]
-        if todo.size:
-            starts = task.starts(spec.seed, run, used + todo)
-            ev = evaluate(task, model, genomes[todo], starts)
-            fitness[todo] = ev.fitness
-            void += int(np.isneginf(ev.fitness).sum())
-        # a deterministic elite keeps its known fitness: re-running it would give the same outcome
-        success = task.solved(fitness)
-        steps = task.steps_of(fitness)
-        stop = n
-        for k in range(n):
-            if fitness[k] > best:
-                best, best_steps, best_genome = float(fitness[k]), int(steps[k]), genomes[k]
-                curve.append((used + k + 1, best))
-            if success[k]:
-                final = genomes[k]
-                if solved_at is None:
-                    solved_at = used + k + 1
-                    if budget.stop_at_success:
-                        limit = min(limit, solved_at + budget.after_success)
-                        if budget.after_success == 0:
-                            stop = k + 1
-                            break
-        stop = min(stop, limit - used)
-        used += stop
-        if stop < len(genomes) or used >= limit:
+        done = 0           # evaluations of this generation accounted for
+        stopped = False
+        # evaluate in layer-sized chunks, in generation order, so a run that stops at its first success
+        # does not simulate the rest of the generation
+        chunk = spec.search.layer_size
+        while done < len(genomes) and not stopped:
+            n = min(chunk, len(genomes) - done, limit - used)
+            if n <= 0:
+                break
+            part = np.arange(done, done + n)
+            todo = part[np.isnan(known[part])]
+            if todo.size:
+                ev = evaluate(task, model, genomes[todo], task.starts(spec.seed, run, used + todo - done))
+                fitness[todo] = ev.fitness
+                void += int(np.isneginf(ev.fitness).sum())
+            # a deterministic elite keeps its known fitness: re-running it would give the same outcome
+            success = task.solved(fitness[part])
+            steps = task.steps_of(fitness[part])
+            for k in range(n):
+                index = used + k + 1  # 1-based evaluation index
+                if fitness[done + k] > best:
+                    best, best_steps, best_genome = float(fitness[done + k]), int(steps[k]), genomes[done + k]
+                    curve.append((index, best))
+                if success[k]:
+                    final = genomes[done + k]
+                    if solved_at is None:
+                        solved_at = index
+                        if budget.stop_at_success:
+                            limit = min(limit, solved_at + budget.after_success)
+                if index >= limit:
+                    n = k + 1
+                    stopped = True
+                    break
+            used += n
+            done += n
+        if done < len(genomes) or used >= limit:
             break
         search.tell(fitness)
         if on_generation is not None:

@@ -162,7 +162,11 @@ def cmd_reproduce(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="grn", description=__doc__)
     p.add_argument("--db", default=DEFAULT_DB, help=f"results database (default {DEFAULT_DB}, env GRN_DB)")
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--db", dest="db_here", default=None, help="results database (overrides the global --db)")
     sub = p.add_subparsers(dest="command", required=True)
+    _add = sub.add_parser
+    sub.add_parser = lambda *a, **k: _add(*a, parents=[common], **k)  # every command takes --db too
 
     r = sub.add_parser("run", help="run an experiment spec (TOML) and print its table")
     r.add_argument("spec")
@@ -211,6 +215,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if getattr(args, "db_here", None):
+        args.db = args.db_here
     return args.func(args)
 
 

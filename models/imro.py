@@ -27,6 +27,10 @@ from models.genome import GenomeLayout, LayoutBuilder
 
 OUTPUT_BOOLEAN = 0
 OUTPUT_REAL = 1
+BOOLEAN_GAMMA = 0       # §6.3.4: a >= gamma (gamma >= 0) or a <= -gamma (gamma < 0)
+BOOLEAN_ACTIVE = 1      # the ppsn2012 code: the gene is active (a > 0)
+AGEING_THESIS = 0       # Alg. 6.1: inputs, merge, age, regulate (a protein of lifespan tau is merged tau times)
+AGEING_PPSN2012 = 1     # the ppsn2012 code: age, inputs, merge, regulate (merged tau - 1 times)
 
 
 @dataclass(frozen=True)
@@ -44,10 +48,12 @@ class IMROConfig:
     beta_max: float = 8.0
     gamma_delta: float = 0.1     # §6.3.4: gamma mutates by U(-0.1, 0.1)
     output_mode: int = OUTPUT_BOOLEAN
+    boolean_rule: int = BOOLEAN_GAMMA
+    ageing: int = AGEING_THESIS
 
     def dims(self) -> np.ndarray:
-        return np.array([self.n_inputs, self.n_regulatory, self.n_outputs, self.state_size, self.output_mode],
-                        dtype=np.int64)
+        return np.array([self.n_inputs, self.n_regulatory, self.n_outputs, self.state_size, self.output_mode,
+                         self.boolean_rule, self.ageing], dtype=np.int64)
 
     def layout(self) -> GenomeLayout:
         n = self.state_size
@@ -138,6 +144,8 @@ def reset(genome: np.ndarray, dims: np.ndarray, work: np.ndarray) -> None:
 def step(genome: np.ndarray, dims: np.ndarray, work: np.ndarray, obs: np.ndarray, outputs: np.ndarray) -> None:
     """One IMRO control iteration (Alg. 6.1); writes ``outputs`` (float64[n_out])."""
     n_in, n_reg, n_out, n, mode = dims[0], dims[1], dims[2], dims[3], dims[4]
+    boolean_active = dims[5] == BOOLEAN_ACTIVE
+    age_first = dims[6] == AGEING_PPSN2012
     in_sz, reg_sz, out_sz = n + 1, 3 * n + 4, 2 * n + 3
     reg0 = n_in * in_sz
     out0 = reg0 + n_reg * reg_sz
@@ -147,6 +155,10 @@ def step(genome: np.ndarray, dims: np.ndarray, work: np.ndarray, obs: np.ndarray
     sum0 = val0 + n_reg * t_cap
     cnt0 = sum0 + n_reg
     cell0 = cnt0 + n_reg
+    if age_first:
+        _age(work, ttl0, n_reg * t_cap)
+        for g in range(n_reg):
+            _recount(work, g, ttl0 + g * t_cap, val0 + g * t_cap, t_cap, sum0, cnt0)
     # merge the input proteins and the stored regulatory proteins into the cell state (§6.2)
     for j in range(n):
         best = 0.0
@@ -174,10 +186,8 @@ def step(genome: np.ndarray, dims: np.ndarray, work: np.ndarray, obs: np.ndarray
                 total += work[sum0 + g]
                 count += c
         work[cell0 + j] = total / count if count > 0.0 else 0.0
-    # age the stored proteins (input proteins have lifespan 1 and are never stored)
-    for s in range(ttl0, ttl0 + n_reg * t_cap):
-        if work[s] > 0.0:
-            work[s] -= 1.0
+    if not age_first:
+        _age(work, ttl0, n_reg * t_cap)  # input proteins have lifespan 1 and are never stored
     # regulatory genes: activation, then emission of a protein merged from the next step on (§6.3.3)
     for g in range(n_reg):
         base = reg0 + g * reg_sz
@@ -194,14 +204,7 @@ def step(genome: np.ndarray, dims: np.ndarray, work: np.ndarray, obs: np.ndarray
                     work[slots + s] = tau
                     work[val0 + g * t_cap + s] = genome[base + 3 * n + 2] * a
                     break
-        total = 0.0
-        count = 0.0
-        for s in range(t_cap):
-            if work[slots + s] > 0.0:
-                total += work[val0 + g * t_cap + s]
-                count += 1.0
-        work[sum0 + g] = total
-        work[cnt0 + g] = count
+        _recount(work, g, slots, val0 + g * t_cap, t_cap, sum0, cnt0)
     # output genes: a deactivated gene outputs 0 (§6.1.2)
     for k in range(n_out):
         base = out0 + k * out_sz
@@ -210,4 +213,30 @@ def step(genome: np.ndarray, dims: np.ndarray, work: np.ndarray, obs: np.ndarray
             if genome[base + j] > 0.5:
                 m += genome[base + n + j] * work[cell0 + j]
         a = activation(m, genome[base + 2 * n], genome[base + 2 * n + 1])
-        outputs[k] = scalar_output(a, genome[base + 2 * n + 2], mode) if a > 0.0 else 0.0
+        if a <= 0.0:
+            outputs[k] = 0.0
+        elif mode == OUTPUT_BOOLEAN and boolean_active:
+            outputs[k] = 1.0
+        else:
+            outputs[k] = scalar_output(a, genome[base + 2 * n + 2], mode)
+
+
+@njit(cache=True)
+def _age(work: np.ndarray, start: int, n: int) -> None:
+    """Decrement every stored protein's time to live; 0 means expired."""
+    for s in range(start, start + n):
+        if work[s] > 0.0:
+            work[s] -= 1.0
+
+
+@njit(cache=True)
+def _recount(work: np.ndarray, g: int, ttl_at: int, val_at: int, t_cap: int, sum0: int, cnt0: int) -> None:
+    """Sum and count of gene g's live proteins (they share the gene's levels, so merge needs only these)."""
+    total = 0.0
+    count = 0.0
+    for s in range(t_cap):
+        if work[ttl_at + s] > 0.0:
+            total += work[val_at + s]
+            count += 1.0
+    work[sum0 + g] = total
+    work[cnt0 + g] = count

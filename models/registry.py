@@ -6,7 +6,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from models.genome import GenomeLayout
-from models.imro import OUTPUT_BOOLEAN, OUTPUT_REAL, IMROConfig
+from models.imro import (AGEING_PPSN2012, AGEING_THESIS, BOOLEAN_ACTIVE, BOOLEAN_GAMMA, OUTPUT_BOOLEAN,
+                         OUTPUT_REAL, IMROConfig)
 from models.rnn import RNNConfig
 from protocol.spec import IMROSpec, RNNSpec
 
@@ -37,7 +38,9 @@ def build_model(spec, n_inputs: int, n_outputs: int, real_outputs: bool) -> Mode
                          state_size=spec.state_size, level_max=spec.level_max, lifespan_max=spec.lifespan_max,
                          weight_max=spec.weight_max, alpha_max=spec.alpha_max, beta_max=spec.beta_max,
                          gamma_delta=spec.gamma_mutation,
-                         output_mode=OUTPUT_REAL if real_outputs else OUTPUT_BOOLEAN)
+                         output_mode=OUTPUT_REAL if real_outputs else OUTPUT_BOOLEAN,
+                         boolean_rule=BOOLEAN_ACTIVE if spec.boolean_output == "active" else BOOLEAN_GAMMA,
+                         ageing=AGEING_PPSN2012 if spec.protein_ageing == "ppsn2012" else AGEING_THESIS)
         return Model(MODEL_IMRO, cfg.dims(), cfg.layout(), spec.mutation_rate)
     if isinstance(spec, RNNSpec):
         cfg = RNNConfig(n_inputs=n_inputs, n_outputs=n_outputs, n_neurons=spec.neurons,

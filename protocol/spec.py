@@ -81,6 +81,11 @@ class IMROSpec(_Frozen):
     beta_max: float = Field(8.0, gt=0)
     gamma_mutation: float = Field(0.1, ge=0)
     mutation_rate: float = Field(0.1, ge=0, le=1)
+    boolean_output: Literal["gamma", "active"] = Field(
+        "gamma", description="gamma: the §6.3.4 threshold rule; active: output true when the gene is active "
+                             "(the ppsn2012 code)")
+    protein_ageing: Literal["thesis", "ppsn2012"] = Field(
+        "thesis", description="thesis: Alg. 6.1 order (merge, then age); ppsn2012: age before merging")
 
 
 class RNNSpec(_Frozen):

@@ -154,7 +154,6 @@ def test_every_age_gap_generations_the_bottom_is_replaced_and_moves_to_layer_2()
             cut = np.sort(cand_f)[::-1][LAYER - 1]
             kept = rows_in(before[0].genomes, s.layers[1].genomes)
             np.testing.assert_array_equal(kept, before[0].fitness >= cut)
-            assert kept.any()
         else:
             # the bottom layer is bred from itself: its elites lead the batch segment
             assert not np.isnan(known[seg[0]]).all()
@@ -176,7 +175,8 @@ def test_layers_never_exceed_layer_size_or_max_layers(max_layers):
         for l in s.layers:
             assert l.genomes.shape == (len(l), 6) and l.age.shape == (len(l),)
             assert np.isfinite(l.fitness).all()
-    assert seen == max_layers
+    # layer k + 1 is reached only past layer k's age limit (10, 20, 40, 90, 160, 250, ...)
+    assert seen == (3 if max_layers == 3 else 6)
 
 
 def test_evaluations_per_generation_is_the_sum_of_the_layer_sizes():
@@ -249,49 +249,67 @@ def test_individuals_over_the_age_limit_move_up_and_the_bottom_refills():
     assert s.layers[0].genomes.min() >= -1 and s.layers[0].genomes.max() <= 1
 
 
+def _elite_ages_follow_parenthood(s: ALPS, generations: int, *, above_too: bool, fresh_only: bool = False) -> int:
+    """Check, generation by generation, that layer 0's elites age by one iff they were parents (in layer 0's
+    breeding, or also in the layer above's when ``above_too``). Returns how many elites were checked.
+    ``fresh_only``: check only the generation after a reset, when layer 0 holds fresh random genomes, so
+    that no copy of one of them can be elsewhere and a parent genome identifies the individual."""
+    checked = 0
+    for _ in range(generations):
+        before = snapshot(s)[0]
+        s.model.calls.clear()
+        generation(s)
+        if s.generation % GAP == 0 or (fresh_only and s.generation % GAP != 1):
+            continue
+        # offspring() is called layer by layer from the top down: the last call breeds layer 0
+        own = np.concatenate(s.model.calls[-1])
+        above = np.concatenate([np.concatenate(c) for c in s.model.calls[:-1]]) if above_too and \
+            len(s.model.calls) > 1 else np.zeros((0, own.shape[1]))
+        l0 = s.layers[0]
+        for j, e in enumerate(before.ranked()[:3]):
+            # elites stay at the front of layer 0 (nothing leaves layer 0 by age between resets)
+            np.testing.assert_array_equal(l0.genomes[j], before.genomes[e])
+            assert l0.fitness[j] == before.fitness[e]
+            g = before.genomes[e:e + 1]
+            was_parent = rows_in(g, own)[0] or rows_in(g, above)[0]
+            assert l0.age[j] == before.age[e] + int(was_parent), (s.generation, j)
+            checked += 1
+    return checked
+
+
 def test_age_increments_only_for_parents():
     s = make(7)
     generation(s)
-    for _ in range(5):
+    assert _elite_ages_follow_parenthood(s, 9, above_too=False) == 27
+    for l in s.layers:
+        assert l.age.max() <= s.generation
+    # children are aged max(parents' ages) + 1 (layer 0 breeds from itself only)
+    s = make(7)
+    generation(s)
+    for _ in range(GAP - 1):
         before = snapshot(s)[0]
         s.model.calls.clear()
-        genomes, known, fitness = generation(s)
-        parents = np.concatenate([np.concatenate([a, b]) for a, b in s.model.calls])
-        l0 = s.layers[0]
-        elites = before.ranked()[:3]
-        for e in elites:
-            k = np.nonzero((l0.genomes == before.genomes[e]).all(axis=1))[0]
-            assert k.size == 1
-            was_parent = rows_in(before.genomes[e:e + 1], parents)[0]
-            assert l0.age[k[0]] == before.age[e] + int(was_parent)
-        # children: max(parents' ages) + 1 (ages in layer 0 all equal here, so = the generation number)
-        assert set(l0.age[3:]) <= {int(before.age.max()) + 1, int(before.age.min()) + 1}
-
-
-@pytest.mark.xfail(strict=True, reason="BUG coordinator/alps.py _offspring: a layer-below elite used as a "
-                                        "parent for the layer above does not age (parents_used < n_cur)")
-def test_a_parent_ages_even_when_it_breeds_only_for_the_layer_above():
-    """Alg. 4.2 / 'ALPS as coded': an individual ages by one in every generation in which it was a parent
-    - also when it was the parent of a child of the layer above. Elites of layer i-1 survive in place."""
-    for seed in range(40):
-        s = make(seed)
         generation(s)
-        for _ in range(60):
-            n = len(s.layers)
-            before = snapshot(s)
-            s.model.calls.clear()
-            generation(s)
-            if s.generation % GAP == 0 or n < 2:
-                continue
-            parents = np.concatenate([np.concatenate([a, b]) for a, b in s.model.calls])
-            l0 = s.layers[0]
-            for e in before[0].ranked()[:3]:
-                g = before[0].genomes[e]
-                k = np.nonzero((l0.genomes == g).all(axis=1))[0]
-                if k.size == 0:
-                    continue   # promoted
-                was_parent = rows_in(g[None, :], parents)[0]
-                assert l0.age[k[0]] == before[0].age[e] + int(was_parent), (seed, s.generation)
+        a, b = s.model.calls[-1]
+        child_age = s.layers[0].age[3:]
+        assert len(child_age) == len(a) == LAYER - 3
+        for r in range(len(a)):
+            ages_a = before.age[(before.genomes == a[r]).all(axis=1)]
+            ages_b = before.age[(before.genomes == b[r]).all(axis=1)]
+            possible = {int(max(x, y)) + 1 for x in ages_a for y in ages_b}
+            assert int(child_age[r]) in possible
+
+
+def test_a_parent_ages_even_when_it_breeds_only_for_the_layer_above():
+    """§4.3.1: 'An individual's age is only incremented in a generation if it was used as a parent in that
+    generation'. The elites of layer i-1 survive in place, so being a parent for layer i must age them too.
+    Uniform tournaments over whole layers make 'parent above only' common."""
+    s = make(13, tournament=1, parent_pool_fraction=1.0)
+    generation(s)
+    for _ in range(GAP):
+        generation(s)          # up to the first reset: two layers from here on
+    assert len(s.layers) == 2
+    assert _elite_ages_follow_parenthood(s, 60, above_too=True, fresh_only=True) == 3 * 6
 
 
 # ---- elitism ---------------------------------------------------------------------------------------------

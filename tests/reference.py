@@ -1,0 +1,582 @@
+"""Plain-Python reference implementations, written from the thesis equations, to cross-check the compiled code.
+
+Only the ``math`` module, lists and small objects: no numpy, no numba, no import of the project's compiled
+modules. The code is deliberately organised differently from the numba kernels (objects, per-protein lists,
+returned copies instead of in-place array updates) so that agreement is a genuine cross-check:
+
+- :class:`CartPoles`  - a cart with N poles, Gomez et al. equations (§2.1.2, Tables 2.1-2.2), RK4 with two
+  0.01 s sub-steps per 0.02 s control step;
+- :class:`Acrobot`    - Sutton's acrobot (§2.1.3, Table 2.4), RK4 with two 0.025 s sub-steps, velocities bounded
+  inside the derivative and after each sub-step;
+- :class:`MountainCar` - §2.1.4, with the minus sign on 0.0025 cos 3x (Sutton & Barto);
+- :class:`IMRO`       - the IMRO controller (§6.1-6.3, Alg. 6.1) on the flat genome layout of ``models.imro``,
+  decoded into gene objects, with a plain list of protein objects merged per §6.2;
+- :class:`RNN`        - the fully recurrent tanh network of §4.6 on the ``models.rnn`` layout;
+- :func:`rollout`     - the evaluation loop with the semantics of ``workers.rollout.rollout``;
+- :func:`task_from_spec` - the observation scalings (Tables 4.1-4.4, §2.1.3, §2.1.4), action scheme, start state
+  and step budget of a plant spec, derived independently of ``plants.registry``.
+"""
+from __future__ import annotations
+
+import math
+
+# ---- integer codes (must equal plants.kinds; asserted by the tests) -------------------------------------------
+PLANT_CARTPOLE, PLANT_ACROBOT, PLANT_MOUNTAIN_CAR, PLANT_PATTERN = 0, 1, 2, 3
+ACTION_BANG_BANG, ACTION_REAL, ACTION_ARGMAX3, ACTION_PATTERN = 0, 1, 2, 3
+STATUS_TIMEOUT, STATUS_FAILED, STATUS_GOAL, STATUS_NAN = 0, 1, 2, 3
+
+# IMRO option codes (dims[4:7] of models.imro: output mode, boolean rule, protein ageing order)
+OUTPUT_BOOLEAN, OUTPUT_REAL = 0, 1
+BOOLEAN_GAMMA, BOOLEAN_ACTIVE = 0, 1
+AGEING_THESIS, AGEING_PPSN2012 = 0, 1
+
+# Activation patterns of Fig. 6.5 (Bentley 2004): one string per output gene, '+' = active.
+PATTERNS = {
+    1: ("+-+-+", "-+-+-"),
+    2: ("+---+", "-+++-"),
+    3: ("----++++----++++",),
+}
+
+
+def _sin(x: float) -> float:
+    return math.sin(x) if math.isfinite(x) else math.nan
+
+
+def _cos(x: float) -> float:
+    return math.cos(x) if math.isfinite(x) else math.nan
+
+
+def _tanh(x: float) -> float:
+    return math.tanh(x)
+
+
+def _rk4(f, y: list, h: float) -> list:
+    """One classical fourth-order Runge-Kutta step of dy/dt = f(y) (f returns a list)."""
+    k1 = f(y)
+    k2 = f([yi + 0.5 * h * ki for yi, ki in zip(y, k1)])
+    k3 = f([yi + 0.5 * h * ki for yi, ki in zip(y, k2)])
+    k4 = f([yi + h * ki for yi, ki in zip(y, k3)])
+    return [yi + h / 6.0 * (a + 2.0 * b + 2.0 * c + d) for yi, a, b, c, d in zip(y, k1, k2, k3, k4)]
+
+
+# ---- pole balancing -----------------------------------------------------------------------------------------
+class Pole:
+    """One pole: mass m (kg), half-length l (m), hinge friction mu_p."""
+
+    __slots__ = ("m", "l", "mu")
+
+    def __init__(self, mass: float, half_length: float, friction: float):
+        self.m = mass
+        self.l = half_length
+        self.mu = friction
+
+
+class CartPoles:
+    """A cart with N poles on a track (Gomez et al. 2008 equations, §2.1.2).
+
+    State: [x, x', theta_1, theta_1', ..., theta_N, theta_N'].
+    """
+
+    def __init__(self, full_lengths, masses, angle_limit_deg: float, *, force: float = 10.0,
+                 cart_mass: float = 1.0, cart_friction: float = 0.00005, pole_friction: float = 0.000002,
+                 gravity: float = -9.8, control_dt: float = 0.02, substeps: int = 2, track: float = 2.4):
+        self.poles = [Pole(m, length / 2.0, pole_friction) for length, m in zip(full_lengths, masses)]
+        self.cart_mass = cart_mass
+        self.mu_c = cart_friction
+        self.g = gravity
+        self.force = force
+        self.h = control_dt / substeps
+        self.substeps = substeps
+        self.track = track
+        self.angle_limit = angle_limit_deg * math.pi / 180.0
+
+    @property
+    def dim(self) -> int:
+        return 2 + 2 * len(self.poles)
+
+    def accelerations(self, xdot: float, thetas: list, omegas: list, F: float):
+        """(h'', [theta_i'']) from the §2.1.2 equations."""
+        g = self.g
+        sgn = (xdot > 0.0) - (xdot < 0.0)
+        eff_force = []
+        eff_mass = []
+        for p, th, om in zip(self.poles, thetas, omegas):
+            hinge = p.mu * om / (p.m * p.l)
+            eff_force.append(p.m * p.l * om * om * _sin(th) + 0.75 * p.m * _cos(th) * (hinge + g * _sin(th)))
+            eff_mass.append(p.m * (1.0 - 0.75 * _cos(th) * _cos(th)))
+        hdd = (F - self.mu_c * sgn + sum(eff_force)) / (self.cart_mass + sum(eff_mass))
+        tdd = [-3.0 / (4.0 * p.l) * (hdd * _cos(th) + g * _sin(th) + p.mu * om / (p.m * p.l))
+               for p, th, om in zip(self.poles, thetas, omegas)]
+        return hdd, tdd
+
+    def derivative(self, s: list, F: float) -> list:
+        thetas = s[2::2]
+        omegas = s[3::2]
+        hdd, tdd = self.accelerations(s[1], thetas, omegas, F)
+        out = [s[1], hdd]
+        for om, acc in zip(omegas, tdd):
+            out += [om, acc]
+        return out
+
+    def step(self, s: list, F: float) -> list:
+        """State after one control step (a new list)."""
+        y = [float(v) for v in s]
+        for _ in range(self.substeps):
+            y = _rk4(lambda z: self.derivative(z, F), y, self.h)
+        return y
+
+    def failed(self, s: list) -> bool:
+        return abs(s[0]) > self.track or any(abs(th) > self.angle_limit for th in s[2::2])
+
+    def energy(self, s: list) -> float:
+        """Mechanical energy of the frictionless system (J); see tests/test_plants.py for the derivation.
+
+        Each pole is a uniform rod (inertia m l^2 / 3 about its centre, l the half-length); with G = -g:
+        E = 1/2 (M + sum m_i) x'^2 + sum_i [m_i l_i x' theta_i' cos theta_i + 2/3 m_i l_i^2 theta_i'^2
+            + m_i G l_i cos theta_i].
+        """
+        G = -self.g
+        x_dot = s[1]
+        e = 0.5 * (self.cart_mass + sum(p.m for p in self.poles)) * x_dot * x_dot
+        for p, th, om in zip(self.poles, s[2::2], s[3::2]):
+            e += p.m * p.l * x_dot * om * math.cos(th) + (2.0 / 3.0) * p.m * p.l * p.l * om * om
+            e += p.m * G * p.l * math.cos(th)
+        return e
+
+
+def single_pole(full_length: float = 1.0) -> CartPoles:
+    return CartPoles((full_length,), (0.1,), 12.0)
+
+
+def double_pole() -> CartPoles:
+    return CartPoles((1.0, 0.1), (0.1, 0.01), 36.0)
+
+
+# ---- acrobot ------------------------------------------------------------------------------------------------
+class Acrobot:
+    """Sutton's acrobot (§2.1.3). State [theta_1, theta_2, theta_1', theta_2']."""
+
+    def __init__(self, *, m1=1.0, m2=1.0, l1=1.0, lc1=0.5, lc2=0.5, i1=1.0, i2=1.0, g=9.8,
+                 control_dt=0.05, substeps=2, v1_max=4.0 * math.pi, v2_max=9.0 * math.pi):
+        self.m1, self.m2, self.l1, self.lc1, self.lc2 = m1, m2, l1, lc1, lc2
+        self.i1, self.i2, self.g = i1, i2, g
+        self.h = control_dt / substeps
+        self.substeps = substeps
+        self.v1_max, self.v2_max = v1_max, v2_max
+        self.dim = 4
+        self.force = 1.0
+
+    @staticmethod
+    def _clip(v: float, lim: float) -> float:
+        if v > lim:
+            return lim
+        if v < -lim:
+            return -lim
+        return v
+
+    def derivative(self, s: list, tau: float) -> list:
+        m1, m2, l1, lc1, lc2, i1, i2, g = self.m1, self.m2, self.l1, self.lc1, self.lc2, self.i1, self.i2, self.g
+        t1, t2 = s[0], s[1]
+        w1 = self._clip(s[2], self.v1_max)
+        w2 = self._clip(s[3], self.v2_max)
+        d1 = m1 * lc1 ** 2 + m2 * (l1 ** 2 + lc2 ** 2 + 2.0 * l1 * lc2 * _cos(t2)) + i1 + i2
+        d2 = m2 * (lc2 ** 2 + l1 * lc2 * _cos(t2)) + i2
+        phi2 = m2 * lc2 * g * _cos(t1 + t2 - math.pi / 2.0)
+        phi1 = (-m2 * l1 * lc2 * w2 * w2 * _sin(t2) - 2.0 * m2 * l1 * lc2 * w2 * w1 * _sin(t2)
+                + (m1 * lc1 + m2 * l1) * g * _cos(t1 - math.pi / 2.0) + phi2)
+        acc2 = (tau + d2 / d1 * phi1 - phi2) / (m2 * lc2 ** 2 + i2 - d2 * d2 / d1)
+        acc1 = -(d2 * acc2 + phi1) / d1
+        return [w1, w2, acc1, acc2]
+
+    def step(self, s: list, tau: float) -> list:
+        y = [float(v) for v in s]
+        for _ in range(self.substeps):
+            y = _rk4(lambda z: self.derivative(z, tau), y, self.h)
+            y[2] = self._clip(y[2], self.v1_max)
+            y[3] = self._clip(y[3], self.v2_max)
+        return y
+
+    def goal(self, s: list) -> bool:
+        """Tip more than one link (1 m) above the bar."""
+        return -self.l1 * _cos(s[0]) - self.l1 * _cos(s[0] + s[1]) > self.l1
+
+    def energy(self, s: list) -> float:
+        """Kinetic + potential energy (J), heights measured upwards from the bar."""
+        t1, t2, w1, w2 = s
+        m1, m2, l1, lc1, lc2, i1, i2, g = self.m1, self.m2, self.l1, self.lc1, self.lc2, self.i1, self.i2, self.g
+        d11 = m1 * lc1 ** 2 + m2 * (l1 ** 2 + lc2 ** 2 + 2.0 * l1 * lc2 * math.cos(t2)) + i1 + i2
+        d12 = m2 * (lc2 ** 2 + l1 * lc2 * math.cos(t2)) + i2
+        d22 = m2 * lc2 ** 2 + i2
+        kinetic = 0.5 * d11 * w1 * w1 + d12 * w1 * w2 + 0.5 * d22 * w2 * w2
+        potential = -m1 * g * lc1 * math.cos(t1) - m2 * g * (l1 * math.cos(t1) + lc2 * math.cos(t1 + t2))
+        return kinetic + potential
+
+
+# ---- mountain car -------------------------------------------------------------------------------------------
+class MountainCar:
+    """§2.1.4 (Sutton & Barto 1998). State [x, x']."""
+
+    x_min, x_max, v_max = -1.2, 0.5, 0.07
+    dim = 2
+    force = 1.0
+
+    def step(self, s: list, a: float) -> list:
+        x, v = float(s[0]), float(s[1])
+        v = v + 0.001 * a - 0.0025 * _cos(3.0 * x)
+        v = max(-self.v_max, min(self.v_max, v)) if v == v else v
+        x = x + v
+        if x <= self.x_min:        # the left wall stops the car
+            x, v = self.x_min, 0.0
+        elif x > self.x_max:
+            x = self.x_max
+        return [x, v]
+
+    def goal(self, s: list) -> bool:
+        return s[0] >= self.x_max
+
+
+# ---- tasks from specs ---------------------------------------------------------------------------------------
+class ReferenceTask:
+    """What a rollout needs, derived from a plant spec without plants.registry."""
+
+    def __init__(self, plant, system, obs_rows, action_mode, max_steps, start, target=None, n_outputs=1):
+        self.plant = plant
+        self.system = system
+        self.obs_rows = obs_rows            # [(kind, state index, scale, offset)]: 0 linear, 1 sin, 2 cos
+        self.action_mode = action_mode
+        self.max_steps = max_steps
+        self.start = start
+        self.target = target or []
+        self.n_outputs = n_outputs
+
+    @property
+    def n_inputs(self) -> int:
+        return len(self.obs_rows)
+
+
+def task_from_spec(spec) -> ReferenceTask:
+    """A plant spec (protocol.spec PoleSpec / AcrobotSpec / MountainCarSpec / PatternSpec) as a ReferenceTask."""
+    name = spec.name
+    if name in ("single-pole", "double-pole"):
+        if name == "single-pole":
+            system = single_pole(spec.pole_length)
+            scales = [(0, 1 / 2.4), (1, 1 / 6.0), (2, 1 / (12 * math.pi / 180)), (3, 1 / 6.0)]    # Table 4.1
+            start = [0.0, 0.0, 0.0, 0.0]
+        else:
+            system = double_pole()
+            scales = [(0, 1 / 2.4), (1, 1 / 6.0), (2, 1 / (36 * math.pi / 180)), (3, 1 / 6.0),     # Table 4.3
+                      (4, 1 / (36 * math.pi / 180)), (5, 1 / 24.0)]
+            start = [0.0, 0.0, 4.0 * math.pi / 180.0, 0.0, 0.0, 0.0]   # long pole at 4 degrees (§2.1.2)
+        if not spec.velocities:                                        # Tables 4.2 / 4.4: positions only
+            scales = [(i, sc) for i, sc in scales if i == 0 or i % 2 == 0]
+        if spec.input_range == "unit":                                 # [-1, 1] mapped linearly to [0, 1]
+            rows = [(0, i, 0.5 * sc, 0.5) for i, sc in scales]
+        else:
+            rows = [(0, i, sc, 0.0) for i, sc in scales]
+        mode = ACTION_REAL if spec.output == "real" else ACTION_BANG_BANG
+        steps = spec.success_steps or (120_000 if spec.start == "random" else 100_000)
+        return ReferenceTask(PLANT_CARTPOLE, system, rows, mode, steps, start)
+    if name == "acrobot":
+        rows = [(1, 0, 0, 0), (2, 0, 0, 0), (1, 1, 0, 0), (2, 1, 0, 0),
+                (0, 2, 1 / (4 * math.pi), 0.0), (0, 3, 1 / (9 * math.pi), 0.0)]
+        return ReferenceTask(PLANT_ACROBOT, Acrobot(), rows, ACTION_ARGMAX3, spec.max_steps, [0.0] * 4,
+                             n_outputs=3)
+    if name == "mountain-car":
+        mc = MountainCar()
+        span = mc.x_max - mc.x_min
+        rows = [(0, 0, 1 / span, -mc.x_min / span), (0, 1, 1 / (2 * mc.v_max), 0.5)]   # both into [0, 1]
+        return ReferenceTask(PLANT_MOUNTAIN_CAR, mc, rows, ACTION_ARGMAX3, spec.max_steps, [0.0, 0.0],
+                             n_outputs=3)
+    if name == "pattern":
+        target = [[1.0 if c == "+" else 0.0 for c in row] for row in PATTERNS[spec.pattern]]
+        return ReferenceTask(PLANT_PATTERN, None, [], ACTION_PATTERN, len(target[0]), [0.0], target,
+                             n_outputs=len(target))
+    raise ValueError(f"unknown plant {name!r}")
+
+
+def observe(state: list, rows) -> list:
+    out = []
+    for kind, idx, scale, offset in rows:
+        v = state[int(idx)]
+        if kind == 0:
+            out.append(v * scale + offset)
+        elif kind == 1:
+            out.append(_sin(v))
+        else:
+            out.append(_cos(v))
+    return out
+
+
+def action(mode: int, outputs: list, magnitude: float) -> float:
+    """Controller outputs -> plant action (bang-bang, real force §7.2, bang-zero-bang argmax)."""
+    if mode == ACTION_BANG_BANG:
+        return magnitude if outputs[0] > 0.5 else -magnitude
+    if mode == ACTION_REAL:
+        r = min(max(outputs[0], 0.0), 1.0)
+        return (2.0 * r - 1.0) * magnitude
+    padded = list(outputs[:3]) + [0.0] * (3 - len(outputs[:3]))
+    best = 0
+    for k in (1, 2):
+        if padded[k] > padded[best]:     # ties go to the first
+            best = k
+    return (0.0, -magnitude, magnitude)[best]
+
+
+# ---- IMRO ---------------------------------------------------------------------------------------------------
+def activation(m: float, alpha: float, theta: float) -> float:
+    """§6.3.2, with the two edge cases of the compiled code (a step for theta ~ 1; 0 for theta ~ -0)."""
+    v = (_tanh(alpha * m) + 1.0) / 2.0
+    if theta >= 0.0:
+        if theta >= 0.999999:
+            return 1.0 if v >= theta else 0.0
+        return (max(v, theta) - theta) / (1.0 - theta)
+    if abs(theta) <= 1e-7:
+        return 0.0
+    return min(v, abs(theta)) / abs(theta)
+
+
+def scalar_output(a: float, gamma: float, real: bool) -> float:
+    """§6.3.4; the real branch for gamma < 0 is the ppsn2012 -(min(a, -gamma) + gamma)."""
+    if not real:
+        ok = a >= gamma if gamma >= 0.0 else a <= -gamma
+        return 1.0 if ok else 0.0
+    if gamma >= 0.0:
+        return max(a - gamma, 0.0)
+    return -(min(a, -gamma) + gamma)
+
+
+class Protein:
+    __slots__ = ("levels", "value", "ttl", "source")
+
+    def __init__(self, levels, value, ttl, source):
+        self.levels = levels
+        self.value = value
+        self.ttl = ttl
+        self.source = source
+
+    def __repr__(self):
+        return f"Protein({self.source}, v={self.value:.4g}, ttl={self.ttl})"
+
+
+class InputGene:
+    def __init__(self, levels, beta):
+        self.levels, self.beta = levels, beta
+
+
+class RegulatoryGene:
+    def __init__(self, mask, weights, alpha, theta, levels, beta, tau):
+        self.mask, self.weights, self.alpha, self.theta = mask, weights, alpha, theta
+        self.levels, self.beta, self.tau = levels, beta, tau
+
+
+class OutputGene:
+    def __init__(self, mask, weights, alpha, theta, gamma):
+        self.mask, self.weights, self.alpha, self.theta, self.gamma = mask, weights, alpha, theta, gamma
+
+
+def merge(proteins: list, n: int) -> list:
+    """§6.2: per position, the mean value of the proteins with the highest level > 0 (else 0)."""
+    state = []
+    for j in range(n):
+        best = 0.0
+        winners = []
+        for p in proteins:
+            lvl = p.levels[j]
+            if lvl > best:
+                best = lvl
+                winners = [p]
+            elif lvl == best and lvl > 0.0:
+                winners.append(p)
+        state.append(sum(p.value for p in winners) / len(winners) if winners else 0.0)
+    return state
+
+
+def matching_score(mask, weights, state) -> float:
+    """§6.3.1: m = sum_j M_j W_j S_j."""
+    m = 0.0
+    for mj, wj, sj in zip(mask, weights, state):
+        if mj > 0.5:
+            m += wj * sj
+    return m
+
+
+class IMRO:
+    """IMRO controller (Alg. 6.1) on a flat genome laid out as models.imro (inputs, regulatory, outputs)."""
+
+    def __init__(self, genome, dims):
+        genome = [float(v) for v in genome]
+        dims = [int(d) for d in dims]
+        self.n_in, self.n_reg, self.n_out, self.n, mode = dims[:5]
+        self.real = mode == OUTPUT_REAL
+        self.boolean_active = len(dims) > 5 and dims[5] == BOOLEAN_ACTIVE
+        self.age_first = len(dims) > 6 and dims[6] == AGEING_PPSN2012
+        n = self.n
+        pos = 0
+
+        def take(k):
+            nonlocal pos
+            out = genome[pos:pos + k]
+            pos += k
+            return out
+
+        self.inputs = []
+        for _ in range(self.n_in):
+            levels = take(n)
+            (beta,) = take(1)
+            self.inputs.append(InputGene(levels, beta))
+        self.regulatory = []
+        for _ in range(self.n_reg):
+            mask, weights = take(n), take(n)
+            alpha, theta = take(2)
+            levels = take(n)
+            beta, tau = take(2)
+            self.regulatory.append(RegulatoryGene(mask, weights, alpha, theta, levels, beta, tau))
+        self.outputs = []
+        for _ in range(self.n_out):
+            mask, weights = take(n), take(n)
+            alpha, theta, gamma = take(3)
+            self.outputs.append(OutputGene(mask, weights, alpha, theta, gamma))
+        if pos != len(genome):
+            raise ValueError(f"genome has {len(genome)} values, the layout {pos}")
+        self.proteins: list[Protein] = []
+        self.state = [0.0] * n
+        self.activations: list[float] = []
+
+    def reset(self) -> None:
+        self.proteins = []
+        self.state = [0.0] * self.n
+
+    def _age(self) -> None:
+        for p in self.proteins:
+            p.ttl -= 1
+        self.proteins = [p for p in self.proteins if p.ttl > 0]
+
+    def step(self, inputs) -> list:
+        if self.age_first:                        # the ppsn2012 order: age, inputs, merge, regulate
+            self._age()
+        for i, (gene, x) in enumerate(zip(self.inputs, inputs)):
+            self.proteins.append(Protein(gene.levels, gene.beta * x, 1, f"in{i}"))
+        state = merge(self.proteins, self.n)
+        self.state = state
+        if not self.age_first:                    # Alg. 6.1: inputs, merge, age, regulate
+            self._age()
+        emitted = []
+        self.activations = []
+        for g, gene in enumerate(self.regulatory):
+            a = activation(matching_score(gene.mask, gene.weights, state), gene.alpha, gene.theta)
+            self.activations.append(a)
+            tau = math.floor(gene.tau)
+            if a > 1e-9 and tau >= 1:
+                emitted.append(Protein(gene.levels, gene.beta * a, tau, f"reg{g}"))
+        outs = []
+        for gene in self.outputs:
+            a = activation(matching_score(gene.mask, gene.weights, state), gene.alpha, gene.theta)
+            self.activations.append(a)
+            if a <= 0.0:
+                outs.append(0.0)                  # a deactivated output gene outputs 0 (§6.1.2)
+            elif not self.real and self.boolean_active:
+                outs.append(1.0)
+            else:
+                outs.append(scalar_output(a, gene.gamma, self.real))
+        self.proteins.extend(emitted)             # merged from the next step on
+        return outs
+
+
+# ---- RNN ----------------------------------------------------------------------------------------------------
+class RNN:
+    """§4.6: n fully recurrent tanh neurons over [inputs, previous outputs, 1]; neuron k is output k."""
+
+    def __init__(self, genome, dims):
+        genome = [float(v) for v in genome]
+        self.n_in, self.n, self.n_out, mode = (int(d) for d in dims[:4])
+        self.real = mode == 1
+        w = self.n_in + self.n + 1
+        if len(genome) != self.n * w:
+            raise ValueError("genome size does not match the RNN layout")
+        self.weights = [genome[k * w:(k + 1) * w] for k in range(self.n)]
+        self.y = [0.0] * self.n
+
+    def reset(self) -> None:
+        self.y = [0.0] * self.n
+
+    def step(self, inputs) -> list:
+        u = list(inputs) + list(self.y) + [1.0]
+        self.y = [_tanh(sum(wk * uk for wk, uk in zip(w, u))) for w in self.weights]
+        if self.real:
+            return [(y + 1.0) / 2.0 for y in self.y[:self.n_out]]
+        return [1.0 if y > 0.0 else 0.0 for y in self.y[:self.n_out]]
+
+
+def controller(kind: str, genome, dims):
+    """'imro' or 'rnn' (or the models.registry integer codes 0 / 1)."""
+    if kind in ("imro", 0):
+        return IMRO(genome, dims)
+    if kind in ("rnn", 1):
+        return RNN(genome, dims)
+    raise ValueError(f"unknown model {kind!r}")
+
+
+# ---- rollout ------------------------------------------------------------------------------------------------
+class Rollout:
+    """Outcome of one reference evaluation; ``rows`` are (state after the step, observation, action, reward)."""
+
+    def __init__(self, fitness, steps, status, rows):
+        self.fitness, self.steps, self.status, self.rows = fitness, steps, status, rows
+
+    @property
+    def actions(self) -> list:
+        return [r[2] for r in self.rows]
+
+
+def rollout(task: ReferenceTask, ctrl, start=None, max_steps=None, obs_rows=None) -> Rollout:
+    """Observe -> controller -> action -> plant -> check, with the fitness rules of workers.rollout:
+    pole balancing: steps balanced (the failing step earns nothing); acrobot and mountain car: -1 per step
+    before the goal, 0 on it; patterns: matching activations; a non-finite state: -inf."""
+    state = [float(v) for v in (task.start if start is None else start)]
+    n_steps = task.max_steps if max_steps is None else max_steps
+    rows_spec = task.obs_rows if obs_rows is None else obs_rows
+    system = task.system
+    magnitude = system.force if task.plant == PLANT_CARTPOLE else 1.0
+    ctrl.reset()
+    rows = []
+    matches = 0
+    steps = 0
+    status = STATUS_TIMEOUT
+    for t in range(n_steps):
+        obs = observe(state, rows_spec)
+        outs = ctrl.step(obs)
+        reward = 0.0
+        act = 0.0
+        if task.action_mode == ACTION_PATTERN:
+            for k, row in enumerate(task.target):
+                if (outs[k] > 0.5) == (row[t] > 0.5):
+                    matches += 1
+                    reward += 1.0
+        else:
+            act = action(task.action_mode, outs, magnitude)
+            state = system.step(state, act)
+        steps = t + 1
+        if not all(math.isfinite(v) for v in state):
+            status = STATUS_NAN
+        elif task.plant == PLANT_CARTPOLE:
+            if system.failed(state):
+                status = STATUS_FAILED
+                steps = t
+            else:
+                reward = 1.0
+        elif task.plant in (PLANT_ACROBOT, PLANT_MOUNTAIN_CAR):
+            if system.goal(state):
+                status = STATUS_GOAL
+            else:
+                reward = -1.0
+        rows.append((list(state), obs, act, reward))
+        if status != STATUS_TIMEOUT:
+            break
+    if status == STATUS_NAN:
+        return Rollout(-math.inf, steps, status, rows)
+    if task.plant == PLANT_CARTPOLE:
+        return Rollout(float(steps), steps, status, rows)
+    if task.plant == PLANT_PATTERN:
+        total = sum(len(r) for r in task.target)
+        return Rollout(float(matches), steps, STATUS_GOAL if matches == total else status, rows)
+    return Rollout(-float(steps - 1) if status == STATUS_GOAL else -float(steps), steps, status, rows)

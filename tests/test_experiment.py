@@ -1,0 +1,239 @@
+"""Runs end to end (coordinator.experiment.run_one with workers.evaluate): determinism, success counting,
+budgets, after-success continuation; the thesis's IMRO single-pole worst case (Table 6.2)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from coordinator.experiment import RunResult, make_search, run_one, setup
+from protocol.spec import parse_spec
+from workers.evaluate import Evaluation, evaluate, generalisation
+
+
+def spec(plant=None, model=None, **over):
+    d = {"plant": plant or {"name": "single-pole"}, "model": model or {"name": "imro"}}
+    d.update(over)
+    return parse_spec(d)
+
+
+class Recorder:
+    """workers.evaluate.evaluate, logging every evaluated (genome, start, fitness) in call order."""
+
+    def __init__(self) -> None:
+        self.genomes: list[np.ndarray] = []
+        self.starts: list[np.ndarray] = []
+        self.fitness: list[float] = []
+        self.calls = 0
+
+    def __call__(self, task, model, genomes, starts):
+        ev = evaluate(task, model, genomes, starts)
+        self.calls += 1
+        self.genomes += list(np.array(genomes, copy=True))
+        self.starts += list(np.array(starts, copy=True))
+        self.fitness += list(ev.fitness)
+        return ev
+
+
+def check_consistent(res: RunResult, spec_):
+    """Invariants of every RunResult."""
+    evals = [e for e, _ in res.curve]
+    vals = [f for _, f in res.curve]
+    assert evals == sorted(set(evals)) and all(b > a for a, b in zip(vals, vals[1:]))
+    assert 1 <= evals[0] and evals[-1] <= res.evaluations <= spec_.budget.evaluations
+    assert vals[-1] == res.best_fitness
+    if res.solved:
+        assert res.evaluations_to_success is not None and res.final_is_success
+        assert 1 <= res.evaluations_to_success <= res.evaluations
+    else:
+        assert res.evaluations_to_success is None and not res.final_is_success
+
+
+# ---- determinism ------------------------------------------------------------------------------------------
+def test_same_spec_and_run_give_identical_results_with_generalisation():
+    s = spec({"name": "single-pole", "generalisation": True})
+    a = run_one(s, 0, evaluate, generalise=generalisation)
+    b = run_one(s, 0, evaluate, generalise=generalisation)
+    assert a == b
+    assert a.generalisation is not None and a.generalisation["states"] == 625
+    assert 0 <= a.generalisation["score"] <= 625
+    assert len(a.generalisation["solved"]) == 625 and sum(a.generalisation["solved"]) == a.generalisation["score"]
+    c = run_one(s, 1, evaluate, generalise=generalisation)
+    assert c != a
+    assert c.final_genome != a.final_genome and c.curve != a.curve
+    check_consistent(a, s)
+    check_consistent(c, s)
+    assert "curve" not in a.summary() and "solved" not in a.summary()["generalisation"]
+
+
+def test_random_start_runs_are_deterministic_too():
+    s = spec({"name": "single-pole", "start": "random", "success_steps": 2000}, budget={"evaluations": 400})
+    a, b = run_one(s, 3, evaluate), run_one(s, 3, evaluate)
+    assert a == b
+    c = run_one(s, 4, evaluate)
+    assert c != a
+
+
+def test_different_seed_differs():
+    a = run_one(spec(seed=0), 0, evaluate)
+    b = run_one(spec(seed=1), 0, evaluate)
+    assert a.final_genome != b.final_genome
+
+
+# ---- thesis results ------------------------------------------------------------------------------------
+def test_imro_single_pole_within_the_thesis_worst_case():
+    """Table 6.2: IMRO on single pole, 156 (111) evaluations, best 5, worst 589 over 50 runs."""
+    s = spec()
+    results = [run_one(s, r, evaluate) for r in range(5)]
+    within = [r.solved and r.evaluations_to_success <= 589 for r in results]
+    assert sum(within) >= 4, [r.evaluations_to_success for r in results]
+    for r in results:
+        check_consistent(r, s)
+        if r.solved:
+            assert r.best_fitness == 100_000 and r.best_steps == 100_000
+            # stop at the first success: it is the last entry of the best-so-far curve
+            assert r.evaluations_to_success == r.curve[-1][0] == r.evaluations
+            assert r.final_is_success
+
+
+def test_evaluations_to_success_is_the_index_of_the_first_successful_evaluation():
+    rec = Recorder()
+    s = spec()
+    res = run_one(s, 0, rec)
+    assert res.solved
+    # the recorder sees the simulated genomes only (deterministic elites keep their known fitness), whole
+    # batches at a time: the first success among them is the final genome
+    first = int(np.argmax(np.array(rec.fitness) >= 100_000))
+    assert rec.fitness[first] == 100_000
+    np.testing.assert_array_equal(rec.genomes[first], res.final_genome)
+    # replaying the search reproduces the 1-based index counted over every asked genome, elites included
+    task, model = setup(s)
+    search = make_search(s, task, model, 0)
+    used = 0
+    while True:
+        genomes, known = search.ask()
+        fit = known.copy()
+        todo = np.isnan(known)
+        fit[todo] = evaluate(task, model, genomes[todo], task.starts(s.seed, 0, used + np.nonzero(todo)[0])).fitness
+        hit = np.nonzero(task.solved(fit))[0]
+        if hit.size:
+            assert used + hit[0] + 1 == res.evaluations_to_success
+            break
+        used += len(genomes)
+        search.tell(fit)
+
+
+def test_rnn_solves_single_pole():
+    s = spec(model={"name": "rnn"})
+    res = run_one(s, 0, evaluate)
+    assert res.solved and res.best_fitness == 100_000 and res.final_is_success
+    assert res.evaluations_to_success == res.curve[-1][0]
+    check_consistent(res, s)
+
+
+def test_imro_solves_pattern_1():
+    s = spec({"name": "pattern", "pattern": 1})
+    solved = [run_one(s, r, evaluate) for r in range(3)]
+    for res in solved:
+        check_consistent(res, s)
+    assert all(r.solved for r in solved)
+    for r in solved:
+        assert r.best_fitness == 10.0       # 2 outputs x 5 activations all matched
+        assert r.evaluations_to_success == r.curve[-1][0] == r.evaluations
+
+
+# ---- budgets -------------------------------------------------------------------------------------------
+def test_budget_truncates_the_run_mid_generation():
+    s = spec({"name": "double-pole"}, budget={"evaluations": 30})
+    rec = Recorder()
+    res = run_one(s, 0, rec)
+    assert res.evaluations == 30 and not res.solved and res.evaluations_to_success is None
+    assert not res.final_is_success and len(res.final_genome) == setup(s)[1].layout.size
+    # 25 random genomes, then the second generation's 3 elites (known fitness) and 2 new genomes
+    assert len(rec.fitness) == 27
+    assert res.best_fitness == max(rec.fitness)
+    check_consistent(res, s)
+
+
+def test_budget_exhausted_without_success_on_a_full_generation():
+    s = spec({"name": "double-pole"}, budget={"evaluations": 50})
+    res = run_one(s, 0, evaluate)
+    assert res.evaluations == 50 and not res.solved
+
+
+def test_random_start_single_pole_runs_with_elitism_off():
+    s = spec({"name": "single-pole", "start": "random", "success_steps": 2000}, budget={"evaluations": 2000})
+    task, model = setup(s)
+    assert not task.deterministic
+    search = make_search(s, task, model, 0)
+    assert search.elitism == 0 and not search.deterministic
+    rec = Recorder()
+    res = run_one(s, 0, rec)
+    check_consistent(res, s)
+    # without elites every asked genome is simulated (whole batches), each from its own start state
+    n = len(rec.fitness)
+    assert n >= res.evaluations and n % 25 == 0
+    starts = np.array(rec.starts)
+    np.testing.assert_array_equal(starts, task.starts(s.seed, 0, np.arange(n)))
+    assert np.unique(starts[:, 0]).size == n
+    assert np.abs(starts[:, 0]).max() <= 2.4
+    assert res.solved and res.evaluations_to_success == res.curve[-1][0]
+
+
+def test_after_success_continues_exactly_100_evaluations_and_keeps_a_successful_genome():
+    s = spec({"name": "single-pole", "start": "random", "success_steps": 2000}, budget={"after_success": 100})
+    task, model = setup(s)
+    rec = Recorder()
+    res = run_one(s, 0, rec)
+    assert res.solved
+    assert res.evaluations == res.evaluations_to_success + 100
+    assert len(rec.fitness) >= res.evaluations
+    assert rec.fitness[res.evaluations_to_success - 1] >= 2000
+    assert max(rec.fitness[:res.evaluations_to_success - 1]) < 2000
+    assert res.final_is_success
+    final = np.array(res.final_genome)
+    # the final genome succeeded in one of the run's evaluations, and does so again from that start
+    hits = [k for k in range(res.evaluations)
+            if np.array_equal(rec.genomes[k], final) and rec.fitness[k] >= 2000]
+    assert hits
+    k = hits[-1]
+    again = evaluate(task, model, final[None, :], rec.starts[k][None, :])
+    assert again.success[0] and again.fitness[0] == 2000
+    check_consistent(res, s)
+
+
+def test_stop_at_success_false_runs_the_whole_budget():
+    s = spec({"name": "pattern", "pattern": 1}, budget={"evaluations": 300, "stop_at_success": False})
+    res = run_one(s, 0, evaluate)
+    assert res.evaluations == 300 and res.solved and res.evaluations_to_success < 300
+
+
+def test_on_generation_sees_every_told_generation():
+    seen = []
+    s = spec({"name": "double-pole"}, budget={"evaluations": 200})
+    run_one(s, 0, evaluate, on_generation=lambda run, used, best, search: seen.append((run, used, best)))
+    assert [u for _, u, _ in seen] == sorted(u for _, u, _ in seen) and seen[0][1] == 25
+    assert all(r == 0 for r, _, _ in seen) and seen[-1][1] < 200
+
+
+class ScriptedEvaluator:
+    """Fitness by global evaluation index (for a task without elites: every asked genome is simulated)."""
+
+    def __init__(self, script: dict[int, float], default: float) -> None:
+        self.script, self.default, self.next = script, default, 0
+
+    def __call__(self, task, model, genomes, starts):
+        n = len(genomes)
+        f = np.array([self.script.get(self.next + j, self.default) for j in range(n)])
+        self.next += n
+        return Evaluation(f, np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64), task.solved(f))
+
+
+def test_after_success_shorter_than_the_batch_ignores_evaluations_past_the_limit():
+    # mountain car, random starts: no elites. Evaluation 2 succeeds (fitness -500 > -1000); after_success = 2
+    # ends the run at evaluation 4. Evaluation 11 (fitness -50) is never counted and must not be reported.
+    s = spec({"name": "mountain-car"}, budget={"after_success": 2})
+    res = run_one(s, 0, ScriptedEvaluator({1: -500.0, 10: -50.0}, -1000.0))
+    assert res.solved and res.evaluations_to_success == 2
+    assert res.evaluations == 4
+    assert all(e <= res.evaluations for e, _ in res.curve), res.curve
+    assert res.best_fitness == -500.0

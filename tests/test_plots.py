@@ -1,0 +1,124 @@
+"""grn.plots: small real experiments (single pole, acrobot, mountain car with its generalisation grid) are run,
+stored and drawn; every figure must be a real, non-blank PNG, and `grn plot` must print the same files."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("matplotlib")
+
+from coordinator.experiment import RunResult  # noqa: E402
+from coordinator.local import run_experiment  # noqa: E402
+from coordinator.store import Store  # noqa: E402
+from grn.plots import curve_matrix, plot_experiment  # noqa: E402
+from protocol.spec import parse_spec  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+SPECS = {
+    "pole": {"title": "test IMRO single pole", "runs": 3, "seed": 1,
+             "plant": {"name": "single-pole"}, "model": {"name": "imro"}, "search": {"name": "alps"},
+             "budget": {"evaluations": 2000}},
+    "acrobot": {"title": "test IMRO acrobot", "runs": 2, "seed": 1,
+                "plant": {"name": "acrobot"}, "model": {"name": "imro"}, "search": {"name": "alps"},
+                "budget": {"evaluations": 60, "stop_at_success": False}},
+    "mc": {"title": "test IMRO mountain car", "runs": 2, "seed": 1,
+           "plant": {"name": "mountain-car", "generalisation": True}, "model": {"name": "imro"},
+           "search": {"name": "alps"}, "budget": {"evaluations": 50, "stop_at_success": False}},
+}
+EXPECTED = {"pole": ["curves"], "acrobot": ["curves", "acrobot"], "mc": ["curves", "mc-success", "mc-length"]}
+
+
+@pytest.fixture(scope="module")
+def experiments(tmp_path_factory):
+    db = tmp_path_factory.mktemp("plots") / "db.sqlite"
+    store = Store(db)
+    ids = {}
+    for key, data in SPECS.items():
+        eid, runs = run_experiment(parse_spec(data), store, jobs=1)
+        assert len(runs) == data["runs"]
+        ids[key] = eid
+    yield db, store, ids
+    store.close()
+
+
+def _check_png(path: Path) -> None:
+    import matplotlib.image as mpimg
+    assert path.is_file(), path
+    assert path.read_bytes()[:8] == PNG_SIGNATURE, path
+    img = mpimg.imread(path)
+    assert img.ndim == 3 and img.shape[0] > 100 and img.shape[1] > 100, (path, img.shape)
+    colours = np.unique(img[..., :3].reshape(-1, 3), axis=0)
+    assert len(colours) > 1, f"{path} is a blank image"
+
+
+@pytest.mark.parametrize("key", list(SPECS))
+def test_plot_experiment_writes_the_figures(experiments, tmp_path, key):
+    _, store, ids = experiments
+    eid = ids[key]
+    files = plot_experiment(store, eid, tmp_path / "figs")
+    assert [Path(f).name for f in files] == [f"{eid}-{suffix}.png" for suffix in EXPECTED[key]]
+    for f in files:
+        _check_png(Path(f))
+
+
+def test_pole_generalisation_histogram(tmp_path):
+    """A pole experiment with Whitley's grid gets the score histogram (runs built by hand: a random-start
+    run to success takes too long for a unit test)."""
+    spec = parse_spec({"title": "hand-made SPB generalisation", "runs": 3,
+                       "plant": {"name": "single-pole", "start": "random", "generalisation": True},
+                       "model": {"name": "imro"}})
+    store = Store(tmp_path / "db.sqlite")
+    eid = store.begin(spec)
+    for run, score in enumerate((120, 300, 611)):
+        store.add_run(eid, RunResult(run=run, solved=True, evaluations_to_success=40 + run, evaluations=40 + run,
+                                     best_fitness=120_000.0, best_steps=120_000,
+                                     curve=[(1, 5.0), (10 + run, 800.0), (40 + run, 120_000.0)],
+                                     final_genome=[0.0], final_is_success=True,
+                                     generalisation={"score": score, "states": 625, "solved": [], "steps": []}))
+    store.finish(eid)
+    files = plot_experiment(store, eid, tmp_path / "figs")
+    assert [f.name for f in files] == [f"{eid}-curves.png", f"{eid}-generalisation.png"]
+    for f in files:
+        _check_png(f)
+    store.close()
+
+
+def test_curve_matrix_holds_the_last_value_and_median():
+    runs = [RunResult(run=0, solved=False, evaluations_to_success=None, evaluations=5, best_fitness=3.0,
+                      best_steps=3, curve=[(1, 1.0), (3, 3.0)]),
+            RunResult(run=1, solved=False, evaluations_to_success=None, evaluations=8, best_fitness=9.0,
+                      best_steps=9, curve=[(2, 2.0), (8, 9.0)])]
+    xs, values = curve_matrix(runs)
+    assert xs.tolist() == [0, 1, 2, 3, 8]
+    assert np.isnan(values[0, 0]) and values[0].tolist()[1:] == [1.0, 1.0, 3.0, 3.0]  # kept to the end
+    assert np.isnan(values[1, :2]).all() and values[1, 2:].tolist() == [2.0, 2.0, 9.0]
+    xs, values = curve_matrix(runs, lambda f: 1 - f)
+    assert values[1, -1] == -8.0
+
+
+def test_cli_plot_prints_the_files(experiments, tmp_path):
+    db, _, ids = experiments
+    out = tmp_path / "cli"
+    env = dict(os.environ, MPLBACKEND="Agg")
+    proc = subprocess.run([sys.executable, "-m", "grn.cli", "--db", str(db), "plot", ids["mc"], "--out", str(out)],
+                          capture_output=True, text=True, cwd=ROOT, env=env, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    printed = [Path(line) for line in proc.stdout.splitlines() if line.strip()]
+    assert [p.name for p in printed] == [f"{ids['mc']}-{s}.png" for s in EXPECTED["mc"]]
+    for p in printed:
+        _check_png(p)
+
+
+def test_cli_plot_unknown_experiment_fails(experiments, tmp_path):
+    db, _, _ = experiments
+    proc = subprocess.run([sys.executable, "-m", "grn.cli", "--db", str(db), "plot", "no-such-exp",
+                           "--out", str(tmp_path)], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert proc.returncode == 2
+    assert "no-such-exp" in proc.stderr
