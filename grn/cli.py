@@ -209,6 +209,8 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--jobs", type=int)
     rp.add_argument("--markdown", help="write the comparison as markdown to this file")
     rp.add_argument("--list", action="store_true")
+    rp.add_argument("--only", action="append", metavar="TEXT", help="rows whose spec file name contains TEXT")
+    rp.add_argument("--stored", action="store_true", help="compare already stored results, run nothing")
     rp.set_defaults(func=cmd_reproduce)
     return p
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from coordinator.local import run_experiment
 from coordinator.report import describe, summarise, welch_p
-from coordinator.store import Store
+from coordinator.store import Store, experiment_id
 from grn.thesis_tables import ROWS, Row
 from protocol.spec import load_spec, parse_spec
 
@@ -75,6 +75,12 @@ def compare(row: Row, summary: dict) -> dict:
                            + (f" [{_fmt(t.get('best'))}, {_fmt(t.get('worst'))}]" if "best" in t else ""))
         n_b = round(n_thesis * (t.get("success") or 0) / 100)
         cells["p"] = _p(welch_p(ours, t["mean"], t["sd"], n_b)) if t.get("mean") is not None else "-"
+    if "final_mean" in t:
+        f = summary["final_fitness"]
+        from coordinator.report import Stat
+        ours_f = Stat(f["mean"], f["sd"], f["median"], f["best"], f["worst"], f["n"])
+        cells["final"] = (f"{ours_f.mean_sd()} med {_fmt(ours_f.median)} / {t['final_mean']}({t['final_sd']}) "
+                          f"med {t['final_median']}, p {_p(welch_p(ours_f, t['final_mean'], t['final_sd'], n_thesis))}")
     if row.metric == "trajectory":
         tr = summary["best_trajectory"]
         from coordinator.report import Stat
@@ -105,18 +111,19 @@ def compare(row: Row, summary: dict) -> dict:
 
 
 HEADER = ("| Table | Row | Runs | Success ours / thesis | Ours: mean(SD) median [best, worst] | Thesis | Welch p "
-          "| Generalisation ours | Thesis | p |\n|---|---|---|---|---|---|---|---|---|---|")
+          "| Final fitness ours / thesis | Generalisation ours | Thesis | p |\n|---|---|---|---|---|---|---|---|---|---|---|")
 
 
 def markdown_row(c: dict) -> str:
     return (f"| {c['table']} | {c['row']} | {c['runs']} | {c.get('success', '-')} | {c.get('ours', '-')} | "
-            f"{c.get('thesis', '-')} | {c.get('p', '-')} | {c.get('gen_ours', '-')} | {c.get('gen_thesis', '-')} | "
+            f"{c.get('thesis', '-')} | {c.get('p', '-')} | {c.get('final', '-')} | {c.get('gen_ours', '-')} | {c.get('gen_thesis', '-')} | "
             f"{c.get('gen_p', '-')} |")
 
 
 def main(args) -> int:
     write_specs()
-    rows = [r for r in ROWS if not args.tables or r.table in args.tables]
+    rows = [r for r in ROWS if (not args.tables or r.table in args.tables)
+            and (not args.only or any(o in r.slug for o in args.only))]
     if args.list:
         for r in rows:
             print(f"{r.table}\t{r.label}\t{spec_path(r)}")
@@ -132,9 +139,21 @@ def main(args) -> int:
         if args.runs:
             spec = type(spec).model_validate({**spec.model_dump(), "runs": args.runs})
         t0 = time.time()
-        eid, runs = run_experiment(spec, store, jobs=args.jobs)
+        if args.stored:
+            eid = experiment_id(spec)
+            try:
+                runs = store.runs(eid)
+            except KeyError:
+                runs = []
+            if not runs:
+                print(f"(not stored yet: {row.label})", file=sys.stderr)
+                continue
+            took = ""
+        else:
+            eid, runs = run_experiment(spec, store, jobs=args.jobs)
+            took = f", {time.time() - t0:.0f} s"
         cells = compare(row, summarise(runs))
-        cells["row"] = f"{row.label} (`{eid}`, {time.time() - t0:.0f} s)"
+        cells["row"] = f"{row.label} (`{eid}`{took})"
         line = markdown_row(cells)
         lines.append(line)
         print(line, flush=True)

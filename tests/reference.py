@@ -154,10 +154,17 @@ def double_pole() -> CartPoles:
 
 # ---- acrobot ------------------------------------------------------------------------------------------------
 class Acrobot:
-    """Sutton's acrobot (§2.1.3). State [theta_1, theta_2, theta_1', theta_2']."""
+    """Sutton's acrobot (§2.1.3). State [theta_1, theta_2, theta_1', theta_2'].
+
+    The §2.1.3 equations are those of Sutton (1996), whose theta_2'' numerator lacks the centrifugal term
+    -m2 l1 lc2 theta_1'^2 sin theta_2 of the full Lagrangian (present in Sutton & Barto 1998); with
+    ``centrifugal_term=True`` it is added, giving an energy-conserving model used to validate :meth:`energy`.
+    """
 
     def __init__(self, *, m1=1.0, m2=1.0, l1=1.0, lc1=0.5, lc2=0.5, i1=1.0, i2=1.0, g=9.8,
-                 control_dt=0.05, substeps=2, v1_max=4.0 * math.pi, v2_max=9.0 * math.pi):
+                 control_dt=0.05, substeps=2, v1_max=4.0 * math.pi, v2_max=9.0 * math.pi,
+                 centrifugal_term=False):
+        self.centrifugal_term = centrifugal_term
         self.m1, self.m2, self.l1, self.lc1, self.lc2 = m1, m2, l1, lc1, lc2
         self.i1, self.i2, self.g = i1, i2, g
         self.h = control_dt / substeps
@@ -184,7 +191,10 @@ class Acrobot:
         phi2 = m2 * lc2 * g * _cos(t1 + t2 - math.pi / 2.0)
         phi1 = (-m2 * l1 * lc2 * w2 * w2 * _sin(t2) - 2.0 * m2 * l1 * lc2 * w2 * w1 * _sin(t2)
                 + (m1 * lc1 + m2 * l1) * g * _cos(t1 - math.pi / 2.0) + phi2)
-        acc2 = (tau + d2 / d1 * phi1 - phi2) / (m2 * lc2 ** 2 + i2 - d2 * d2 / d1)
+        num = tau + d2 / d1 * phi1 - phi2
+        if self.centrifugal_term:
+            num = tau + d2 / d1 * phi1 - m2 * l1 * lc2 * w1 * w1 * _sin(t2) - phi2
+        acc2 = num / (m2 * lc2 ** 2 + i2 - d2 * d2 / d1)
         acc1 = -(d2 * acc2 + phi1) / d1
         return [w1, w2, acc1, acc2]
 
