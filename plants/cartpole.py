@@ -101,6 +101,8 @@ def derivative(state: np.ndarray, params: np.ndarray, force: float, out: np.ndar
         thd = state[3 + 2 * i]
         s = math.sin(th)
         c = math.cos(th)
+        out[2 + 2 * i] = s  # keep sin/cos for the second pass: no allocation, one evaluation each
+        out[3 + 2 * i] = c
         f_sum += m * hl * thd * thd * s + 0.75 * m * c * (mu * thd / (m * hl) + g * s)
         m_sum += m * (1.0 - 0.75 * c * c)
     xacc = (force - params[P_MU_C] * sgn + f_sum) / (params[P_CART_MASS] + m_sum)
@@ -111,10 +113,11 @@ def derivative(state: np.ndarray, params: np.ndarray, force: float, out: np.ndar
         m = params[base]
         hl = params[base + 1]
         mu = params[base + 2]
-        th = state[2 + 2 * i]
+        s = out[2 + 2 * i]
+        c = out[3 + 2 * i]
         thd = state[3 + 2 * i]
         out[2 + 2 * i] = thd
-        out[3 + 2 * i] = -0.75 / hl * (xacc * math.cos(th) + g * math.sin(th) + mu * thd / (m * hl))
+        out[3 + 2 * i] = -0.75 / hl * (xacc * c + g * s + mu * thd / (m * hl))
 
 
 @njit(cache=True)

@@ -1,0 +1,477 @@
+#!/usr/bin/env python
+"""Compiled control+plant steps per second for every (model, plant) pair, beside the plain-Python reference.
+
+    python benchmarks/throughput.py            # a readable table, notes and (for missed targets) a profile
+    python benchmarks/throughput.py --json     # a JSON list of {"model", "plant", "steps_per_s",
+                                               #   "python_steps_per_s", "ratio", "compile_s"} on stdout
+                                               # (notes and profiles go to stderr)
+
+Method, on one core (everything runs in this single-threaded process):
+
+- genomes: ``POOL`` random genomes per pair (no evolution) are screened with the compiled batch rollout at the
+  pair's step budget and the ``KEEP`` longest rollouts are kept (for pole balancing the budget is the full
+  100,000 steps, so the few random genomes that balance give long rollouts; the double pole's best random
+  genomes still fail within a few hundred steps, whose steps count all the same);
+- compiled: ``workers.rollout.rollout_batch`` over those (genome, start) pairs, the batch repeated until one
+  call runs >= ``--min-time`` s; best of ``--repeats`` calls; steps/s = total control steps / seconds;
+- Python: ``tests/reference.py`` rollouts of the same (genome, start) pairs in turn, each capped at
+  ``PY_CAP`` steps, until ``--py-time`` s have passed; the ratio is compiled / Python steps/s;
+- compile_s: the first ``workers.evaluate.evaluate`` call of the pair in a fresh subprocess whose
+  NUMBA_CACHE_DIR is a new empty directory (cold: numba compiles and writes its cache); a second fresh
+  subprocess on the now-filled directory gives the warm (cache-load) time, shown in the table. The rollout is
+  one numba specialisation for every pair (model and plant are runtime integers), so the cold times agree
+  across pairs up to noise. Two subprocesses run at a time (the measured throughput is not running then).
+
+Targets: IMRO on the double pole >= 2,000,000 steps/s; every pair >= 100x its Python twin. For a pair that
+misses, the component profile splits the per-step time into plant, controller and loop overhead (each part
+replayed alone in a compiled loop over the recorded trajectory), and for the cart-pole it times a variant of
+the derivative that evaluates sin/cos once per pole (the fix this benchmark suggests; no owned module is
+changed).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))
+
+import numpy as np  # noqa: E402
+from numba import njit  # noqa: E402
+
+import reference as ref  # noqa: E402
+from models.registry import MODEL_IMRO, build_model  # noqa: E402
+from plants import acrobot, cartpole, mountain_car  # noqa: E402
+from plants.kinds import (PLANT_ACROBOT, PLANT_CARTPOLE, PLANT_MOUNTAIN_CAR, PLANT_PATTERN,  # noqa: E402
+                          STATUS_FAILED)
+from plants.registry import build_task  # noqa: E402
+from protocol.spec import parse_spec  # noqa: E402
+from workers.evaluate import trace  # noqa: E402
+from workers.rollout import controller_reset, controller_step, rollout_batch, work_size  # noqa: E402
+
+MODELS = ("imro", "rnn")
+PLANTS = {
+    "single-pole": {"name": "single-pole"},
+    "double-pole": {"name": "double-pole"},
+    "acrobot": {"name": "acrobot"},
+    "mountain-car": {"name": "mountain-car"},
+    "pattern-3": {"name": "pattern", "pattern": 3},
+}
+POOL = {"single-pole": 1500, "double-pole": 4000, "acrobot": 200, "mountain-car": 1000, "pattern-3": 500}
+KEEP = 32                 # (genome, start) pairs kept per pair of the benchmark
+PY_CAP = 4000             # steps per Python rollout
+TARGET_DPB_IMRO = 2_000_000
+TARGET_RATIO = 100.0
+
+
+def build(model_name: str, plant_name: str):
+    spec = parse_spec({"plant": PLANTS[plant_name], "model": {"name": model_name}})
+    task = build_task(spec.plant)
+    model = build_model(spec.model, task.n_inputs, task.n_outputs, task.real_outputs)
+    return spec, task, model
+
+
+def batch(task, model, genomes, starts, max_steps):
+    return rollout_batch(model.kind, genomes, model.dims, task.plant, task.params, task.obs_spec,
+                         task.action_mode, starts, max_steps, task.target)
+
+
+def select(task, model, plant_name: str, seed: int = 0):
+    """The KEEP longest rollouts among POOL random genomes (and, for random-start tasks, their starts)."""
+    n = POOL[plant_name]
+    genomes = model.random(np.random.default_rng(seed), n)
+    starts = task.starts(seed, 0, np.arange(n))
+    _, steps, status = batch(task, model, genomes, starts, task.max_steps)
+    steps = steps + (status == STATUS_FAILED)            # control steps run (the failing one included)
+    keep = np.argsort(-steps, kind="stable")[:KEEP]
+    return np.ascontiguousarray(genomes[keep]), np.ascontiguousarray(starts[keep]), steps[keep]
+
+
+def measure_compiled(task, model, genomes, starts, min_time: float, repeats: int):
+    batch(task, model, genomes[:1], starts[:1], task.max_steps)          # loaded / compiled already: warm-up
+    t0 = time.perf_counter()
+    _, steps, _ = batch(task, model, genomes, starts, task.max_steps)
+    once = time.perf_counter() - t0
+    reps = max(1, int(math.ceil(min_time / max(once, 1e-6))))
+    g = np.ascontiguousarray(np.tile(genomes, (reps, 1)))
+    s = np.ascontiguousarray(np.tile(starts, (reps, 1)))
+    best = math.inf
+    total = 0
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        _, steps, status = batch(task, model, g, s, task.max_steps)
+        best = min(best, time.perf_counter() - t0)
+        total = int(steps.sum() + (status == STATUS_FAILED).sum())   # control steps run
+    return total / best, total, best
+
+
+def measure_python(spec, task, model, genomes, starts, budget: float):
+    rt = ref.task_from_spec(spec.plant)
+    rows = task.obs_spec.tolist()
+    kind = "imro" if model.kind == MODEL_IMRO else "rnn"
+    dims = model.dims.tolist()
+    pairs = [(g.tolist(), s.tolist()) for g, s in zip(genomes, starts)]
+    steps = 0
+    t0 = time.perf_counter()
+    i = 0
+    while True:
+        g, s = pairs[i % len(pairs)]
+        r = ref.rollout(rt, ref.controller(kind, g, dims), start=s, max_steps=min(task.max_steps, PY_CAP),
+                        obs_rows=rows)
+        steps += len(r.rows)                              # control steps run
+        i += 1
+        elapsed = time.perf_counter() - t0
+        if elapsed >= budget:
+            return steps / elapsed, steps, elapsed
+
+
+# ---- compile time in fresh subprocesses ---------------------------------------------------------------------
+_CHILD = r"""
+import json, sys, time
+t0 = time.perf_counter()
+sys.path.insert(0, {root!r})
+import numpy as np
+from models.registry import build_model
+from plants.registry import build_task
+from protocol.spec import parse_spec
+from workers.evaluate import evaluate
+out = {{"import_s": time.perf_counter() - t0, "first_call_s": {{}}}}
+for plant in {plants!r}:
+    spec = parse_spec({{"plant": plant[1], "model": {{"name": {model!r}}}}})
+    task = build_task(spec.plant)
+    model = build_model(spec.model, task.n_inputs, task.n_outputs, task.real_outputs)
+    g = model.random(np.random.default_rng(0), 2)
+    t = time.perf_counter()
+    evaluate(task, model, g, task.starts(0, 0, np.arange(2)))
+    out["first_call_s"][plant[0]] = time.perf_counter() - t
+print(json.dumps(out))
+"""
+
+
+def _spawn(model_name: str, plants: list[str], cache_dir: str) -> subprocess.Popen:
+    env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
+    code = _CHILD.format(root=str(ROOT), plants=[(p, PLANTS[p]) for p in plants], model=model_name)
+    return subprocess.Popen([sys.executable, "-c", code], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def _run_all(jobs, parallel: int) -> list[dict]:
+    out = [None] * len(jobs)
+    running = []
+    pending = list(enumerate(jobs))
+    while pending or running:
+        while pending and len(running) < parallel:
+            i, (m, plants, d) = pending.pop(0)
+            running.append((i, _spawn(m, plants, d)))
+        i, proc = running.pop(0)
+        stdout, stderr = proc.communicate(timeout=600)
+        if proc.returncode != 0:
+            raise RuntimeError(f"compile-time subprocess failed:\n{stderr}")
+        out[i] = json.loads(stdout.strip().splitlines()[-1])
+    return out
+
+
+def compile_times(pairs, parallel: int, per_pair: bool) -> dict:
+    """{(model, plant): (cold_s, warm_s, later_s)}. Each job is a fresh process on its own cache directory: cold
+    = empty directory, warm = the same directory again. Per model (default) one process times the first call
+    of every plant in turn: the first pays for the compile (or the cache load), and ``later_s`` (the largest
+    first call of the other plants in that process) shows that the one specialisation serves them all; the
+    first plant's cold/warm time is reported for every plant of the model. ``per_pair`` runs one process per
+    pair instead (10 compiles)."""
+    if per_pair:
+        groups = [(m, [p]) for m, p in pairs]
+    else:
+        groups = [(m, [p for mm, p in pairs if mm == m]) for m in dict.fromkeys(m for m, _ in pairs)]
+    with tempfile.TemporaryDirectory(prefix="numba-cold-") as tmp:
+        dirs = []
+        for k, _ in enumerate(groups):
+            d = os.path.join(tmp, f"cache{k}")
+            os.makedirs(d)
+            dirs.append(d)
+        jobs = [(m, plants, d) for (m, plants), d in zip(groups, dirs)]
+        cold = _run_all(jobs, parallel)
+        warm = _run_all(jobs, parallel)
+    out = {}
+    for (m, plants), c, w in zip(groups, cold, warm):
+        first = plants[0]
+        later = max([c["first_call_s"][p] for p in plants[1:]], default=float("nan"))
+        for p in plants:
+            out[(m, p)] = (c["first_call_s"][first], w["first_call_s"][first], later, c["import_s"])
+    return out
+
+
+# ---- component profile --------------------------------------------------------------------------------------
+@njit(cache=True)
+def _plant_replay(plant, params, start, actions, reps):
+    """Plant steps alone, replaying a recorded action sequence from its start ``reps`` times."""
+    state = start.copy()
+    scratch = np.zeros((5, max(state.shape[0], 1)))
+    for _ in range(reps):
+        state[:] = start
+        for a in actions:
+            if plant == PLANT_CARTPOLE:
+                cartpole.step(state, params, a, scratch)
+            elif plant == PLANT_ACROBOT:
+                acrobot.step(state, params, a, scratch)
+            elif plant == PLANT_MOUNTAIN_CAR:
+                mountain_car.step(state, a)
+    return state[0]
+
+
+@njit(cache=True)
+def _controller_replay(model, genome, dims, observations, reps):
+    """Controller steps alone, replaying the recorded observations ``reps`` times."""
+    work = np.zeros(work_size(model, genome, dims))
+    outputs = np.zeros(max(dims[2], 3))
+    acc = 0.0
+    for _ in range(reps):
+        controller_reset(model, genome, dims, work)
+        for t in range(observations.shape[0]):
+            controller_step(model, genome, dims, work, observations[t], outputs)
+            acc += outputs[0]
+    return acc
+
+
+@njit(cache=True)
+def _derivative_sincos_once(state, params, force, out):
+    """cartpole.derivative with each pole's sin/cos evaluated once (same arithmetic otherwise)."""
+    n = int(params[cartpole.P_NPOLES])
+    g = params[cartpole.P_G]
+    xdot = state[1]
+    sgn = 0.0
+    if xdot > 0.0:
+        sgn = 1.0
+    elif xdot < 0.0:
+        sgn = -1.0
+    f_sum = 0.0
+    m_sum = 0.0
+    for i in range(n):
+        base = cartpole.P_POLES + cartpole.POLE_FIELDS * i
+        m = params[base]
+        hl = params[base + 1]
+        mu = params[base + 2]
+        th = state[2 + 2 * i]
+        thd = state[3 + 2 * i]
+        s = math.sin(th)
+        c = math.cos(th)
+        out[2 + 2 * i] = s                 # parked until the second loop
+        out[3 + 2 * i] = c
+        f_sum += m * hl * thd * thd * s + 0.75 * m * c * (mu * thd / (m * hl) + g * s)
+        m_sum += m * (1.0 - 0.75 * c * c)
+    xacc = (force - params[cartpole.P_MU_C] * sgn + f_sum) / (params[cartpole.P_CART_MASS] + m_sum)
+    out[0] = xdot
+    out[1] = xacc
+    for i in range(n):
+        base = cartpole.P_POLES + cartpole.POLE_FIELDS * i
+        m = params[base]
+        hl = params[base + 1]
+        mu = params[base + 2]
+        thd = state[3 + 2 * i]
+        s = out[2 + 2 * i]
+        c = out[3 + 2 * i]
+        out[2 + 2 * i] = thd
+        out[3 + 2 * i] = -0.75 / hl * (xacc * c + g * s + mu * thd / (m * hl))
+
+
+@njit(cache=True)
+def _cartpole_step_sincos_once(state, params, force, work):
+    dim = state.shape[0]
+    dt = params[cartpole.P_DT]
+    k1, k2, k3, k4, tmp = work[0], work[1], work[2], work[3], work[4]
+    for _ in range(int(params[cartpole.P_SUBSTEPS])):
+        _derivative_sincos_once(state, params, force, k1)
+        for j in range(dim):
+            tmp[j] = state[j] + 0.5 * dt * k1[j]
+        _derivative_sincos_once(tmp, params, force, k2)
+        for j in range(dim):
+            tmp[j] = state[j] + 0.5 * dt * k2[j]
+        _derivative_sincos_once(tmp, params, force, k3)
+        for j in range(dim):
+            tmp[j] = state[j] + dt * k3[j]
+        _derivative_sincos_once(tmp, params, force, k4)
+        for j in range(dim):
+            state[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+
+
+@njit(cache=True)
+def _cartpole_replay_variant(params, start, actions, reps):
+    state = start.copy()
+    scratch = np.zeros((5, state.shape[0]))
+    for _ in range(reps):
+        state[:] = start
+        for a in actions:
+            _cartpole_step_sincos_once(state, params, a, scratch)
+    return state
+
+
+@njit(cache=True)
+def _sincos_latency(x0, n):
+    """One dependent sin + cos per iteration: the latency of the pair the RK4 chain waits on."""
+    x = x0
+    for _ in range(n):
+        x = 0.3 * (math.sin(x) + math.cos(x)) - 0.2
+    return x
+
+
+def _best(fn, repeats=3):
+    best = math.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def profile(task, model, genomes, starts) -> dict:
+    """ns per step of the whole rollout, the plant alone, the controller alone and the rest (observation,
+    action mapping, checks, per-rollout set-up), all on the longest kept rollout."""
+    rows, _, steps, _ = trace(task, model, genomes[0], starts[0])
+    dim = task.fixed_start.shape[0]
+    n_obs = task.obs_spec.shape[0]
+    actions = np.ascontiguousarray(rows[:, dim + n_obs])
+    observations = np.ascontiguousarray(rows[:, dim:dim + n_obs]) if n_obs else np.zeros((rows.shape[0], 0))
+    # observations recorded in a row are those seen *before* the row's step: that is what the trace stores
+    n = rows.shape[0]
+    reps = max(1, 400_000 // max(n, 1))
+    _plant_replay(task.plant, task.params, starts[0], actions[:2], 1)
+    _controller_replay(model.kind, genomes[0], model.dims, observations[:2], 1)
+    g = np.ascontiguousarray(np.repeat(genomes[:1], reps, axis=0))
+    s0 = np.ascontiguousarray(np.repeat(starts[:1], reps, axis=0))
+    t = _best(lambda: batch(task, model, g, s0, task.max_steps))
+    out = {"rollout_ns": t / (reps * n) * 1e9, "trace_steps": int(n)}
+    if task.plant != PLANT_PATTERN:
+        t = _best(lambda: _plant_replay(task.plant, task.params, starts[0], actions, reps))
+        out["plant_ns"] = t / (reps * n) * 1e9
+    else:
+        out["plant_ns"] = 0.0
+    t = _best(lambda: _controller_replay(model.kind, genomes[0], model.dims, observations, reps))
+    out["controller_ns"] = t / (reps * n) * 1e9
+    out["other_ns"] = out["rollout_ns"] - out["plant_ns"] - out["controller_ns"]
+    if task.plant == PLANT_CARTPOLE:
+        _cartpole_replay_variant(task.params, starts[0], actions[:2], 1)
+        a = _cartpole_replay_variant(task.params, starts[0], actions, 1)
+        b = starts[0].copy()
+        w = np.zeros((5, b.shape[0]))
+        for act in actions:
+            cartpole.step(b, task.params, act, w)
+        out["variant_identical"] = bool(np.array_equal(a, b))
+        t = _best(lambda: _cartpole_replay_variant(task.params, starts[0], actions, reps))
+        out["plant_sincos_once_ns"] = t / (reps * n) * 1e9
+        n_poles = int(task.params[cartpole.P_NPOLES])
+        out["derivative_calls"] = 4 * int(task.params[cartpole.P_SUBSTEPS])
+        out["sincos_pairs_per_step"] = out["derivative_calls"] * n_poles
+        _sincos_latency(0.1, 10)
+        k = 2_000_000
+        out["sincos_latency_ns"] = _best(lambda: _sincos_latency(0.1, k)) / k * 1e9
+    return out
+
+
+# ---- main ---------------------------------------------------------------------------------------------------
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--json", action="store_true", help="print a JSON list on stdout")
+    ap.add_argument("--min-time", type=float, default=0.4, help="seconds per compiled measurement call")
+    ap.add_argument("--repeats", type=int, default=3, help="compiled calls per pair (the best is kept)")
+    ap.add_argument("--py-time", type=float, default=0.8, help="seconds of Python reference per pair")
+    ap.add_argument("--no-compile", action="store_true", help="skip the cold/warm compile subprocesses")
+    ap.add_argument("--compile-parallel", type=int, default=2, help="compile subprocesses at a time")
+    ap.add_argument("--compile-per-pair", action="store_true",
+                    help="one cold-compile process per (model, plant) pair instead of one per model (slower)")
+    ap.add_argument("--profile", choices=("missed", "all", "none"), default="missed",
+                    help="component profile for pairs missing a target (default), all pairs or none")
+    args = ap.parse_args(argv)
+    note = (lambda *a: print(*a, file=sys.stderr)) if args.json else print
+    t_start = time.perf_counter()
+
+    pairs = [(m, p) for m in MODELS for p in PLANTS]
+    results = []
+    details = {}
+    for m, p in pairs:
+        spec, task, model = build(m, p)
+        genomes, starts, kept = select(task, model, p)
+        sps, total, secs = measure_compiled(task, model, genomes, starts, args.min_time, args.repeats)
+        py_sps, py_steps, py_secs = measure_python(spec, task, model, genomes, starts, args.py_time)
+        results.append({"model": m, "plant": p, "steps_per_s": sps, "python_steps_per_s": py_sps,
+                        "ratio": sps / py_sps, "compile_s": None})
+        details[(m, p)] = dict(task=task, model=model, genomes=genomes, starts=starts, total=total, secs=secs,
+                               mean_len=float(kept.mean()), max_len=int(kept.max()), py_steps=py_steps)
+
+    compile_info = {}
+    if not args.no_compile:
+        compile_info = compile_times(pairs, args.compile_parallel, args.compile_per_pair)
+        for r in results:
+            r["compile_s"] = compile_info[(r["model"], r["plant"])][0]
+
+    missed = []
+    for r in results:
+        why = []
+        if r["model"] == "imro" and r["plant"] == "double-pole" and r["steps_per_s"] < TARGET_DPB_IMRO:
+            why.append(f"< {TARGET_DPB_IMRO:,} steps/s")
+        if r["ratio"] < TARGET_RATIO:
+            why.append(f"< {TARGET_RATIO:.0f}x Python")
+        if why:
+            missed.append(((r["model"], r["plant"]), why))
+    to_profile = {"missed": [k for k, _ in missed], "all": pairs, "none": []}[args.profile]
+    profiles = {}
+    for key in to_profile:
+        d = details[key]
+        profiles[key] = profile(d["task"], d["model"], d["genomes"], d["starts"])
+
+    if args.json:
+        print(json.dumps(results, indent=1))
+    else:
+        hdr = (f"{'model':5} {'plant':13} {'steps/s':>12} {'python/s':>10} {'ratio':>7} {'compile_s':>9} "
+               f"{'warm_s':>7} {'ns/step':>8} {'mean len':>9} {'steps':>11}")
+        print(hdr)
+        print("-" * len(hdr))
+        for r in results:
+            key = (r["model"], r["plant"])
+            d = details[key]
+            warm = compile_info[key][1] if compile_info else float("nan")
+            cold = r["compile_s"] if r["compile_s"] is not None else float("nan")
+            print(f"{r['model']:5} {r['plant']:13} {r['steps_per_s']:12,.0f} {r['python_steps_per_s']:10,.0f} "
+                  f"{r['ratio']:7.0f} {cold:9.2f} {warm:7.2f} {1e9 / r['steps_per_s']:8.0f} "
+                  f"{d['mean_len']:9.0f} {d['total']:11,}")
+    note("")
+    note("notes: compiled = workers.rollout.rollout_batch, one core, best of "
+         f"{args.repeats} calls of >= {args.min_time} s over the {KEEP} longest of POOL random genomes; Python = "
+         f"tests/reference.py on the same genomes, each rollout capped at {PY_CAP} steps, {args.py_time} s.")
+    if compile_info:
+        imp = np.mean([c[3] for c in compile_info.values()])
+        later = np.nanmax([c[2] for c in compile_info.values()]) if not args.compile_per_pair else float("nan")
+        note("compile_s = first evaluate() call in a fresh process with an empty NUMBA_CACHE_DIR (cold: compile "
+             "+ cache write); warm_s = the same in a fresh process on the filled cache (cache load); imports "
+             f"take {imp:.2f} s more. One numba specialisation of the rollout serves every pair (model and "
+             "plant are runtime integers), so a process compiles once whichever pair comes first"
+             + ("." if args.compile_per_pair else
+                f": measured once per model, the other plants' first calls in that process took <= {later:.3f} s "
+                "(--compile-per-pair measures each pair in its own process)."))
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    note(f"load average at the end: {load:.2f} on {os.cpu_count()} cores (other processes inflate the times); "
+         f"whole benchmark {time.perf_counter() - t_start:.0f} s.")
+    for key, why in missed:
+        note(f"target missed: {key[0]} on {key[1]}: " + ", ".join(why))
+    for key, pr in profiles.items():
+        parts = [f"rollout {pr['rollout_ns']:.0f} ns/step = plant {pr['plant_ns']:.0f} + controller "
+                 f"{pr['controller_ns']:.0f} + loop/observe/checks {pr['other_ns']:.0f}"]
+        if "plant_sincos_once_ns" in pr:
+            parts.append(f"cart-pole: {pr['derivative_calls']} derivative calls/step, "
+                         f"{pr['sincos_pairs_per_step']} sin+cos pairs needed, {2 * pr['sincos_pairs_per_step']} "
+                         "evaluated (cartpole.derivative recomputes them in its second loop) "
+                         f"(dependent sin+cos latency {pr['sincos_latency_ns']:.0f} ns); with sin/cos once per "
+                         f"pole the plant takes {pr['plant_sincos_once_ns']:.0f} ns/step "
+                         f"(bit-identical: {pr['variant_identical']})")
+        note(f"profile {key[0]} on {key[1]} (trace of {pr['trace_steps']} steps): " + "; ".join(parts))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
