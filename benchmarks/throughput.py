@@ -13,14 +13,18 @@ Method, on one core (everything runs in this single-threaded process):
   100,000 steps, so the few random genomes that balance give long rollouts; the double pole's best random
   genomes still fail within a few hundred steps, whose steps count all the same);
 - compiled: ``workers.rollout.rollout_batch`` over those (genome, start) pairs, the batch repeated until one
-  call runs >= ``--min-time`` s; best of ``--repeats`` calls; steps/s = total control steps / seconds;
+  call runs >= ``--min-time`` s; best of ``--repeats`` calls; steps/s = total control steps (the failing step
+  of a pole rollout included) / CPU seconds of this single-threaded process, i.e. per core (the wall-clock
+  rate is shown too);
 - Python: ``tests/reference.py`` rollouts of the same (genome, start) pairs in turn, each capped at
-  ``PY_CAP`` steps, until ``--py-time`` s have passed; the ratio is compiled / Python steps/s;
+  ``PY_CAP`` steps, until ``--py-time`` CPU seconds have passed; the ratio is compiled / Python steps/s;
 - compile_s: the first ``workers.evaluate.evaluate`` call of the pair in a fresh subprocess whose
   NUMBA_CACHE_DIR is a new empty directory (cold: numba compiles and writes its cache); a second fresh
   subprocess on the now-filled directory gives the warm (cache-load) time, shown in the table. The rollout is
-  one numba specialisation for every pair (model and plant are runtime integers), so the cold times agree
-  across pairs up to noise. Two subprocesses run at a time (the measured throughput is not running then).
+  one numba specialisation for every pair (model and plant are runtime integers), so by default one process
+  per model times the first call of each plant in turn: the first pays the compile, the others show ~0 s, and
+  the model's cold/warm time is reported for each of its pairs (``--compile-per-pair``: one process per pair,
+  ~10 compiles). Two subprocesses run at a time, after the throughput measurements.
 
 Targets: IMRO on the double pole >= 2,000,000 steps/s; every pair >= 100x its Python twin. For a pair that
 misses, the component profile splits the per-step time into plant, controller and loop overhead (each part
@@ -95,22 +99,29 @@ def select(task, model, plant_name: str, seed: int = 0):
     return np.ascontiguousarray(genomes[keep]), np.ascontiguousarray(starts[keep]), steps[keep]
 
 
+def clock():
+    """(CPU seconds of this thread, wall seconds): the CPU clock is what one core spent, whatever else runs."""
+    return time.thread_time(), time.perf_counter()
+
+
 def measure_compiled(task, model, genomes, starts, min_time: float, repeats: int):
+    """(total control steps, best CPU seconds, wall seconds of that call)."""
     batch(task, model, genomes[:1], starts[:1], task.max_steps)          # loaded / compiled already: warm-up
-    t0 = time.perf_counter()
-    _, steps, _ = batch(task, model, genomes, starts, task.max_steps)
-    once = time.perf_counter() - t0
+    c0, _ = clock()
+    batch(task, model, genomes, starts, task.max_steps)
+    once = clock()[0] - c0
     reps = max(1, int(math.ceil(min_time / max(once, 1e-6))))
     g = np.ascontiguousarray(np.tile(genomes, (reps, 1)))
     s = np.ascontiguousarray(np.tile(starts, (reps, 1)))
-    best = math.inf
+    best = (math.inf, math.inf)
     total = 0
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        c0, w0 = clock()
         _, steps, status = batch(task, model, g, s, task.max_steps)
-        best = min(best, time.perf_counter() - t0)
+        c1, w1 = clock()
+        best = min(best, (c1 - c0, w1 - w0))
         total = int(steps.sum() + (status == STATUS_FAILED).sum())   # control steps run
-    return total / best, total, best
+    return total, best[0], best[1]
 
 
 def measure_python(spec, task, model, genomes, starts, budget: float):
@@ -120,7 +131,7 @@ def measure_python(spec, task, model, genomes, starts, budget: float):
     dims = model.dims.tolist()
     pairs = [(g.tolist(), s.tolist()) for g, s in zip(genomes, starts)]
     steps = 0
-    t0 = time.perf_counter()
+    c0, w0 = clock()
     i = 0
     while True:
         g, s = pairs[i % len(pairs)]
@@ -128,9 +139,9 @@ def measure_python(spec, task, model, genomes, starts, budget: float):
                         obs_rows=rows)
         steps += len(r.rows)                              # control steps run
         i += 1
-        elapsed = time.perf_counter() - t0
-        if elapsed >= budget:
-            return steps / elapsed, steps, elapsed
+        c1, w1 = clock()
+        if c1 - c0 >= budget:
+            return steps, c1 - c0, w1 - w0
 
 
 # ---- compile time in fresh subprocesses ---------------------------------------------------------------------
@@ -322,11 +333,12 @@ def _sincos_latency(x0, n):
 
 
 def _best(fn, repeats=3):
+    """Best CPU seconds of ``repeats`` calls."""
     best = math.inf
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         fn()
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, time.thread_time() - t0)
     return best
 
 
@@ -397,11 +409,13 @@ def main(argv=None) -> int:
     for m, p in pairs:
         spec, task, model = build(m, p)
         genomes, starts, kept = select(task, model, p)
-        sps, total, secs = measure_compiled(task, model, genomes, starts, args.min_time, args.repeats)
-        py_sps, py_steps, py_secs = measure_python(spec, task, model, genomes, starts, args.py_time)
+        total, cpu, wall = measure_compiled(task, model, genomes, starts, args.min_time, args.repeats)
+        py_steps, py_cpu, py_wall = measure_python(spec, task, model, genomes, starts, args.py_time)
+        sps, py_sps = total / cpu, py_steps / py_cpu
         results.append({"model": m, "plant": p, "steps_per_s": sps, "python_steps_per_s": py_sps,
                         "ratio": sps / py_sps, "compile_s": None})
-        details[(m, p)] = dict(task=task, model=model, genomes=genomes, starts=starts, total=total, secs=secs,
+        details[(m, p)] = dict(task=task, model=model, genomes=genomes, starts=starts, total=total,
+                               wall_sps=total / wall, py_wall_sps=py_steps / py_wall,
                                mean_len=float(kept.mean()), max_len=int(kept.max()), py_steps=py_steps)
 
     compile_info = {}
@@ -429,7 +443,7 @@ def main(argv=None) -> int:
         print(json.dumps(results, indent=1))
     else:
         hdr = (f"{'model':5} {'plant':13} {'steps/s':>12} {'python/s':>10} {'ratio':>7} {'compile_s':>9} "
-               f"{'warm_s':>7} {'ns/step':>8} {'mean len':>9} {'steps':>11}")
+               f"{'warm_s':>7} {'ns/step':>8} {'wall st/s':>12} {'mean len':>9} {'steps':>11}")
         print(hdr)
         print("-" * len(hdr))
         for r in results:
@@ -439,11 +453,14 @@ def main(argv=None) -> int:
             cold = r["compile_s"] if r["compile_s"] is not None else float("nan")
             print(f"{r['model']:5} {r['plant']:13} {r['steps_per_s']:12,.0f} {r['python_steps_per_s']:10,.0f} "
                   f"{r['ratio']:7.0f} {cold:9.2f} {warm:7.2f} {1e9 / r['steps_per_s']:8.0f} "
-                  f"{d['mean_len']:9.0f} {d['total']:11,}")
+                  f"{d['wall_sps']:12,.0f} {d['mean_len']:9.0f} {d['total']:11,}")
     note("")
-    note("notes: compiled = workers.rollout.rollout_batch, one core, best of "
-         f"{args.repeats} calls of >= {args.min_time} s over the {KEEP} longest of POOL random genomes; Python = "
-         f"tests/reference.py on the same genomes, each rollout capped at {PY_CAP} steps, {args.py_time} s.")
+    note("notes: steps/s are control+plant steps per CPU-second of this (single-threaded) process, i.e. per "
+         "core, so that other load on the machine does not count ('wall st/s' is the same per wall-clock "
+         "second). Compiled = workers.rollout.rollout_batch, best of "
+         f"{args.repeats} calls of >= {args.min_time} CPU-s over the {KEEP} longest rollouts of POOL random "
+         f"genomes ('mean len'); Python = tests/reference.py on the same genomes and starts, each rollout capped "
+         f"at {PY_CAP} steps, {args.py_time} CPU-s; ratio = compiled / Python.")
     if compile_info:
         imp = np.mean([c[3] for c in compile_info.values()])
         later = np.nanmax([c[2] for c in compile_info.values()]) if not args.compile_per_pair else float("nan")
@@ -455,8 +472,8 @@ def main(argv=None) -> int:
                 f": measured once per model, the other plants' first calls in that process took <= {later:.3f} s "
                 "(--compile-per-pair measures each pair in its own process)."))
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    note(f"load average at the end: {load:.2f} on {os.cpu_count()} cores (other processes inflate the times); "
-         f"whole benchmark {time.perf_counter() - t_start:.0f} s.")
+    note(f"load average at the end: {load:.2f} on {os.cpu_count()} cores (CPU-time rates exclude time lost to "
+         f"other processes, not their cache and memory traffic); whole benchmark {time.perf_counter() - t_start:.0f} s.")
     for key, why in missed:
         note(f"target missed: {key[0]} on {key[1]}: " + ", ".join(why))
     for key, pr in profiles.items():

@@ -439,15 +439,18 @@ def test_nan_start_state_gives_minus_inf_and_status_nan(plant, model):
     assert np.isfinite(ev.fitness[[0, 2]]).all() and (ev.status[[0, 2]] != kinds.STATUS_NAN).all()
 
 
-@pytest.mark.parametrize("plant", NAN_PLANTS)
-@pytest.mark.parametrize("model, position", [("imro", "in0.beta"), ("imro", "reg0.tau"), ("imro", "out0.gamma"),
-                                             ("rnn", "n0.w[0]"), ("rnn", "n4.w[2]")])
+NAN_POSITIONS = [("imro", "in0.beta"), ("imro", "reg0.tau"), ("imro", "out0.gamma"), ("rnn", "n0.w[0]"),
+                 ("rnn", "n4.w[2]")]
+
+
+@pytest.mark.parametrize("plant, model, position", [
+    (plant, model, pos) for plant in NAN_PLANTS for model, pos in NAN_POSITIONS
+    if not (plant["name"] == "pattern" and pos == "in0.beta")])          # patterns have no inputs
 def test_nan_genome_gives_minus_inf_and_status_nan(plant, model, position):
     spec = spec_of(plant, {"name": model})
     task = build_task(spec.plant)
     m = build_model(spec.model, task.n_inputs, task.n_outputs, task.real_outputs)
-    if position not in m.layout.names:
-        pytest.skip(f"{position} not in this layout")
+    assert position in m.layout.names
     genomes = m.random(np.random.default_rng(4), 3)
     starts = task.starts(0, 0, np.arange(3))
     clean = evaluate(task, m, genomes, starts)
