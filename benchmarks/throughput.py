@@ -27,10 +27,10 @@ Method, on one core (everything runs in this single-threaded process):
   ~10 compiles). Two subprocesses run at a time, after the throughput measurements.
 
 Targets: IMRO on the double pole >= 2,000,000 steps/s; every pair >= 100x its Python twin. For a pair that
-misses, the component profile splits the per-step time into plant, controller and loop overhead (each part
-replayed alone in a compiled loop over the recorded trajectory), and for the cart-pole it times a variant of
-the derivative that evaluates sin/cos once per pole (the fix this benchmark suggests; no owned module is
-changed).
+misses, the component profile splits the per-step time into plant, controller and the rest (the plant and the
+controller each replayed alone in a compiled loop over the recorded trajectory); for the RK4 plants it gives
+the time per derivative evaluation beside the latency of a dependent sin+cos pair, the unit the serial RK4
+chain waits on.
 """
 from __future__ import annotations
 
@@ -252,78 +252,6 @@ def _controller_replay(model, genome, dims, observations, reps):
 
 
 @njit(cache=True)
-def _derivative_sincos_once(state, params, force, out):
-    """cartpole.derivative with each pole's sin/cos evaluated once (same arithmetic otherwise)."""
-    n = int(params[cartpole.P_NPOLES])
-    g = params[cartpole.P_G]
-    xdot = state[1]
-    sgn = 0.0
-    if xdot > 0.0:
-        sgn = 1.0
-    elif xdot < 0.0:
-        sgn = -1.0
-    f_sum = 0.0
-    m_sum = 0.0
-    for i in range(n):
-        base = cartpole.P_POLES + cartpole.POLE_FIELDS * i
-        m = params[base]
-        hl = params[base + 1]
-        mu = params[base + 2]
-        th = state[2 + 2 * i]
-        thd = state[3 + 2 * i]
-        s = math.sin(th)
-        c = math.cos(th)
-        out[2 + 2 * i] = s                 # parked until the second loop
-        out[3 + 2 * i] = c
-        f_sum += m * hl * thd * thd * s + 0.75 * m * c * (mu * thd / (m * hl) + g * s)
-        m_sum += m * (1.0 - 0.75 * c * c)
-    xacc = (force - params[cartpole.P_MU_C] * sgn + f_sum) / (params[cartpole.P_CART_MASS] + m_sum)
-    out[0] = xdot
-    out[1] = xacc
-    for i in range(n):
-        base = cartpole.P_POLES + cartpole.POLE_FIELDS * i
-        m = params[base]
-        hl = params[base + 1]
-        mu = params[base + 2]
-        thd = state[3 + 2 * i]
-        s = out[2 + 2 * i]
-        c = out[3 + 2 * i]
-        out[2 + 2 * i] = thd
-        out[3 + 2 * i] = -0.75 / hl * (xacc * c + g * s + mu * thd / (m * hl))
-
-
-@njit(cache=True)
-def _cartpole_step_sincos_once(state, params, force, work):
-    dim = state.shape[0]
-    dt = params[cartpole.P_DT]
-    k1, k2, k3, k4, tmp = work[0], work[1], work[2], work[3], work[4]
-    for _ in range(int(params[cartpole.P_SUBSTEPS])):
-        _derivative_sincos_once(state, params, force, k1)
-        for j in range(dim):
-            tmp[j] = state[j] + 0.5 * dt * k1[j]
-        _derivative_sincos_once(tmp, params, force, k2)
-        for j in range(dim):
-            tmp[j] = state[j] + 0.5 * dt * k2[j]
-        _derivative_sincos_once(tmp, params, force, k3)
-        for j in range(dim):
-            tmp[j] = state[j] + dt * k3[j]
-        _derivative_sincos_once(tmp, params, force, k4)
-        for j in range(dim):
-            state[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-
-
-@njit(cache=True)
-def _cartpole_replay_variant(params, start, actions, reps):
-    state = start.copy()
-    scratch = np.zeros((5, state.shape[0]))
-    for _ in range(reps):
-        state[:] = start
-        for a in actions:
-            _cartpole_step_sincos_once(state, params, a, scratch)
-    return state
-
-
-@njit(cache=True)
 def _sincos_latency(x0, n):
     """One dependent sin + cos per iteration: the latency of the pair the RK4 chain waits on."""
     x = x0
@@ -367,19 +295,11 @@ def profile(task, model, genomes, starts) -> dict:
     t = _best(lambda: _controller_replay(model.kind, genomes[0], model.dims, observations, reps))
     out["controller_ns"] = t / (reps * n) * 1e9
     out["other_ns"] = out["rollout_ns"] - out["plant_ns"] - out["controller_ns"]
-    if task.plant == PLANT_CARTPOLE:
-        _cartpole_replay_variant(task.params, starts[0], actions[:2], 1)
-        a = _cartpole_replay_variant(task.params, starts[0], actions, 1)
-        b = starts[0].copy()
-        w = np.zeros((5, b.shape[0]))
-        for act in actions:
-            cartpole.step(b, task.params, act, w)
-        out["variant_identical"] = bool(np.array_equal(a, b))
-        t = _best(lambda: _cartpole_replay_variant(task.params, starts[0], actions, reps))
-        out["plant_sincos_once_ns"] = t / (reps * n) * 1e9
-        n_poles = int(task.params[cartpole.P_NPOLES])
-        out["derivative_calls"] = 4 * int(task.params[cartpole.P_SUBSTEPS])
-        out["sincos_pairs_per_step"] = out["derivative_calls"] * n_poles
+    if task.plant in (PLANT_CARTPOLE, PLANT_ACROBOT):
+        substeps = task.params[cartpole.P_SUBSTEPS] if task.plant == PLANT_CARTPOLE else \
+            task.params[acrobot.P_SUBSTEPS]
+        out["derivative_calls"] = 4 * int(substeps)          # RK4: 4 evaluations per sub-step, all serial
+        out["derivative_ns"] = out["plant_ns"] / out["derivative_calls"]
         _sincos_latency(0.1, 10)
         k = 2_000_000
         out["sincos_latency_ns"] = _best(lambda: _sincos_latency(0.1, k)) / k * 1e9
@@ -476,16 +396,18 @@ def main(argv=None) -> int:
          f"other processes, not their cache and memory traffic); whole benchmark {time.perf_counter() - t_start:.0f} s.")
     for key, why in missed:
         note(f"target missed: {key[0]} on {key[1]}: " + ", ".join(why))
+    if profiles:
+        note("profile: plant and controller are each replayed alone (compiled) over the trace of the longest kept "
+             "rollout; 'rest' = rollout - plant - controller: observation, action mapping, failure/finite "
+             "checks, per-rollout set-up, and the overlap of successive steps that the isolated replays get "
+             "but the rollout's controller -> plant -> observation chain forbids (so it can be negative).")
     for key, pr in profiles.items():
         parts = [f"rollout {pr['rollout_ns']:.0f} ns/step = plant {pr['plant_ns']:.0f} + controller "
-                 f"{pr['controller_ns']:.0f} + loop/observe/checks {pr['other_ns']:.0f}"]
-        if "plant_sincos_once_ns" in pr:
-            parts.append(f"cart-pole: {pr['derivative_calls']} derivative calls/step, "
-                         f"{pr['sincos_pairs_per_step']} sin+cos pairs needed, {2 * pr['sincos_pairs_per_step']} "
-                         "evaluated (cartpole.derivative recomputes them in its second loop) "
-                         f"(dependent sin+cos latency {pr['sincos_latency_ns']:.0f} ns); with sin/cos once per "
-                         f"pole the plant takes {pr['plant_sincos_once_ns']:.0f} ns/step "
-                         f"(bit-identical: {pr['variant_identical']})")
+                 f"{pr['controller_ns']:.0f} + rest {pr['other_ns']:.0f}"]
+        if "derivative_ns" in pr:
+            parts.append(f"plant = {pr['derivative_calls']} serial RK4 derivative evaluations x "
+                         f"{pr['derivative_ns']:.0f} ns (a dependent sin+cos pair alone takes "
+                         f"{pr['sincos_latency_ns']:.0f} ns)")
         note(f"profile {key[0]} on {key[1]} (trace of {pr['trace_steps']} steps): " + "; ".join(parts))
     return 0
 
