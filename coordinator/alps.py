@@ -144,7 +144,8 @@ class ALPS:
         layer, the elites' indices in layer i, and the parents used from layer i and from layer i - 1."""
         spec = self.spec
         cur = self.layers[i]
-        below = self.layers[i - 1] if i > 0 else Layer.empty(cur.genomes.shape[1])
+        use_below = i > 0 and self.spec.parents_from_layer_below
+        below = self.layers[i - 1] if use_below else Layer.empty(cur.genomes.shape[1])
         pool = cur.concat(below)
         n_cur = len(cur)
         n_elite = min(self.elitism, n_cur)
@@ -155,7 +156,7 @@ class ALPS:
             parents_used = np.zeros(0, dtype=np.int64)
         else:
             top = self._top(cur, 0)
-            if i > 0:
+            if use_below:
                 top = np.concatenate([top, self._top(below, n_cur)])
             p1 = np.array([self._select(pool, top, -1) for _ in range(n_children)], dtype=np.int64)
             p2 = np.array([self._select(pool, top, a) for a in p1], dtype=np.int64)

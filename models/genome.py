@@ -3,7 +3,9 @@
 A layout gives, per position, the initialisation range, whether the value is an integer, the mutation
 half-range, clip bounds and the *unit* it belongs to. A unit is what uniform crossover picks from one
 parent and what one mutation event touches: a scalar parameter is its own unit; a promoter mask (IMRO §6.3.1)
-is one unit of N bits that mutates by flipping one randomly chosen bit. Genomes travel as plain arrays.
+is one unit of N bits that mutates by flipping one randomly chosen bit. Crossover may use coarser units
+(``crossover_unit``): a *component* (a whole promoter, an activation, a protein output, as the original code
+crossed IMRO genes). Genomes travel as plain arrays.
 """
 from __future__ import annotations
 
@@ -27,6 +29,7 @@ class GenomeLayout:
     clip_high: np.ndarray
     unit: np.ndarray
     is_mask: np.ndarray
+    crossover_unit: np.ndarray
 
     @property
     def size(self) -> int:
@@ -35,6 +38,10 @@ class GenomeLayout:
     @property
     def n_units(self) -> int:
         return int(self.unit.max()) + 1 if self.size else 0
+
+    @property
+    def n_crossover_units(self) -> int:
+        return int(self.crossover_unit.max()) + 1 if self.size else 0
 
     def random(self, rng: np.random.Generator, n: int) -> np.ndarray:
         """``n`` random genomes, float64[n, size]: uniform reals, uniform integers (bounds inclusive)."""
@@ -63,9 +70,9 @@ class GenomeLayout:
         return g
 
     def crossover(self, rng: np.random.Generator, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        """Uniform crossover unit by unit: each unit of each child comes from ``a`` or ``b`` with p = 0.5."""
-        take_a = rng.random((a.shape[0], self.n_units)) < 0.5
-        return np.where(take_a[:, self.unit], a, b)
+        """Uniform crossover: each crossover unit of each child comes from ``a`` or ``b`` with p = 0.5."""
+        take_a = rng.random((a.shape[0], self.n_crossover_units)) < 0.5
+        return np.where(take_a[:, self.crossover_unit], a, b)
 
     @property
     def _mask_units(self) -> list[np.ndarray]:
@@ -90,10 +97,31 @@ class LayoutBuilder:
     def __init__(self) -> None:
         self._rows: list[tuple] = []
         self._unit = 0
+        self._xunits: list[int] = []
+        self._component: int | None = None
+        self._next_x = 0
+
+    def begin_component(self) -> None:
+        """Positions added until :meth:`end_component` cross over together."""
+        self._component = self._next_x
+        self._next_x += 1
+
+    def end_component(self) -> None:
+        self._component = None
+
+    def _xunit(self, new_unit: bool) -> None:
+        if self._component is not None:
+            self._xunits.append(self._component)
+        elif new_unit or not self._xunits:
+            self._xunits.append(self._next_x)
+            self._next_x += 1
+        else:
+            self._xunits.append(self._xunits[-1])
 
     def scalar(self, name: str, low: float, high: float, delta: float, *, integer: bool = False,
                clip: tuple[float, float] = (-np.inf, np.inf)) -> None:
         self._rows.append((name, low, high, integer, delta, clip[0], clip[1], self._unit, False))
+        self._xunit(True)
         self._unit += 1
 
     def vector(self, name: str, n: int, low: float, high: float, delta: float, *, integer: bool = False) -> None:
@@ -108,6 +136,7 @@ class LayoutBuilder:
     def mask(self, name: str, n: int) -> None:
         for j in range(n):
             self._rows.append((f"{name}[{j}]", 0.0, 1.0, True, 0.0, 0.0, 1.0, self._unit, True))
+            self._xunit(j == 0)
         self._unit += 1
 
     def build(self) -> GenomeLayout:
@@ -116,4 +145,5 @@ class LayoutBuilder:
         return GenomeLayout(
             names=tuple(cols[0]), init_low=f(1), init_high=f(2), integer=np.array(cols[3], dtype=bool),
             delta=f(4), clip_low=f(5), clip_high=f(6), unit=np.array(cols[7], dtype=np.int64),
+            crossover_unit=np.array(self._xunits, dtype=np.int64),
             is_mask=np.array(cols[8], dtype=bool))

@@ -50,6 +50,7 @@ class IMROConfig:
     output_mode: int = OUTPUT_BOOLEAN
     boolean_rule: int = BOOLEAN_GAMMA
     ageing: int = AGEING_THESIS
+    component_crossover: bool = False  # True: cross whole promoters / activations / protein outputs
 
     def dims(self) -> np.ndarray:
         return np.array([self.n_inputs, self.n_regulatory, self.n_outputs, self.state_size, self.output_mode,
@@ -60,31 +61,54 @@ class IMROConfig:
         if self.n_inputs > n:
             raise ValueError(f"IMRO with N = {n} cannot take {self.n_inputs} inputs (one level each)")
         b = LayoutBuilder()
+        part = _Components(b, self.component_crossover)
         half_l = self.level_max // 2
         for i in range(self.n_inputs):
             levels = [0.0] * n
             levels[i] = float(self.level_max)
-            b.fixed_vector(f"in{i}.L", levels, half_l, integer=True)
-            b.scalar(f"in{i}.beta", -self.beta_max, self.beta_max, self.beta_max / 2)
+            with part:
+                b.fixed_vector(f"in{i}.L", levels, half_l, integer=True)
+            with part:
+                b.scalar(f"in{i}.beta", -self.beta_max, self.beta_max, self.beta_max / 2)
         for g in range(self.n_regulatory):
-            self._promoter(b, f"reg{g}")
-            b.vector(f"reg{g}.L", n, -self.level_max, self.level_max, half_l, integer=True)
-            b.scalar(f"reg{g}.beta", -self.beta_max, self.beta_max, self.beta_max / 2)
-            # tau in [0, tau_max], mutation +-tau_max/4 (§6.3.3); kept >= 0, a lifespan cannot be negative.
-            b.scalar(f"reg{g}.tau", 0, self.lifespan_max, max(self.lifespan_max // 4, 1), integer=True,
-                     clip=(0.0, np.inf))
+            self._promoter(b, part, f"reg{g}")
+            with part:
+                b.vector(f"reg{g}.L", n, -self.level_max, self.level_max, half_l, integer=True)
+                b.scalar(f"reg{g}.beta", -self.beta_max, self.beta_max, self.beta_max / 2)
+                # tau in [0, tau_max], mutation +-tau_max/4 (§6.3.3); kept >= 0, a lifespan cannot be negative.
+                b.scalar(f"reg{g}.tau", 0, self.lifespan_max, max(self.lifespan_max // 4, 1), integer=True,
+                         clip=(0.0, np.inf))
         for k in range(self.n_outputs):
-            self._promoter(b, f"out{k}")
-            b.scalar(f"out{k}.gamma", -1.0, 1.0, self.gamma_delta)
+            self._promoter(b, part, f"out{k}")
+            with part:
+                b.scalar(f"out{k}.gamma", -1.0, 1.0, self.gamma_delta)
         return b.build()
 
-    def _promoter(self, b: LayoutBuilder, name: str) -> None:
+    def _promoter(self, b: LayoutBuilder, part: "_Components", name: str) -> None:
         n = self.state_size
-        b.mask(f"{name}.M", n)
-        b.vector(f"{name}.W", n, -self.weight_max, self.weight_max, self.weight_max / 2)
-        b.scalar(f"{name}.alpha", -self.alpha_max, self.alpha_max, self.alpha_max / 2)
-        # theta in [-1, 1], mutation +-0.5, clipped back into [-1, 1] (§6.3.2).
-        b.scalar(f"{name}.theta", -1.0, 1.0, 0.5, clip=(-1.0, 1.0))
+        with part:
+            b.mask(f"{name}.M", n)
+            b.vector(f"{name}.W", n, -self.weight_max, self.weight_max, self.weight_max / 2)
+        with part:
+            b.scalar(f"{name}.alpha", -self.alpha_max, self.alpha_max, self.alpha_max / 2)
+            # theta in [-1, 1], mutation +-0.5, clipped back into [-1, 1] (§6.3.2).
+            b.scalar(f"{name}.theta", -1.0, 1.0, 0.5, clip=(-1.0, 1.0))
+
+
+class _Components:
+    """``with part:`` groups the parameters added inside into one crossover unit when enabled."""
+
+    def __init__(self, builder: LayoutBuilder, enabled: bool) -> None:
+        self.builder = builder
+        self.enabled = enabled
+
+    def __enter__(self) -> None:
+        if self.enabled:
+            self.builder.begin_component()
+
+    def __exit__(self, *exc) -> None:
+        if self.enabled:
+            self.builder.end_component()
 
 
 @njit(cache=True)

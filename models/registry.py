@@ -40,7 +40,8 @@ def build_model(spec, n_inputs: int, n_outputs: int, real_outputs: bool) -> Mode
                          gamma_delta=spec.gamma_mutation,
                          output_mode=OUTPUT_REAL if real_outputs else OUTPUT_BOOLEAN,
                          boolean_rule=BOOLEAN_ACTIVE if spec.boolean_output == "active" else BOOLEAN_GAMMA,
-                         ageing=AGEING_PPSN2012 if spec.protein_ageing == "ppsn2012" else AGEING_THESIS)
+                         ageing=AGEING_PPSN2012 if spec.protein_ageing == "ppsn2012" else AGEING_THESIS,
+                         component_crossover=spec.crossover == "component")
         return Model(MODEL_IMRO, cfg.dims(), cfg.layout(), spec.mutation_rate)
     if isinstance(spec, RNNSpec):
         cfg = RNNConfig(n_inputs=n_inputs, n_outputs=n_outputs, n_neurons=spec.neurons,

@@ -84,6 +84,9 @@ class IMROSpec(_Frozen):
     boolean_output: Literal["gamma", "active"] = Field(
         "gamma", description="gamma: the §6.3.4 threshold rule; active: output true when the gene is active "
                              "(the ppsn2012 code)")
+    crossover: Literal["parameter", "component"] = Field(
+        "parameter", description="unit of uniform crossover: every parameter (a mask whole), or whole gene "
+                                 "components (promoter, activation, protein output), as the ppsn2012 code")
     protein_ageing: Literal["thesis", "ppsn2012"] = Field(
         "thesis", description="thesis: Alg. 6.1 order (merge, then age); ppsn2012: age before merging")
 
@@ -112,6 +115,7 @@ class ALPSSpec(_Frozen):
     elitism: int = Field(3, ge=0)
     parent_pool_fraction: float = Field(0.4, gt=0, le=1)
     random_parent_probability: float = Field(0.01, ge=0, le=1)
+    parents_from_layer_below: bool = Field(True, description="§4.3.1; the ppsn2012 settings used False")
 
     @model_validator(mode="after")
     def _check(self) -> "ALPSSpec":

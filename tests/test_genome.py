@@ -389,3 +389,24 @@ def test_builder_fixed_vector_and_clip():
     assert set(np.unique(m[:, 0] - g[:, 0])) <= {-1.0, 0.0, 1.0}
     assert m[:, 2].min() >= -1.0 and m[:, 2].max() <= 1.0
     assert ((m[:, 3:] != g[:, 3:]).sum(axis=1) == 1).all()
+
+
+def test_component_crossover_takes_whole_gene_components_from_one_parent():
+    """crossover = "component" (the ppsn2012 code's unit): promoter (M and W), activation (alpha, theta) and
+    protein output (L, beta, tau) each come whole from one parent."""
+    from models.imro import IMROConfig
+    layout = IMROConfig(n_inputs=2, n_outputs=1, component_crossover=True).layout()
+    rng = np.random.default_rng(7)
+    a = np.zeros((400, layout.size))
+    b = np.ones((400, layout.size))
+    child = layout.crossover(rng, a, b)
+    names = layout.names
+    groups = {"reg0.promoter": [i for i, n in enumerate(names) if n.startswith(("reg0.M", "reg0.W"))],
+              "reg0.activation": [i for i, n in enumerate(names) if n in ("reg0.alpha", "reg0.theta")],
+              "reg0.output": [i for i, n in enumerate(names) if n.startswith(("reg0.L", "reg0.beta", "reg0.tau"))]}
+    for positions in groups.values():
+        block = child[:, positions]
+        assert (block.min(axis=1) == block.max(axis=1)).all()      # whole from one parent
+        assert 0.4 < block[:, 0].mean() < 0.6                       # either parent with p = 0.5
+    # different components are independent
+    assert not np.array_equal(child[:, groups["reg0.promoter"][0]], child[:, groups["reg0.output"][0]])
