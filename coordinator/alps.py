@@ -211,6 +211,20 @@ class ALPS:
             self.layers[i] = layer.take(np.nonzero(~old)[0])
             self._insert(i + 1, layer.take(np.nonzero(old)[0]))
 
+    # ---- checkpoints ------------------------------------------------------------------------------------
+    def state(self) -> dict:
+        """Layers, generation and RNG state (between generations only)."""
+        if self._pending is not None:
+            raise RuntimeError("ALPS is checkpointed between generations only")
+        return {"generation": self.generation, "rng": self.rng.bit_generator.state,
+                "layers": [{"genomes": l.genomes, "fitness": l.fitness, "age": l.age} for l in self.layers]}
+
+    def restore(self, state: dict) -> None:
+        self.generation = int(state["generation"])
+        self.rng.bit_generator.state = state["rng"]
+        self.layers = [Layer(np.asarray(l["genomes"], dtype=np.float64), np.asarray(l["fitness"], dtype=np.float64),
+                             np.asarray(l["age"], dtype=np.int64)) for l in state["layers"]]
+
     # ---- inspection -------------------------------------------------------------------------------------
     def best(self) -> tuple[np.ndarray, float]:
         """Best genome and fitness over all layers."""

@@ -60,71 +60,164 @@ def make_search(spec: ExperimentSpec, task: Task, model: Model, run: int) -> ALP
     return ALPS(spec.search, model, rng, elitism=task.deterministic, deterministic=task.deterministic)
 
 
-def run_one(spec: ExperimentSpec, run: int, evaluate: Evaluator,
-            generalise: Callable | None = None, on_generation: Callable | None = None) -> RunResult:
-    """Run one evolutionary run to its end (success (+ after_success), or budget)."""
-    task, model = setup(spec)
-    search = make_search(spec, task, model, run)
-    budget = spec.budget
-    used = 0
-    best = -np.inf
-    best_steps = 0
-    best_genome: np.ndarray | None = None
-    final: np.ndarray | None = None
-    solved_at: int | None = None
-    void = 0
-    curve: list[tuple[int, float]] = []
-    limit = budget.evaluations
-    while used < limit:
-        genomes, known = search.ask()
-        fitness = known.copy()
-        done = 0           # evaluations of this generation accounted for
-        stopped = False
-        # evaluate in layer-sized chunks, in generation order, so a run that stops at its first success
-        # does not simulate the rest of the generation
-        chunk = spec.search.layer_size
-        while done < len(genomes) and not stopped:
-            n = min(chunk, len(genomes) - done, limit - used)
-            if n <= 0:
+@dataclass(frozen=True)
+class EvalRequest:
+    """Rows of the current generation that need simulating: genomes float64[B, G], starts float64[B, S] and
+    their 1-based-minus-one evaluation indices int64[B] (the seed of each start state)."""
+
+    genomes: np.ndarray
+    starts: np.ndarray
+    indices: np.ndarray
+
+
+class RunDriver:
+    """One run as a state machine: ``request()`` the next rows to evaluate, ``deliver()`` their fitness.
+
+    Rows are processed strictly in generation order whatever their evaluation order, so the outcome is the
+    same for any ``chunk`` (rows per request; None = the whole generation at once, as the distributed
+    coordinator does) and any evaluator. Between generations the state is checkpointable (:meth:`state`).
+    """
+
+    def __init__(self, spec: ExperimentSpec, run: int, chunk: int | None = None) -> None:
+        self.spec = spec
+        self.run = run
+        self.task, self.model = setup(spec)
+        self.search = make_search(spec, self.task, self.model, run)
+        self.chunk = chunk
+        self.used = 0
+        self.best = -np.inf
+        self.best_steps = 0
+        self.best_genome: np.ndarray | None = None
+        self.final: np.ndarray | None = None
+        self.solved_at: int | None = None
+        self.void = 0
+        self.curve: list[tuple[int, float]] = []
+        self.limit = spec.budget.evaluations
+        self.finished = False
+        self.generations = 0
+        self._gen: tuple[np.ndarray, np.ndarray] | None = None  # (genomes, fitness so far; NaN = pending)
+        self._done = 0          # rows of the generation accounted for
+        self._asked: np.ndarray | None = None
+
+    # ---- the state machine -------------------------------------------------------------------------------
+    def request(self) -> EvalRequest | None:
+        """The next rows to simulate, or None when the run is over. Cached rows are consumed on the way."""
+        while not self.finished:
+            if self._asked is not None:
+                raise RuntimeError("request() before deliver() of the previous request")
+            if self._gen is None:
+                genomes, known = self.search.ask()
+                self._gen = (genomes, known.copy())
+                self._done = 0
+            genomes, fitness = self._gen
+            n = min(len(genomes) - self._done, self.limit - self.used)
+            if self.chunk is not None:
+                n = min(n, self.chunk)
+            part = np.arange(self._done, self._done + n)
+            todo = part[np.isnan(fitness[part])]
+            if todo.size == 0:
+                self._account(n)
+                continue
+            self._asked = todo
+            self._asked_n = n
+            indices = self.used + todo - self._done
+            return EvalRequest(genomes[todo], self.task.starts(self.spec.seed, self.run, indices), indices)
+        return None
+
+    def deliver(self, fitness: np.ndarray) -> None:
+        """Fitness (float64[B], -inf for a void evaluation) of the rows of the last request, in its order."""
+        if self._asked is None or self._gen is None:
+            raise RuntimeError("deliver() without a pending request")
+        fitness = np.asarray(fitness, dtype=np.float64)
+        if fitness.shape != self._asked.shape:
+            raise ValueError(f"expected {self._asked.size} fitness values, got {fitness.shape}")
+        self._gen[1][self._asked] = fitness
+        self.void += int(np.isneginf(fitness).sum())
+        n = self._asked_n
+        self._asked = None
+        self._account(n)
+
+    def _account(self, n: int) -> None:
+        """Process the next ``n`` rows of the generation in order (first success, budget, curve)."""
+        genomes, fitness = self._gen
+        part = slice(self._done, self._done + n)
+        # a deterministic elite keeps its known fitness: re-running it would give the same outcome
+        success = self.task.solved(fitness[part])
+        steps = self.task.steps_of(fitness[part])
+        budget = self.spec.budget
+        stopped = n == 0
+        for k in range(n):
+            index = self.used + k + 1  # 1-based evaluation index
+            row = self._done + k
+            if fitness[row] > self.best:
+                self.best, self.best_steps, self.best_genome = float(fitness[row]), int(steps[k]), genomes[row]
+                self.curve.append((index, self.best))
+            if success[k]:
+                self.final = genomes[row]
+                if self.solved_at is None:
+                    self.solved_at = index
+                    if budget.stop_at_success:
+                        self.limit = min(self.limit, self.solved_at + budget.after_success)
+            if index >= self.limit:
+                n = k + 1
+                stopped = True
                 break
-            part = np.arange(done, done + n)
-            todo = part[np.isnan(known[part])]
-            if todo.size:
-                ev = evaluate(task, model, genomes[todo], task.starts(spec.seed, run, used + todo - done))
-                fitness[todo] = ev.fitness
-                void += int(np.isneginf(ev.fitness).sum())
-            # a deterministic elite keeps its known fitness: re-running it would give the same outcome
-            success = task.solved(fitness[part])
-            steps = task.steps_of(fitness[part])
-            for k in range(n):
-                index = used + k + 1  # 1-based evaluation index
-                if fitness[done + k] > best:
-                    best, best_steps, best_genome = float(fitness[done + k]), int(steps[k]), genomes[done + k]
-                    curve.append((index, best))
-                if success[k]:
-                    final = genomes[done + k]
-                    if solved_at is None:
-                        solved_at = index
-                        if budget.stop_at_success:
-                            limit = min(limit, solved_at + budget.after_success)
-                if index >= limit:
-                    n = k + 1
-                    stopped = True
-                    break
-            used += n
-            done += n
-        if done < len(genomes) or used >= limit:
-            break
-        search.tell(fitness)
-        if on_generation is not None:
-            on_generation(run, used, best, search)
-    final_is_success = final is not None
-    if final is None:
-        final = best_genome
-    result = RunResult(run=run, solved=solved_at is not None, evaluations_to_success=solved_at, evaluations=used,
-                       best_fitness=best, best_steps=best_steps, curve=curve,
-                       final_genome=[float(v) for v in final], final_is_success=final_is_success,
-                       void_evaluations=void)
-    if task.grid is not None and generalise is not None:
-        result.generalisation = generalise(task, model, np.asarray(final))
-    return result
+        self.used += n
+        self._done += n
+        if stopped or self.used >= self.limit:
+            self.finished = True
+        elif self._done == len(genomes):
+            self.search.tell(fitness)
+            self.generations += 1
+            self._gen = None
+
+    # ---- outcome -----------------------------------------------------------------------------------------
+    def result(self, generalise: Callable | None = None) -> RunResult:
+        final = self.final if self.final is not None else self.best_genome
+        res = RunResult(run=self.run, solved=self.solved_at is not None, evaluations_to_success=self.solved_at,
+                        evaluations=self.used, best_fitness=self.best, best_steps=self.best_steps,
+                        curve=list(self.curve), final_genome=[float(v) for v in final],
+                        final_is_success=self.final is not None, void_evaluations=self.void)
+        if self.task.grid is not None and generalise is not None:
+            res.generalisation = generalise(self.task, self.model, np.asarray(final))
+        return res
+
+    # ---- checkpoints (only between generations) ----------------------------------------------------------
+    @property
+    def at_generation_boundary(self) -> bool:
+        return self._gen is None and self._asked is None
+
+    def state(self) -> dict:
+        """Everything needed to resume: counters, curve, best/final genomes, the search (with its RNG)."""
+        if not self.at_generation_boundary:
+            raise RuntimeError("a run is checkpointed between generations only")
+        return {"run": self.run, "used": self.used, "best": self.best, "best_steps": self.best_steps,
+                "best_genome": self.best_genome, "final": self.final, "solved_at": self.solved_at,
+                "void": self.void, "curve": [list(c) for c in self.curve], "limit": self.limit,
+                "finished": self.finished, "generations": self.generations, "search": self.search.state()}
+
+    @classmethod
+    def restore(cls, spec: ExperimentSpec, state: dict, chunk: int | None = None) -> "RunDriver":
+        d = cls(spec, int(state["run"]), chunk)
+        d.used, d.best, d.best_steps = int(state["used"]), float(state["best"]), int(state["best_steps"])
+        d.best_genome, d.final = state["best_genome"], state["final"]
+        d.solved_at, d.void = state["solved_at"], int(state["void"])
+        d.curve = [(int(a), float(b)) for a, b in state["curve"]]
+        d.limit, d.finished, d.generations = int(state["limit"]), bool(state["finished"]), int(state["generations"])
+        d.search.restore(state["search"])
+        return d
+
+
+def run_one(spec: ExperimentSpec, run: int, evaluate: Evaluator, generalise: Callable | None = None,
+            on_generation: Callable | None = None, chunk: int | None = -1) -> RunResult:
+    """Run one evolutionary run to its end (success (+ after_success), or budget) with a local evaluator.
+    ``chunk`` -1 = one ALPS layer per call (saves simulating past a first success), None = whole generations.
+    ``on_generation(run, evaluations, best, search)`` is called after every completed generation."""
+    driver = RunDriver(spec, run, spec.search.layer_size if chunk == -1 else chunk)
+    told = 0
+    while (req := driver.request()) is not None:
+        driver.deliver(evaluate(driver.task, driver.model, req.genomes, req.starts).fitness)
+        if on_generation is not None and driver.generations > told:
+            told = driver.generations
+            on_generation(run, driver.used, driver.best, driver.search)
+    return driver.result(generalise)

@@ -5,12 +5,16 @@ same spec and seed always map to the same id and re-running it replaces its rows
 """
 from __future__ import annotations
 
+import base64
 import hashlib
 import json
+import math
 import re
 import sqlite3
 import time
 from pathlib import Path
+
+import numpy as np
 
 from coordinator.experiment import RunResult
 from protocol.spec import ExperimentSpec, parse_spec
@@ -24,6 +28,45 @@ CREATE TABLE IF NOT EXISTS runs (
     best_steps INTEGER NOT NULL, curve TEXT NOT NULL, final_genome TEXT NOT NULL, final_is_success INTEGER,
     generalisation TEXT, void_evaluations INTEGER NOT NULL DEFAULT 0, PRIMARY KEY (experiment, run));
 """
+
+
+def dumps_state(state) -> str:
+    """JSON for checkpoints: numpy arrays as {"__ndarray__": dtype, "shape", "data" (base64)}."""
+    return json.dumps(_encode(state))
+
+
+def loads_state(text: str):
+    return _decode(json.loads(text))
+
+
+def _encode(v):
+    if isinstance(v, np.ndarray):
+        a = np.ascontiguousarray(v)
+        return {"__ndarray__": a.dtype.str, "shape": list(a.shape), "data": base64.b64encode(a.tobytes()).decode()}
+    if isinstance(v, dict):
+        return {k: _encode(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_encode(x) for x in v]
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, float) and not math.isfinite(v):
+        return {"__float__": repr(v)}
+    return v
+
+
+def _decode(v):
+    if isinstance(v, dict):
+        if "__ndarray__" in v:
+            dtype = np.dtype(v["__ndarray__"])
+            if dtype.kind not in "fiub":
+                raise ValueError(f"checkpoint array of dtype {dtype} refused")
+            return np.frombuffer(base64.b64decode(v["data"]), dtype=dtype).reshape(v["shape"]).copy()
+        if "__float__" in v:
+            return float(v["__float__"])
+        return {k: _decode(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [_decode(x) for x in v]
+    return v
 
 
 def experiment_id(spec: ExperimentSpec) -> str:

@@ -237,3 +237,36 @@ def test_after_success_shorter_than_the_batch_ignores_evaluations_past_the_limit
     assert res.evaluations == 4
     assert all(e <= res.evaluations for e, _ in res.curve), res.curve
     assert res.best_fitness == -500.0
+
+
+@pytest.mark.parametrize("plant", [{"name": "double-pole"}, {"name": "single-pole", "start": "random",
+                                                              "success_steps": 3000},
+                                   {"name": "acrobot"}])
+def test_result_does_not_depend_on_how_a_generation_is_cut(plant):
+    """Whole generations (the distributed coordinator), layer-sized chunks (local) or odd chunks: same run."""
+    from coordinator.experiment import RunDriver
+    s = parse_spec({"plant": plant, "model": {"name": "imro"}, "seed": 3,
+                    "budget": {"evaluations": 400, "stop_at_success": plant["name"] != "acrobot"}})
+    results = [run_one(s, 1, evaluate, chunk=c) for c in (-1, None, 7)]
+    assert results[0] == results[1] == results[2]
+    assert results[0].evaluations <= 400
+
+
+def test_checkpoint_and_restore_reach_the_same_result():
+    """A run restored from a between-generations checkpoint (counters, curve, layers, RNG) ends identically."""
+    import json
+
+    from coordinator.experiment import RunDriver
+    from coordinator.store import dumps_state, loads_state
+    s = parse_spec({"plant": {"name": "double-pole"}, "model": {"name": "imro"}, "seed": 5,
+                    "budget": {"evaluations": 3000}})
+    reference = run_one(s, 2, evaluate, chunk=None)
+    d = RunDriver(s, 2)
+    while d.generations < 6 and (req := d.request()) is not None:
+        d.deliver(evaluate(d.task, d.model, req.genomes, req.starts).fitness)
+    saved = dumps_state(d.state())
+    json.loads(saved)  # plain JSON
+    resumed = RunDriver.restore(s, loads_state(saved))
+    while (req := resumed.request()) is not None:
+        resumed.deliver(evaluate(resumed.task, resumed.model, req.genomes, req.starts).fitness)
+    assert resumed.result() == reference
