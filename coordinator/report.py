@@ -8,6 +8,7 @@ import numpy as np
 from scipy import stats
 
 from coordinator.experiment import RunResult
+from protocol.spec import ExperimentSpec
 
 
 @dataclass(frozen=True)
@@ -57,7 +58,7 @@ def summarise(runs: list[RunResult]) -> dict:
     ets = describe([r.evaluations_to_success for r in solved])
     final = describe([r.best_fitness for r in runs], higher_is_better=True)
     out = {
-        "runs": len(runs),
+        "run_count": len(runs),
         "success_rate": len(solved) / len(runs) if runs else 0.0,
         "evaluations_to_success": ets.as_dict(),
         "final_fitness": final.as_dict(),
@@ -83,7 +84,7 @@ def format_table(title: str, summary: dict) -> str:
         return "-" if x is None else f"{x:.{d}f}"
 
     lines = [title, "",
-             f"  runs {summary['runs']}   success {100 * summary['success_rate']:.0f}%",
+             f"  runs {summary['run_count']}   success {100 * summary['success_rate']:.0f}%",
              f"  final fitness          median {n(f['median'])}  mean {n(f['mean'])}  SD {n(f['sd'])}",
              f"  evaluations to success mean(SD) {n(e['mean'])}({n(e['sd'])})  median {n(e['median'])}  "
              f"best {n(e['best'])}  worst {n(e['worst'])}"]
@@ -99,3 +100,10 @@ def format_table(title: str, summary: dict) -> str:
                      f"best {n(g['best'])}  worst {n(g['worst'])}   ({n(gp['mean'], 1)}% of states)")
         lines.append(f"  generalisation length  mean(SD) {n(gl['mean'], 1)}({n(gl['sd'], 1)})")
     return "\n".join(lines)
+
+
+def summary_object(eid: str, spec: ExperimentSpec, runs: list[RunResult]) -> dict:
+    """The summary printed by ``grn run --json`` and, last, by ``grn watch --json``."""
+    out = {"experiment": eid, "spec": spec.model_dump(mode="json"), "runs": [r.summary() for r in runs]}
+    out.update(summarise(runs))
+    return out

@@ -27,6 +27,8 @@ CREATE TABLE IF NOT EXISTS runs (
     evaluations_to_success INTEGER, evaluations INTEGER NOT NULL, best_fitness REAL NOT NULL,
     best_steps INTEGER NOT NULL, curve TEXT NOT NULL, final_genome TEXT NOT NULL, final_is_success INTEGER,
     generalisation TEXT, void_evaluations INTEGER NOT NULL DEFAULT 0, PRIMARY KEY (experiment, run));
+CREATE TABLE IF NOT EXISTS checkpoints (
+    experiment TEXT NOT NULL, run INTEGER NOT NULL, state TEXT NOT NULL, PRIMARY KEY (experiment, run));
 """
 
 
@@ -93,6 +95,7 @@ class Store:
         eid = experiment_id(spec)
         with self.db:
             self.db.execute("DELETE FROM runs WHERE experiment = ?", (eid,))
+            self.db.execute("DELETE FROM checkpoints WHERE experiment = ?", (eid,))
             self.db.execute("INSERT OR REPLACE INTO experiments VALUES (?, ?, ?, 'running', NULL)",
                             (eid, spec.model_dump_json(), time.time()))
         return eid
@@ -105,9 +108,28 @@ class Store:
                  json.dumps(r.curve), json.dumps(r.final_genome), int(r.final_is_success),
                  json.dumps(r.generalisation) if r.generalisation is not None else None, r.void_evaluations))
 
-    def finish(self, eid: str) -> None:
+    def finish(self, eid: str, status: str = "done") -> None:
         with self.db:
-            self.db.execute("UPDATE experiments SET status = 'done', finished = ? WHERE id = ?", (time.time(), eid))
+            self.db.execute("UPDATE experiments SET status = ?, finished = ? WHERE id = ?", (status, time.time(), eid))
+            self.db.execute("DELETE FROM checkpoints WHERE experiment = ?", (eid,))
+
+    def save_checkpoint(self, eid: str, run: int, state: dict) -> None:
+        """Replace a run's checkpoint (a RunDriver state between generations)."""
+        with self.db:
+            self.db.execute("INSERT OR REPLACE INTO checkpoints VALUES (?, ?, ?)", (eid, run, dumps_state(state)))
+
+    def checkpoints(self, eid: str) -> dict[int, dict]:
+        rows = self.db.execute("SELECT run, state FROM checkpoints WHERE experiment = ?", (eid,)).fetchall()
+        return {r[0]: loads_state(r[1]) for r in rows}
+
+    def unfinished(self) -> list[str]:
+        """Experiments left running by a coordinator that stopped or died: resume these."""
+        return [r[0] for r in self.db.execute(
+            "SELECT id FROM experiments WHERE status = 'running' ORDER BY created").fetchall()]
+
+    def status_of(self, eid: str) -> str | None:
+        row = self.db.execute("SELECT status FROM experiments WHERE id = ?", (eid,)).fetchone()
+        return row[0] if row else None
 
     def spec(self, eid: str) -> ExperimentSpec:
         row = self.db.execute("SELECT spec FROM experiments WHERE id = ?", (eid,)).fetchone()
@@ -135,3 +157,4 @@ class Store:
         if not rows:
             raise KeyError(f"no experiments in {self.path}")
         return rows[0][0]
+

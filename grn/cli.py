@@ -42,9 +42,14 @@ def cmd_run(args) -> int:
     from coordinator.local import run_experiment
     from coordinator.report import format_table, summarise
     from coordinator.store import Store
-    from grn.summary import summary_object
+    from coordinator.report import summary_object
 
     spec = _spec_with_overrides(args.spec, args.runs, args.seed)
+    workers = (os.cpu_count() or 1) if args.workers is None else args.workers
+    if workers > 0:
+        from grn.bus_commands import run_on_bus
+        args.workers = workers
+        return run_on_bus(spec, args)
     store = Store(args.db)
     console = Console(stderr=True)
     solved = 0
@@ -73,7 +78,7 @@ def cmd_run(args) -> int:
 def cmd_report(args) -> int:
     from coordinator.report import format_table, summarise
     from coordinator.store import Store
-    from grn.summary import summary_object
+    from coordinator.report import summary_object
     store = Store(args.db)
     try:
         eid = args.experiment or store.latest()
@@ -172,7 +177,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("spec")
     r.add_argument("--runs", type=int)
     r.add_argument("--seed", type=int)
-    r.add_argument("--jobs", type=int, default=None, help="local processes (default: one per core)")
+    r.add_argument("--workers", type=int, default=None,
+                   help="worker processes over Zenoh on loopback (default: one per core; 0 = in this process)")
+    r.add_argument("--jobs", type=int, default=None, help="with --workers 0: local processes (default: one per core)")
     r.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     r.set_defaults(func=cmd_run)
 
@@ -202,6 +209,40 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("experiment", nargs="?")
     pl.add_argument("--out", default="results/figures")
     pl.set_defaults(func=cmd_plot)
+
+    from grn import bus_commands as bus
+    ro = sub.add_parser("router", help="a Zenoh router (no zenohd is packaged; this is one)")
+    bus.add_bus_flags(ro, serves=True)
+    ro.set_defaults(func=bus.cmd_router)
+
+    co = sub.add_parser("coordinator", help="serve experiments to workers over Zenoh")
+    bus.add_bus_flags(co, serves=True)
+    co.add_argument("--lease", type=float, default=30.0, help="seconds a worker may hold a batch")
+    co.set_defaults(func=bus.cmd_coordinator)
+
+    wo = sub.add_parser("worker", help="evaluate batches pulled from a coordinator")
+    bus.add_bus_flags(wo, serves=False)
+    wo.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core)")
+    wo.add_argument("--verbose", action="store_true")
+    wo.set_defaults(func=bus.cmd_worker)
+
+    su = sub.add_parser("submit", help="submit a spec to a running coordinator; prints the experiment id")
+    su.add_argument("spec")
+    su.add_argument("--runs", type=int)
+    su.add_argument("--seed", type=int)
+    bus.add_bus_flags(su, serves=False)
+    su.set_defaults(func=bus.cmd_submit)
+
+    wa = sub.add_parser("watch", help="follow an experiment live; ends with its table")
+    wa.add_argument("experiment")
+    wa.add_argument("--json", action="store_true", help="one JSON object per event, then the summary")
+    bus.add_bus_flags(wa, serves=False)
+    wa.set_defaults(func=bus.cmd_watch)
+
+    st = sub.add_parser("status", help="experiments known to the coordinator")
+    st.add_argument("experiment", nargs="?")
+    bus.add_bus_flags(st, serves=False)
+    st.set_defaults(func=bus.cmd_status)
 
     rp = sub.add_parser("reproduce", help="run thesis tables and compare with the thesis's numbers")
     rp.add_argument("tables", nargs="*", help="e.g. 6.2 6.3 (default: all known)")

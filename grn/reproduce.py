@@ -61,7 +61,7 @@ def compare(row: Row, summary: dict) -> dict:
     """Ours vs the thesis for one row: cells for the markdown table."""
     t = row.thesis
     n_thesis = 100 if row.table == "7.7" else 50
-    cells = {"table": row.table, "row": row.label, "runs": summary["runs"]}
+    cells = {"table": row.table, "row": row.label, "runs": summary["run_count"]}
     if row.metric in ("evaluations", "generalisation") and "mean" in t or row.metric == "evaluations":
         e = summary["evaluations_to_success"]
         ours = describe([])

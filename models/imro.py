@@ -140,73 +140,208 @@ def scalar_output(a: float, gamma: float, mode: int) -> float:
 @njit(cache=True)
 def max_lifespan(genome: np.ndarray, dims: np.ndarray) -> int:
     """Largest regulatory lifespan tau in the genome (at least 1): the protein store's depth."""
+    return _max_lifespan(genome, 0, dims)
+
+
+@njit(cache=True)
+def work_size(genome: np.ndarray, dims: np.ndarray) -> int:
+    """Length of the flat controller state (see :func:`_plan`); the cell state S[N] is its last N values."""
+    return _plan(genome, 0, dims, genome, 0, False)
+
+
+@njit(cache=True)
+def reset(genome: np.ndarray, dims: np.ndarray, work: np.ndarray) -> None:
+    """Empty protein store and cell state; the genome's merge and matching plan."""
+    _reset(genome, 0, dims, work, 0)
+
+
+@njit(cache=True)
+def step(genome: np.ndarray, dims: np.ndarray, work: np.ndarray, obs: np.ndarray, outputs: np.ndarray) -> None:
+    """One IMRO control iteration (Alg. 6.1); writes ``outputs`` (float64[n_out])."""
+    _step(genome, 0, dims, work, 0, obs, 0, outputs, 0)
+
+
+# ---- the compiled controller --------------------------------------------------------------------------------
+# The genome is constant during a rollout, so reset() compiles it into a plan stored in ``work``:
+#   - per cell position j, the input genes with the highest level L_j > 0 (the merge's winners among the input
+#     proteins, whose levels never change) and that level, and the regulatory genes that can take part at j at
+#     all (L_j > 0 and L_j >= the input winners' level; the others never win nor tie);
+#   - per regulatory / output gene, the positions of its mask (M_j > 0.5) with their weights W_j.
+# step() then performs exactly the floating-point operations of the plain loops (the same sums in the same
+# order), skipping only comparisons whose outcome is fixed by the genome: the results are the same bits.
+#
+# Flat state (offsets from the start of the controller's block, ``w0``):
+#   header[6] = T, offset of S, of the position records, of the input list, of the regulatory list, of the
+#   gene list; ttl[n_reg * T]; value[n_reg * T]; sum[n_reg]; count[n_reg]; position records[N] of
+#   (input winners, regulatory candidates, input level); input list of (input index, beta); regulatory list of
+#   (gene, level); gene list, per regulatory then output gene: (count, count x (position, weight)); S[N].
+HEADER = 6
+
+
+@njit(cache=True)
+def _max_lifespan(genome: np.ndarray, g0: int, dims: np.ndarray) -> int:
     n_in, n_reg, n = dims[0], dims[1], dims[3]
     in_sz, reg_sz = n + 1, 3 * n + 4
     t = 1
     for g in range(n_reg):
-        tau = int(genome[n_in * in_sz + g * reg_sz + 3 * n + 3])
+        tau = int(genome[g0 + n_in * in_sz + g * reg_sz + 3 * n + 3])
         if tau > t:
             t = tau
     return t
 
 
 @njit(cache=True)
-def work_size(genome: np.ndarray, dims: np.ndarray) -> int:
-    """Length of the flat controller state: [T, ttl[n_reg*T], value[n_reg*T], sum[n_reg], count[n_reg], S[N]]."""
-    t = max_lifespan(genome, dims)
-    return 1 + 2 * dims[1] * t + 2 * dims[1] + dims[3]
+def _plan(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: int, write: bool) -> int:
+    """Size of the controller's state; with ``write``, also writes the header and the plan at ``work[w0:]``."""
+    n_in, n_reg, n_out, n = dims[0], dims[1], dims[2], dims[3]
+    in_sz, reg_sz, out_sz = n + 1, 3 * n + 4, 2 * n + 3
+    reg0 = g0 + n_in * in_sz
+    out0 = reg0 + n_reg * reg_sz
+    t_cap = _max_lifespan(genome, g0, dims)
+    pos = HEADER + 2 * n_reg * t_cap + 2 * n_reg
+    # sizes of the lists
+    n_win = 0
+    n_cand = 0
+    for j in range(n):
+        best = 0.0
+        for i in range(n_in):
+            lvl = genome[g0 + i * in_sz + j]
+            if lvl > best:
+                best = lvl
+        for i in range(n_in):
+            lvl = genome[g0 + i * in_sz + j]
+            if lvl == best and lvl > 0.0:
+                n_win += 1
+        for g in range(n_reg):
+            lvl = genome[reg0 + g * reg_sz + 2 * n + 2 + j]
+            if lvl > 0.0 and lvl >= best:
+                n_cand += 1
+    n_mask = 0
+    for k in range(n_reg + n_out):
+        base = reg0 + k * reg_sz if k < n_reg else out0 + (k - n_reg) * out_sz
+        for j in range(n):
+            if genome[base + j] > 0.5:
+                n_mask += 1
+    hp = pos
+    ip = hp + 3 * n
+    rp = ip + 2 * n_win
+    gp = rp + 2 * n_cand
+    cell = gp + (n_reg + n_out) + 2 * n_mask
+    size = cell + n
+    if not write:
+        return size
+    work[w0] = t_cap
+    work[w0 + 1] = cell
+    work[w0 + 2] = hp
+    work[w0 + 3] = ip
+    work[w0 + 4] = rp
+    work[w0 + 5] = gp
+    hp += w0
+    ip += w0
+    rp += w0
+    gp += w0
+    for j in range(n):
+        best = 0.0
+        for i in range(n_in):
+            lvl = genome[g0 + i * in_sz + j]
+            if lvl > best:
+                best = lvl
+        wins = 0
+        for i in range(n_in):
+            lvl = genome[g0 + i * in_sz + j]
+            if lvl == best and lvl > 0.0:
+                work[ip] = i
+                work[ip + 1] = genome[g0 + i * in_sz + n]
+                ip += 2
+                wins += 1
+        cands = 0
+        for g in range(n_reg):
+            lvl = genome[reg0 + g * reg_sz + 2 * n + 2 + j]
+            if lvl > 0.0 and lvl >= best:
+                work[rp] = g
+                work[rp + 1] = lvl
+                rp += 2
+                cands += 1
+        work[hp] = wins
+        work[hp + 1] = cands
+        work[hp + 2] = best
+        hp += 3
+    for k in range(n_reg + n_out):
+        base = reg0 + k * reg_sz if k < n_reg else out0 + (k - n_reg) * out_sz
+        cnt_at = gp
+        gp += 1
+        cnt = 0
+        for j in range(n):
+            if genome[base + j] > 0.5:
+                work[gp] = j
+                work[gp + 1] = genome[base + n + j]
+                gp += 2
+                cnt += 1
+        work[cnt_at] = cnt
+    return size
 
 
 @njit(cache=True)
-def reset(genome: np.ndarray, dims: np.ndarray, work: np.ndarray) -> None:
-    """Empty protein store and cell state."""
-    work[:] = 0.0
-    work[0] = max_lifespan(genome, dims)
+def _reset(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: int) -> None:
+    size = _plan(genome, g0, dims, work, w0, False)
+    for k in range(w0, w0 + size):
+        work[k] = 0.0
+    _plan(genome, g0, dims, work, w0, True)
 
 
 @njit(cache=True)
-def step(genome: np.ndarray, dims: np.ndarray, work: np.ndarray, obs: np.ndarray, outputs: np.ndarray) -> None:
-    """One IMRO control iteration (Alg. 6.1); writes ``outputs`` (float64[n_out])."""
+def _step(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: int, obs: np.ndarray, o0: int,
+          outputs: np.ndarray, u0: int) -> None:
+    """:func:`step` on the genome at ``genome[g0:]``, the state at ``work[w0:]``, the observation at ``obs[o0:]``,
+    writing ``outputs[u0:]`` (offsets, so that a batch of rollouts shares flat buffers without array views)."""
     n_in, n_reg, n_out, n, mode = dims[0], dims[1], dims[2], dims[3], dims[4]
     boolean_active = dims[5] == BOOLEAN_ACTIVE
     age_first = dims[6] == AGEING_PPSN2012
     in_sz, reg_sz, out_sz = n + 1, 3 * n + 4, 2 * n + 3
-    reg0 = n_in * in_sz
+    reg0 = g0 + n_in * in_sz
     out0 = reg0 + n_reg * reg_sz
-    t_cap = int(work[0])
-    ttl0 = 1
+    t_cap = int(work[w0])
+    cell0 = w0 + int(work[w0 + 1])
+    hp = w0 + int(work[w0 + 2])
+    ip = w0 + int(work[w0 + 3])
+    rp = w0 + int(work[w0 + 4])
+    gp = w0 + int(work[w0 + 5])
+    ttl0 = w0 + HEADER
     val0 = ttl0 + n_reg * t_cap
     sum0 = val0 + n_reg * t_cap
     cnt0 = sum0 + n_reg
-    cell0 = cnt0 + n_reg
     if age_first:
         _age(work, ttl0, n_reg * t_cap)
         for g in range(n_reg):
             _recount(work, g, ttl0 + g * t_cap, val0 + g * t_cap, t_cap, sum0, cnt0)
     # merge the input proteins and the stored regulatory proteins into the cell state (§6.2)
     for j in range(n):
-        best = 0.0
+        wins = int(work[hp])
+        cands = int(work[hp + 1])
+        best = work[hp + 2]
+        hp += 3
         total = 0.0
         count = 0.0
-        for i in range(n_in):
-            lvl = genome[i * in_sz + j]
-            if lvl > best:
-                best = lvl
-                total = genome[i * in_sz + n] * obs[i]
-                count = 1.0
-            elif lvl == best and lvl > 0.0:
-                total += genome[i * in_sz + n] * obs[i]
+        if wins > 0:
+            total = work[ip + 1] * obs[o0 + int(work[ip])]
+            count = 1.0
+            ip += 2
+            for _ in range(1, wins):
+                total += work[ip + 1] * obs[o0 + int(work[ip])]
                 count += 1.0
-        for g in range(n_reg):
+                ip += 2
+        for _ in range(cands):
+            g = int(work[rp])
+            lvl = work[rp + 1]
+            rp += 2
             c = work[cnt0 + g]
             if c == 0.0:
                 continue
-            lvl = genome[reg0 + g * reg_sz + 2 * n + 2 + j]
             if lvl > best:
                 best = lvl
                 total = work[sum0 + g]
                 count = c
-            elif lvl == best and lvl > 0.0:
+            elif lvl == best:
                 total += work[sum0 + g]
                 count += c
         work[cell0 + j] = total / count if count > 0.0 else 0.0
@@ -215,10 +350,12 @@ def step(genome: np.ndarray, dims: np.ndarray, work: np.ndarray, obs: np.ndarray
     # regulatory genes: activation, then emission of a protein merged from the next step on (§6.3.3)
     for g in range(n_reg):
         base = reg0 + g * reg_sz
+        cnt = int(work[gp])
+        gp += 1
         m = 0.0
-        for j in range(n):
-            if genome[base + j] > 0.5:
-                m += genome[base + n + j] * work[cell0 + j]
+        for _ in range(cnt):
+            m += work[gp + 1] * work[cell0 + int(work[gp])]
+            gp += 2
         a = activation(m, genome[base + 2 * n], genome[base + 2 * n + 1])
         tau = math.floor(genome[base + 3 * n + 3])
         slots = ttl0 + g * t_cap
@@ -232,17 +369,19 @@ def step(genome: np.ndarray, dims: np.ndarray, work: np.ndarray, obs: np.ndarray
     # output genes: a deactivated gene outputs 0 (§6.1.2)
     for k in range(n_out):
         base = out0 + k * out_sz
+        cnt = int(work[gp])
+        gp += 1
         m = 0.0
-        for j in range(n):
-            if genome[base + j] > 0.5:
-                m += genome[base + n + j] * work[cell0 + j]
+        for _ in range(cnt):
+            m += work[gp + 1] * work[cell0 + int(work[gp])]
+            gp += 2
         a = activation(m, genome[base + 2 * n], genome[base + 2 * n + 1])
         if a <= 0.0:
-            outputs[k] = 0.0
+            outputs[u0 + k] = 0.0
         elif mode == OUTPUT_BOOLEAN and boolean_active:
-            outputs[k] = 1.0
+            outputs[u0 + k] = 1.0
         else:
-            outputs[k] = scalar_output(a, genome[base + 2 * n + 2], mode)
+            outputs[u0 + k] = scalar_output(a, genome[base + 2 * n + 2], mode)
 
 
 @njit(cache=True)

@@ -48,26 +48,39 @@ def work_size(genome: np.ndarray, dims: np.ndarray) -> int:
 
 @njit(cache=True)
 def reset(genome: np.ndarray, dims: np.ndarray, work: np.ndarray) -> None:
-    work[:] = 0.0
+    _reset(genome, 0, dims, work, 0)
 
 
 @njit(cache=True)
 def step(genome: np.ndarray, dims: np.ndarray, work: np.ndarray, obs: np.ndarray, outputs: np.ndarray) -> None:
     """One synchronous update of every neuron; writes ``outputs`` (float64[n_out])."""
+    _step(genome, 0, dims, work, 0, obs, 0, outputs, 0)
+
+
+@njit(cache=True)
+def _reset(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: int) -> None:
+    for k in range(w0, w0 + 2 * dims[1]):
+        work[k] = 0.0
+
+
+@njit(cache=True)
+def _step(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: int, obs: np.ndarray, o0: int,
+          outputs: np.ndarray, u0: int) -> None:
+    """:func:`step` on ``genome[g0:]``, ``work[w0:]``, ``obs[o0:]``, writing ``outputs[u0:]``."""
     n_in, n, n_out, mode = dims[0], dims[1], dims[2], dims[3]
     w = n_in + n + 1
     for k in range(n):
-        base = k * w
+        base = g0 + k * w
         s = genome[base + n_in + n]
         for i in range(n_in):
-            s += genome[base + i] * obs[i]
+            s += genome[base + i] * obs[o0 + i]
         for j in range(n):
-            s += genome[base + n_in + j] * work[j]
-        work[n + k] = math.tanh(s)
+            s += genome[base + n_in + j] * work[w0 + j]
+        work[w0 + n + k] = math.tanh(s)
     for k in range(n):
-        work[k] = work[n + k]
+        work[w0 + k] = work[w0 + n + k]
     for k in range(n_out):
         if mode == 0:
-            outputs[k] = 1.0 if work[k] > 0.0 else 0.0
+            outputs[u0 + k] = 1.0 if work[w0 + k] > 0.0 else 0.0
         else:
-            outputs[k] = (work[k] + 1.0) / 2.0
+            outputs[u0 + k] = (work[w0 + k] + 1.0) / 2.0

@@ -79,28 +79,74 @@ def derivative(state: np.ndarray, params: np.ndarray, tau: float, out: np.ndarra
 
 @njit(cache=True)
 def step(state: np.ndarray, params: np.ndarray, tau: float, work: np.ndarray) -> None:
-    """Advance ``state`` in place by one 0.05 s control step. ``work`` is float64[5, 4] scratch."""
-    dt = params[P_DT]
-    k1 = work[0]
-    k2 = work[1]
-    k3 = work[2]
-    k4 = work[3]
-    tmp = work[4]
-    for _ in range(int(params[P_SUBSTEPS])):
-        derivative(state, params, tau, k1)
-        for j in range(4):
-            tmp[j] = state[j] + 0.5 * dt * k1[j]
-        derivative(tmp, params, tau, k2)
-        for j in range(4):
-            tmp[j] = state[j] + 0.5 * dt * k2[j]
-        derivative(tmp, params, tau, k3)
-        for j in range(4):
-            tmp[j] = state[j] + dt * k3[j]
-        derivative(tmp, params, tau, k4)
-        for j in range(4):
-            state[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-        state[2] = _bound(state[2], params[P_V1MAX])
-        state[3] = _bound(state[3], params[P_V2MAX])
+    """Advance ``state`` in place by one 0.05 s control step. ``work`` is float64[5, 4] scratch (unused: the
+    kernel keeps the state in registers)."""
+    c = consts(params)
+    state[0], state[1], state[2], state[3] = rk4(state[0], state[1], state[2], state[3], tau, c)
+
+
+# ---- kernel -------------------------------------------------------------------------------------------------
+# The state in scalars and the products of constants formed once; every operation is the one of
+# :func:`derivative` and of the RK4 loop above it, in the same order (products associate left to right:
+# m1 * lc1 * lc1 is (m1 * lc1) * lc1), so the results are the same bits.
+@njit(cache=True)
+def consts(params: np.ndarray):
+    """Constants of :func:`rk4` (a tuple: no allocation)."""
+    m1 = params[P_M1]
+    m2 = params[P_M2]
+    l1 = params[P_L1]
+    lc1 = params[P_LC1]
+    lc2 = params[P_LC2]
+    i1 = params[P_I1]
+    i2 = params[P_I2]
+    g = params[P_G]
+    return (m1 * lc1 * lc1,                       # 0  d1: m1 lc1^2
+            l1 * l1 + lc2 * lc2,                  # 1  d1: l1^2 + lc2^2
+            2.0 * l1 * lc2,                       # 2  d1: 2 l1 lc2
+            lc2 * lc2,                            # 3  d2: lc2^2
+            l1 * lc2,                             # 4  d2: l1 lc2
+            m2, i1, i2,                           # 5, 6, 7
+            m2 * lc2 * g,                         # 8  phi2
+            -m2 * l1 * lc2,                       # 9  phi1, first term
+            2.0 * m2 * l1 * lc2,                  # 10 phi1, second term
+            (m1 * lc1 + m2 * l1) * g,             # 11 phi1, third term
+            m2 * lc2 * lc2 + i2,                  # 12 t2'' denominator
+            params[P_V1MAX], params[P_V2MAX], params[P_DT], float(int(params[P_SUBSTEPS])))
+
+
+@njit(cache=True, inline="always")
+def _acc(t1, t2, w1, w2, tau, c):
+    """(t1', t2', t1'', t2''): :func:`derivative`."""
+    d1t = _bound(w1, c[13])
+    d2t = _bound(w2, c[14])
+    c2 = math.cos(t2)
+    s2 = math.sin(t2)
+    m2 = c[5]
+    d1 = c[0] + m2 * (c[1] + c[2] * c2) + c[6] + c[7]
+    d2 = m2 * (c[3] + c[4] * c2) + c[7]
+    phi2 = c[8] * math.cos(t1 + t2 - 0.5 * math.pi)
+    phi1 = c[9] * d2t * d2t * s2 - c[10] * d2t * d1t * s2 + c[11] * math.cos(t1 - 0.5 * math.pi) + phi2
+    acc2 = (tau + d2 / d1 * phi1 - phi2) / (c[12] - d2 * d2 / d1)
+    acc1 = -(d2 * acc2 + phi1) / d1
+    return d1t, d2t, acc1, acc2
+
+
+@njit(cache=True)
+def rk4(t1, t2, w1, w2, tau, c):
+    """One control step from (t1, t2, t1', t2'); returns the new state."""
+    dt = c[15]
+    hdt = 0.5 * dt
+    dt6 = dt / 6.0
+    for _ in range(int(c[16])):
+        a0, a1, a2, a3 = _acc(t1, t2, w1, w2, tau, c)
+        b0, b1, b2, b3 = _acc(t1 + hdt * a0, t2 + hdt * a1, w1 + hdt * a2, w2 + hdt * a3, tau, c)
+        c0, c1, c2, c3 = _acc(t1 + hdt * b0, t2 + hdt * b1, w1 + hdt * b2, w2 + hdt * b3, tau, c)
+        e0, e1, e2, e3 = _acc(t1 + dt * c0, t2 + dt * c1, w1 + dt * c2, w2 + dt * c3, tau, c)
+        t1 = t1 + dt6 * (a0 + 2.0 * b0 + 2.0 * c0 + e0)
+        t2 = t2 + dt6 * (a1 + 2.0 * b1 + 2.0 * c1 + e1)
+        w1 = _bound(w1 + dt6 * (a2 + 2.0 * b2 + 2.0 * c2 + e2), c[13])
+        w2 = _bound(w2 + dt6 * (a3 + 2.0 * b3 + 2.0 * c3 + e3), c[14])
+    return t1, t2, w1, w2
 
 
 @njit(cache=True)

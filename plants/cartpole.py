@@ -123,26 +123,166 @@ def derivative(state: np.ndarray, params: np.ndarray, force: float, out: np.ndar
 @njit(cache=True)
 def step(state: np.ndarray, params: np.ndarray, force: float, work: np.ndarray) -> None:
     """Advance ``state`` in place by one control step. ``work`` is float64[5, len(state)] scratch."""
+    n = int(params[P_NPOLES])
+    if n == 1:
+        c = consts1(params)
+        state[0], state[1], state[2], state[3] = rk4_1(state[0], state[1], state[2], state[3], force, c)
+    elif n == 2:
+        c = consts2(params)
+        (state[0], state[1], state[2], state[3], state[4],
+         state[5]) = rk4_2(state[0], state[1], state[2], state[3], state[4], state[5], force, c)
+    else:
+        step_generic(state, params, force, work)
+
+
+@njit(cache=True)
+def step_generic(state: np.ndarray, params: np.ndarray, force: float, work: np.ndarray) -> None:
+    """Any number of poles, through :func:`derivative` (the 1- and 2-pole kernels give the same bits)."""
     dim = state.shape[0]
     dt = params[P_DT]
-    k1 = work[0]
-    k2 = work[1]
-    k3 = work[2]
-    k4 = work[3]
-    tmp = work[4]
     for _ in range(int(params[P_SUBSTEPS])):
-        derivative(state, params, force, k1)
+        derivative(state, params, force, work[0])
         for j in range(dim):
-            tmp[j] = state[j] + 0.5 * dt * k1[j]
-        derivative(tmp, params, force, k2)
+            work[4, j] = state[j] + 0.5 * dt * work[0, j]
+        derivative(work[4], params, force, work[1])
         for j in range(dim):
-            tmp[j] = state[j] + 0.5 * dt * k2[j]
-        derivative(tmp, params, force, k3)
+            work[4, j] = state[j] + 0.5 * dt * work[1, j]
+        derivative(work[4], params, force, work[2])
         for j in range(dim):
-            tmp[j] = state[j] + dt * k3[j]
-        derivative(tmp, params, force, k4)
+            work[4, j] = state[j] + dt * work[2, j]
+        derivative(work[4], params, force, work[3])
         for j in range(dim):
-            state[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+            state[j] += dt / 6.0 * (work[0, j] + 2.0 * work[1, j] + 2.0 * work[2, j] + work[3, j])
+
+
+# ---- 1- and 2-pole kernels ----------------------------------------------------------------------------------
+# Scalars in registers instead of arrays, and the per-pole constants computed once (m l, 3/4 m, -3/(4 l)) instead
+# of in every derivative. Every operation is the one :func:`derivative` and :func:`step_generic` perform, in the
+# same order (products associate left to right: m * hl * thd is (m * hl) * thd), so the results are the same
+# bits; mu * thd / (m l), used twice per pole, is computed once (the same value).
+@njit(cache=True)
+def _pole(params: np.ndarray, i: int):
+    base = P_POLES + POLE_FIELDS * i
+    m = params[base]
+    hl = params[base + 1]
+    return m, m * hl, 0.75 * m, params[base + 2], -0.75 / hl
+
+
+@njit(cache=True)
+def consts1(params: np.ndarray):
+    """Constants of the single-pole kernel (a tuple: no allocation)."""
+    m, mhl, q, mu, r = _pole(params, 0)
+    return (m, mhl, q, mu, r, params[P_G], params[P_MU_C], params[P_CART_MASS], params[P_DT],
+            float(int(params[P_SUBSTEPS])))
+
+
+@njit(cache=True)
+def consts2(params: np.ndarray):
+    """Constants of the double-pole kernel (a tuple: no allocation)."""
+    m1, mhl1, q1, mu1, r1 = _pole(params, 0)
+    m2, mhl2, q2, mu2, r2 = _pole(params, 1)
+    return (m1, mhl1, q1, mu1, r1, m2, mhl2, q2, mu2, r2, params[P_G], params[P_MU_C], params[P_CART_MASS],
+            params[P_DT], float(int(params[P_SUBSTEPS])))
+
+
+@njit(cache=True, inline="always")
+def _sgn(xdot: float) -> float:
+    sgn = 0.0
+    if xdot > 0.0:
+        sgn = 1.0
+    elif xdot < 0.0:
+        sgn = -1.0
+    return sgn
+
+
+@njit(cache=True, inline="always")
+def _acc1(xd, th, thd, force, c):
+    """(x'', theta'') of one pole: :func:`derivative` with n = 1."""
+    m, mhl, q, mu, r, g, mu_c, cart = c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]
+    s = math.sin(th)
+    co = math.cos(th)
+    h = mu * thd / mhl
+    f_sum = 0.0
+    m_sum = 0.0
+    f_sum += mhl * thd * thd * s + q * co * (h + g * s)
+    m_sum += m * (1.0 - 0.75 * co * co)
+    xacc = (force - mu_c * _sgn(xd) + f_sum) / (cart + m_sum)
+    return xacc, r * (xacc * co + g * s + h)
+
+
+@njit(cache=True, inline="always")
+def _acc2(xd, th1, thd1, th2, thd2, force, c):
+    """(x'', theta_1'', theta_2''): :func:`derivative` with n = 2."""
+    m1, mhl1, q1, mu1, r1 = c[0], c[1], c[2], c[3], c[4]
+    m2, mhl2, q2, mu2, r2 = c[5], c[6], c[7], c[8], c[9]
+    g, mu_c, cart = c[10], c[11], c[12]
+    s1 = math.sin(th1)
+    c1 = math.cos(th1)
+    s2 = math.sin(th2)
+    c2 = math.cos(th2)
+    h1 = mu1 * thd1 / mhl1
+    h2 = mu2 * thd2 / mhl2
+    f_sum = 0.0
+    m_sum = 0.0
+    f_sum += mhl1 * thd1 * thd1 * s1 + q1 * c1 * (h1 + g * s1)
+    m_sum += m1 * (1.0 - 0.75 * c1 * c1)
+    f_sum += mhl2 * thd2 * thd2 * s2 + q2 * c2 * (h2 + g * s2)
+    m_sum += m2 * (1.0 - 0.75 * c2 * c2)
+    xacc = (force - mu_c * _sgn(xd) + f_sum) / (cart + m_sum)
+    return xacc, r1 * (xacc * c1 + g * s1 + h1), r2 * (xacc * c2 + g * s2 + h2)
+
+
+@njit(cache=True)
+def rk4_1(x, xd, th, thd, force, c):
+    """One control step of the single pole from (x, x', theta, theta'); returns the new state."""
+    dt = c[8]
+    hdt = 0.5 * dt
+    dt6 = dt / 6.0
+    for _ in range(int(c[9])):
+        a0, a1 = _acc1(xd, th, thd, force, c)
+        b0, b1 = _acc1(xd + hdt * a0, th + hdt * thd, thd + hdt * a1, force, c)
+        bxd = xd + hdt * a0
+        bthd = thd + hdt * a1
+        c0, c1 = _acc1(xd + hdt * b0, th + hdt * bthd, thd + hdt * b1, force, c)
+        cxd = xd + hdt * b0
+        cthd = thd + hdt * b1
+        exd = xd + dt * c0
+        ethd = thd + dt * c1
+        e0, e1 = _acc1(exd, th + dt * cthd, ethd, force, c)
+        x = x + dt6 * (xd + 2.0 * bxd + 2.0 * cxd + exd)
+        xd = xd + dt6 * (a0 + 2.0 * b0 + 2.0 * c0 + e0)
+        th = th + dt6 * (thd + 2.0 * bthd + 2.0 * cthd + ethd)
+        thd = thd + dt6 * (a1 + 2.0 * b1 + 2.0 * c1 + e1)
+    return x, xd, th, thd
+
+
+@njit(cache=True)
+def rk4_2(x, xd, t1, w1, t2, w2, force, c):
+    """One control step of the double pole from (x, x', theta_1, theta_1', theta_2, theta_2')."""
+    dt = c[13]
+    hdt = 0.5 * dt
+    dt6 = dt / 6.0
+    for _ in range(int(c[14])):
+        a0, a1, a2 = _acc2(xd, t1, w1, t2, w2, force, c)
+        bxd = xd + hdt * a0
+        bw1 = w1 + hdt * a1
+        bw2 = w2 + hdt * a2
+        b0, b1, b2 = _acc2(bxd, t1 + hdt * w1, bw1, t2 + hdt * w2, bw2, force, c)
+        cxd = xd + hdt * b0
+        cw1 = w1 + hdt * b1
+        cw2 = w2 + hdt * b2
+        c0, c1, c2 = _acc2(cxd, t1 + hdt * bw1, cw1, t2 + hdt * bw2, cw2, force, c)
+        exd = xd + dt * c0
+        ew1 = w1 + dt * c1
+        ew2 = w2 + dt * c2
+        e0, e1, e2 = _acc2(exd, t1 + dt * cw1, ew1, t2 + dt * cw2, ew2, force, c)
+        x = x + dt6 * (xd + 2.0 * bxd + 2.0 * cxd + exd)
+        xd = xd + dt6 * (a0 + 2.0 * b0 + 2.0 * c0 + e0)
+        t1 = t1 + dt6 * (w1 + 2.0 * bw1 + 2.0 * cw1 + ew1)
+        w1 = w1 + dt6 * (a1 + 2.0 * b1 + 2.0 * c1 + e1)
+        t2 = t2 + dt6 * (w2 + 2.0 * bw2 + 2.0 * cw2 + ew2)
+        w2 = w2 + dt6 * (a2 + 2.0 * b2 + 2.0 * c2 + e2)
+    return x, xd, t1, w1, t2, w2
 
 
 @njit(cache=True)

@@ -27,8 +27,14 @@ MAX_STEPS = 1000
 @njit(cache=True)
 def step(state: np.ndarray, action: float) -> None:
     """Advance ``state`` in place by one step."""
-    x = state[0]
-    v = state[1] + 0.001 * action - 0.0025 * math.cos(3.0 * x)
+    step_at(state, 0, action)
+
+
+@njit(cache=True)
+def step_at(state: np.ndarray, s0: int, action: float) -> None:
+    """:func:`step` on ``state[s0:s0 + 2]`` (no array view in the compiled rollout)."""
+    x = state[s0]
+    v = state[s0 + 1] + 0.001 * action - 0.0025 * math.cos(3.0 * x)
     v = min(max(v, -V_MAX), V_MAX)
     x = x + v
     if x <= X_MIN:
@@ -36,8 +42,8 @@ def step(state: np.ndarray, action: float) -> None:
         v = 0.0
     elif x > X_MAX:
         x = X_MAX
-    state[0] = x
-    state[1] = v
+    state[s0] = x
+    state[s0 + 1] = v
 
 
 @njit(cache=True)

@@ -12,6 +12,14 @@ plain arrays so that it can be built from a batch received over the bus:
 
 Returns (fitness, steps, status) with status STATUS_*. A non-finite plant state ends the evaluation with
 fitness -inf and STATUS_NAN.
+
+Speed (see benchmarks/throughput.py): the buffers of a batch are allocated once and shared through offsets
+(an array view costs two atomic reference-count updates, which also stall the out-of-order overlap of the
+serial RK4 chain); the plant constants and the observation rows are decoded once per batch; the 1- and
+2-pole cart and the acrobot step through register kernels (plants/cartpole.py, plants/acrobot.py) and IMRO
+through its per-genome plan (models/imro.py). :func:`rollout_batch` runs ``LANES`` rollouts in lockstep, so
+that the independent dependency chains of different rollouts (sin/cos, tanh, divisions) overlap in the
+core; each rollout still performs exactly its own operations, so every result is the same as alone.
 """
 from __future__ import annotations
 
@@ -28,6 +36,19 @@ from plants.kinds import (ACTION_ARGMAX3, ACTION_BANG_BANG, ACTION_PATTERN, ACTI
                          STATUS_NAN, STATUS_TIMEOUT)
 
 TRACE_EXTRA = 2        # trace row: state, observation, action, reward
+
+# plant kernels (internal)
+_K_CART1 = 0           # one pole: plants.cartpole.rk4_1
+_K_CART2 = 1           # two poles: plants.cartpole.rk4_2
+_K_CARTN = 2           # any other number: plants.cartpole.step_generic
+_K_ACROBOT = 3
+_K_MOUNTAIN_CAR = 4    # also what a non-pattern action on any other plant drives (as the plain loop did)
+
+# observation row kinds (internal)
+_O_LINEAR = 0
+_O_SIN = 1
+_O_COS = 2
+_O_SINCOS = 3          # a sin row followed by the cos row of the same state value: one sincos evaluation
 
 
 @njit(cache=True)
@@ -68,14 +89,19 @@ def observe(state: np.ndarray, obs_spec: np.ndarray, obs: np.ndarray) -> None:
 
 @njit(cache=True)
 def action_value(mode: int, outputs: np.ndarray, magnitude: float) -> float:
+    return _action(mode, outputs, 0, magnitude)
+
+
+@njit(cache=True)
+def _action(mode: int, outputs: np.ndarray, u0: int, magnitude: float) -> float:
     if mode == ACTION_BANG_BANG:
-        return magnitude if outputs[0] > 0.5 else -magnitude
+        return magnitude if outputs[u0] > 0.5 else -magnitude
     if mode == ACTION_REAL:
-        r = min(max(outputs[0], 0.0), 1.0)
+        r = min(max(outputs[u0], 0.0), 1.0)
         return (2.0 * r - 1.0) * magnitude
     best = 0
     for k in range(1, 3):
-        if outputs[k] > outputs[best]:
+        if outputs[u0 + k] > outputs[u0 + best]:
             best = k
     if best == 0:
         return 0.0
@@ -90,25 +116,159 @@ def _finite(state: np.ndarray) -> bool:
     return True
 
 
+# ---- set-up shared by a batch -------------------------------------------------------------------------------
 @njit(cache=True)
-def rollout(model, genome, dims, plant, params, obs_spec, action_mode, start, max_steps, target, trace):
-    """Run one evaluation; see the module docstring. ``trace`` float64[max_steps, S + n_obs + 2] or empty."""
-    state = start.copy()
-    dim = state.shape[0]
+def _work_size(model: int, genomes: np.ndarray, g0: int, dims: np.ndarray) -> int:
+    if model == MODEL_IMRO:
+        return imro._plan(genomes, g0, dims, genomes, 0, False)
+    return rnn.work_size(genomes, dims)
+
+
+@njit(cache=True)
+def _plant_kernel(plant: int, params: np.ndarray, dim: int) -> int:
+    if plant == PLANT_CARTPOLE:
+        n = int(params[cartpole.P_NPOLES])
+        if n == 1 and dim == 4:
+            return _K_CART1
+        if n == 2 and dim == 6:
+            return _K_CART2
+        return _K_CARTN
+    if plant == PLANT_ACROBOT:
+        return _K_ACROBOT
+    return _K_MOUNTAIN_CAR
+
+
+@njit(cache=True)
+def _consts(kernel: int, params: np.ndarray):
+    """The kernels' constant tuples (zeros for the kernels not used, so that the types agree)."""
+    z = 0.0
+    c1 = (z, z, z, z, z, z, z, z, z, z)
+    c2 = (z, z, z, z, z, z, z, z, z, z, z, z, z, z, z)
+    ca = (z, z, z, z, z, z, z, z, z, z, z, z, z, z, z, z, z)
+    if kernel == _K_CART1:
+        c1 = cartpole.consts1(params)
+    elif kernel == _K_CART2:
+        c2 = cartpole.consts2(params)
+    elif kernel == _K_ACROBOT:
+        ca = acrobot.consts(params)
+    return c1, c2, ca
+
+
+@njit(cache=True)
+def _obs_rows(obs_spec: np.ndarray):
+    """Row kinds (with sin/cos pairs of the same state value fused) and state indices as integers."""
+    n = obs_spec.shape[0]
+    kind = np.empty(n, dtype=np.int64)
+    idx = np.empty(n, dtype=np.int64)
+    for k in range(n):
+        f = obs_spec[k, 0]
+        kind[k] = _O_LINEAR if f == 0.0 else (_O_SIN if f == 1.0 else _O_COS)
+        idx[k] = int(obs_spec[k, 1])
+    for k in range(n - 1):
+        if kind[k] == _O_SIN and kind[k + 1] == _O_COS and idx[k] == idx[k + 1]:
+            kind[k] = _O_SINCOS
+    return kind, idx
+
+
+@njit(cache=True)
+def _observe(state, s0, obs_spec, okind, oidx, obs, o0) -> None:
+    n = obs_spec.shape[0]
+    k = 0
+    while k < n:
+        kd = okind[k]
+        v = state[s0 + oidx[k]]
+        if kd == _O_LINEAR:
+            obs[o0 + k] = v * obs_spec[k, 2] + obs_spec[k, 3]
+        elif kd == _O_SINCOS:
+            obs[o0 + k] = math.sin(v)
+            k += 1
+            obs[o0 + k] = math.cos(v)
+        elif kd == _O_SIN:
+            obs[o0 + k] = math.sin(v)
+        else:
+            obs[o0 + k] = math.cos(v)
+        k += 1
+
+
+@njit(cache=True)
+def _plant_step(kernel, state, s0, params, act, c1, c2, ca, scratch) -> None:
+    if kernel == _K_CART2:
+        (state[s0], state[s0 + 1], state[s0 + 2], state[s0 + 3], state[s0 + 4],
+         state[s0 + 5]) = cartpole.rk4_2(state[s0], state[s0 + 1], state[s0 + 2], state[s0 + 3], state[s0 + 4],
+                                         state[s0 + 5], act, c2)
+    elif kernel == _K_CART1:
+        (state[s0], state[s0 + 1], state[s0 + 2],
+         state[s0 + 3]) = cartpole.rk4_1(state[s0], state[s0 + 1], state[s0 + 2], state[s0 + 3], act, c1)
+    elif kernel == _K_ACROBOT:
+        (state[s0], state[s0 + 1], state[s0 + 2],
+         state[s0 + 3]) = acrobot.rk4(state[s0], state[s0 + 1], state[s0 + 2], state[s0 + 3], act, ca)
+    elif kernel == _K_MOUNTAIN_CAR:
+        mountain_car.step_at(state, s0, act)
+    else:
+        cartpole.step_generic(state[s0:s0 + scratch.shape[1]], params, act, scratch)
+
+
+@njit(cache=True)
+def _check(plant, state, s0, dim, params):
+    """(status, reward) after a step: non-finite state, pole failure (no reward), goal (reward 0)."""
+    for j in range(s0, s0 + dim):
+        if not math.isfinite(state[j]):
+            return STATUS_NAN, 0.0
+    if plant == PLANT_CARTPOLE:
+        if abs(state[s0]) > params[cartpole.P_TRACK]:
+            return STATUS_FAILED, 0.0
+        lim = params[cartpole.P_ANGLE]
+        for i in range(int(params[cartpole.P_NPOLES])):
+            if abs(state[s0 + 2 + 2 * i]) > lim:
+                return STATUS_FAILED, 0.0
+        return STATUS_TIMEOUT, 1.0
+    if plant == PLANT_ACROBOT:
+        if -(math.cos(state[s0]) + math.cos(state[s0] + state[s0 + 1])) > 1.0:
+            return STATUS_GOAL, 0.0
+        return STATUS_TIMEOUT, -1.0
+    if plant == PLANT_MOUNTAIN_CAR:
+        if state[s0] >= mountain_car.X_MAX:
+            return STATUS_GOAL, 0.0
+        return STATUS_TIMEOUT, -1.0
+    return STATUS_TIMEOUT, 0.0
+
+
+@njit(cache=True)
+def _fitness(plant, status, steps, matches, target):
+    if status == STATUS_NAN:
+        return -np.inf, status
+    if plant == PLANT_CARTPOLE:
+        return float(steps), status
+    if plant == PLANT_PATTERN:
+        if matches == target.shape[0] * target.shape[1]:
+            status = STATUS_GOAL
+        return matches, status
+    # reward -1 per step before the goal, 0 on it (§2.1.3, §2.1.4)
+    return (-float(steps - 1) if status == STATUS_GOAL else -float(steps)), status
+
+
+# ---- one rollout --------------------------------------------------------------------------------------------
+@njit(cache=True)
+def _episode(model, genomes, g0, dims, plant, kernel, params, c1, c2, ca, obs_spec, okind, oidx, action_mode,
+             magnitude, starts, s0, dim, max_steps, target, trace, record, state, obs, outputs, work, scratch):
+    """One rollout of the genome at ``genomes[g0:]`` from the start state ``starts[s0:s0 + dim]``, in the given
+    buffers; a trace is written when ``record``."""
     n_obs = obs_spec.shape[0]
-    obs = np.zeros(n_obs)
-    outputs = np.zeros(max(dims[2], 3))
-    work = np.zeros(work_size(model, genome, dims))
-    controller_reset(model, genome, dims, work)
-    scratch = np.zeros((5, max(dim, 1)))
-    record = trace.shape[0] >= max_steps and max_steps > 0
-    magnitude = params[cartpole.P_FORCE] if plant == PLANT_CARTPOLE else 1.0
+    for j in range(dim):
+        state[j] = starts[s0 + j]
+    if model == MODEL_IMRO:
+        imro._reset(genomes, g0, dims, work, 0)
+    else:
+        rnn._reset(genomes, g0, dims, work, 0)
     steps = 0
     status = STATUS_TIMEOUT
     matches = 0.0
     for t in range(max_steps):
-        observe(state, obs_spec, obs)
-        controller_step(model, genome, dims, work, obs, outputs)
+        _observe(state, 0, obs_spec, okind, oidx, obs, 0)
+        if model == MODEL_IMRO:
+            imro._step(genomes, g0, dims, work, 0, obs, 0, outputs, 0)
+        else:
+            rnn._step(genomes, g0, dims, work, 0, obs, 0, outputs, 0)
         reward = 0.0
         act = 0.0
         if action_mode == ACTION_PATTERN:
@@ -117,32 +277,14 @@ def rollout(model, genome, dims, plant, params, obs_spec, action_mode, start, ma
                     matches += 1.0
                     reward += 1.0
         else:
-            act = action_value(action_mode, outputs, magnitude)
-            if plant == PLANT_CARTPOLE:
-                cartpole.step(state, params, act, scratch)
-            elif plant == PLANT_ACROBOT:
-                acrobot.step(state, params, act, scratch)
-            else:
-                mountain_car.step(state, act)
+            act = _action(action_mode, outputs, 0, magnitude)
+            _plant_step(kernel, state, 0, params, act, c1, c2, ca, scratch)
         steps = t + 1
-        if not _finite(state):
-            status = STATUS_NAN
-        elif plant == PLANT_CARTPOLE:
-            if cartpole.failed(state, params):
-                status = STATUS_FAILED
-                steps = t  # the failing step earns no reward
-            else:
-                reward = 1.0
-        elif plant == PLANT_ACROBOT:
-            if acrobot.goal_reached(state):
-                status = STATUS_GOAL
-            else:
-                reward = -1.0
-        elif plant == PLANT_MOUNTAIN_CAR:
-            if mountain_car.goal_reached(state):
-                status = STATUS_GOAL
-            else:
-                reward = -1.0
+        status, r = _check(plant, state, 0, dim, params)
+        if status == STATUS_FAILED:
+            steps = t  # the failing step earns no reward
+        if status != STATUS_NAN and plant != PLANT_PATTERN:
+            reward = r
         if record:
             for j in range(dim):
                 trace[t, j] = state[j]
@@ -152,16 +294,29 @@ def rollout(model, genome, dims, plant, params, obs_spec, action_mode, start, ma
             trace[t, dim + n_obs + 1] = reward
         if status != STATUS_TIMEOUT:
             break
-    if status == STATUS_NAN:
-        return -np.inf, steps, status
-    if plant == PLANT_CARTPOLE:
-        return float(steps), steps, status
-    if plant == PLANT_PATTERN:
-        if matches == target.shape[0] * target.shape[1]:
-            status = STATUS_GOAL
-        return matches, steps, status
-    # reward -1 per step before the goal, 0 on it (§2.1.3, §2.1.4)
-    return -float(steps - 1) if status == STATUS_GOAL else -float(steps), steps, status
+    f, status = _fitness(plant, status, steps, matches, target)
+    return f, steps, status
+
+
+@njit(cache=True)
+def rollout(model, genome, dims, plant, params, obs_spec, action_mode, start, max_steps, target, trace):
+    """Run one evaluation; see the module docstring. ``trace`` float64[max_steps, S + n_obs + 2] or empty."""
+    g = np.ascontiguousarray(genome)
+    dim = start.shape[0]
+    state = np.zeros(max(dim, 1))
+    n_obs = obs_spec.shape[0]
+    obs = np.zeros(n_obs)
+    outputs = np.zeros(max(dims[2], 3))
+    work = np.zeros(work_size(model, g, dims))
+    scratch = np.zeros((5, max(dim, 1)))
+    record = trace.shape[0] >= max_steps and max_steps > 0
+    magnitude = params[cartpole.P_FORCE] if plant == PLANT_CARTPOLE else 1.0
+    kernel = _plant_kernel(plant, params, dim)
+    c1, c2, ca = _consts(kernel, params)
+    okind, oidx = _obs_rows(obs_spec)
+    return _episode(model, g, 0, dims, plant, kernel, params, c1, c2, ca, obs_spec, okind, oidx, action_mode,
+                    magnitude, start, 0, dim, max_steps, target, trace, record, state, obs, outputs, work,
+                    scratch)
 
 
 @njit(cache=True)
@@ -171,10 +326,28 @@ def rollout_batch(model, genomes, dims, plant, params, obs_spec, action_mode, st
     fitness = np.empty(b)
     steps = np.empty(b, dtype=np.int64)
     status = np.empty(b, dtype=np.int64)
-    no_trace = np.zeros((0, 0))
+    g_flat = np.ascontiguousarray(genomes).reshape(-1)
+    s_flat = np.ascontiguousarray(starts).reshape(-1)
+    n_g = genomes.shape[1]
+    dim = starts.shape[1]
+    ws = 1
     for i in range(b):
-        f, s, st = rollout(model, genomes[i], dims, plant, params, obs_spec, action_mode, starts[i],
-                           max_steps, target, no_trace)
+        ws = max(ws, _work_size(model, g_flat, i * n_g, dims))
+    n_obs = obs_spec.shape[0]
+    state = np.zeros(max(dim, 1))
+    obs = np.zeros(max(n_obs, 1))
+    outputs = np.zeros(max(dims[2], 3))
+    work = np.zeros(ws)
+    scratch = np.zeros((5, max(dim, 1)))
+    no_trace = np.zeros((0, 0))
+    magnitude = params[cartpole.P_FORCE] if plant == PLANT_CARTPOLE else 1.0
+    kernel = _plant_kernel(plant, params, dim)
+    c1, c2, ca = _consts(kernel, params)
+    okind, oidx = _obs_rows(obs_spec)
+    for i in range(b):
+        f, s, st = _episode(model, g_flat, i * n_g, dims, plant, kernel, params, c1, c2, ca, obs_spec, okind,
+                            oidx, action_mode, magnitude, s_flat, i * dim, dim, max_steps, target, no_trace, False,
+                            state, obs, outputs, work, scratch)
         fitness[i] = f
         steps[i] = s
         status[i] = st

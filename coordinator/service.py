@@ -1,0 +1,326 @@
+"""The Zenoh-facing coordinator: submit/status/work/result queryables, worker liveliness, progress and events.
+
+All evolutionary state lives in :class:`RunDriver` objects touched only by the coordinator's own loop thread;
+Zenoh callbacks (which run on Zenoh threads, one query at a time per queryable) only decode, validate, talk to
+the thread-safe :class:`Dispatcher` and hand finished work to the loop through a queue. Every callback
+answers (reply or reply_err): an exception inside a Zenoh callback would otherwise be swallowed.
+
+Each run is checkpointed in SQLite after every generation; a restarted coordinator resumes the experiments
+it finds running from their last checkpoints and, runs being pure functions of (spec, run), reaches the same
+results.
+"""
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import zenoh
+from pydantic import ValidationError
+
+from coordinator.dispatch import Dispatcher, WorkItem
+from coordinator.experiment import RunDriver, RunResult
+from coordinator.report import summary_object
+from coordinator.store import Store, experiment_id
+from protocol import codec
+from protocol.bus import BusOptions
+from protocol.keys import Keys
+from protocol.messages import (Ack, Batch, ErrorReply, Event, ExperimentStatus, NoWork, Progress, PullRequest,
+                               Result, StatusReply, StatusRequest, SubmitReply, SubmitRequest)
+from protocol.spec import ExperimentSpec
+
+log = logging.getLogger("grn.coordinator")
+
+
+def open_session(opts: BusOptions) -> "zenoh.Session":
+    conf = zenoh.Config.from_file(opts.config_file) if opts.config_file else zenoh.Config()
+    for key, value in opts.overrides().items():
+        conf.insert_json5(key, value)
+    return zenoh.open(conf)
+
+
+@dataclass
+class _Experiment:
+    eid: str
+    spec: ExperimentSpec
+    seq: int
+    drivers: dict[int, RunDriver] = field(default_factory=dict)     # unfinished runs
+    waiting: set[int] = field(default_factory=set)                 # runs with work on the bus
+    results: dict[int, RunResult] = field(default_factory=dict)
+    requests: int = 0
+    evaluations_done: int = 0
+
+    @property
+    def done(self) -> bool:
+        return len(self.results) == self.spec.runs
+
+
+class Coordinator:
+    """Serves experiments to workers over Zenoh. ``start()`` returns at once; ``stop()`` ends it."""
+
+    def __init__(self, opts: BusOptions, db_path: str, *, lease_s: float = 30.0, max_batch: int = 64,
+                 generalise=None) -> None:
+        self.opts = opts
+        self.keys = Keys(opts.namespace)
+        self.db_path = db_path
+        self.dispatcher = Dispatcher(lease_s=lease_s, max_batch=max_batch)
+        self.generalise = generalise
+        self.experiments: dict[str, _Experiment] = {}
+        self._lock = threading.Lock()             # guards self.experiments for status replies
+        self._submitted: queue.Queue = queue.Queue()
+        self._finished: queue.Queue = queue.Queue()
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self._workers: set[str] = set()
+        self._seq = 0
+        self._thread: threading.Thread | None = None
+        self.session = None
+        self.bad_messages = 0
+
+    # ---- lifecycle -----------------------------------------------------------------------------------
+    def start(self) -> "Coordinator":
+        self.session = open_session(self.opts)
+        s = self.session
+        self._decls = [
+            s.declare_queryable(self.keys.submit, self._guard(self._on_submit)),
+            s.declare_queryable(self.keys.status, self._guard(self._on_status)),
+            s.declare_queryable(self.keys.work, self._guard(self._on_work)),
+            s.declare_queryable(self.keys.result, self._guard(self._on_result)),
+            s.declare_queryable(self.keys.summary_any, self._guard(self._on_summary)),
+            s.liveliness().declare_subscriber(self.keys.workers_any, self._on_worker, history=True),
+        ]
+        self._token = s.liveliness().declare_token(self.keys.coordinator_token)
+        self._thread = threading.Thread(target=self._loop, name="coordinator-loop", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._wake.set()
+        if self._thread is not None:
+            self._thread.join(timeout=30)
+        if self.session is not None:
+            for d in self._decls:
+                d.undeclare()
+            self._token.undeclare()
+            self.session.close()
+            self.session = None
+
+    def __enter__(self) -> "Coordinator":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    # ---- Zenoh callbacks (Zenoh threads) --------------------------------------------------------------
+    def _guard(self, handler):
+        def wrapped(query) -> None:
+            try:
+                payload = query.payload.to_bytes() if query.payload is not None else b""
+                reply = handler(payload, str(query.key_expr))
+            except codec.CodecError as exc:
+                self.bad_messages += 1
+                log.warning("refused message on %s: %s", query.key_expr, exc)
+                reply = ErrorReply(code="bad_message", message=str(exc), field=None)
+            except Exception as exc:  # noqa: BLE001 - a callback must always answer
+                log.exception("error serving %s", query.key_expr)
+                reply = ErrorReply(code="internal", message=f"{type(exc).__name__}: {exc}", field=None)
+            query.reply(query.key_expr, codec.encode(reply))
+        return wrapped
+
+    def _on_submit(self, payload: bytes, key: str):
+        try:
+            msg = codec.decode(payload, SubmitRequest)
+        except codec.CodecError as exc:
+            field_name = getattr(exc, "field", None)
+            return ErrorReply(code="invalid_spec", message=str(exc), field=field_name)
+        eid = experiment_id(msg.spec)
+        self._submitted.put((eid, msg.spec))
+        self._wake.set()
+        return SubmitReply(experiment=eid)
+
+    def _on_status(self, payload: bytes, key: str):
+        msg = codec.decode(payload, StatusRequest) if payload else StatusRequest()
+        with self._lock:
+            exps = [e for e in self.experiments.values() if msg.experiment in (None, e.eid)]
+            rows = [ExperimentStatus(
+                experiment=e.eid, title=e.spec.title, state="done" if e.done else "running", runs=e.spec.runs,
+                runs_done=len(e.results), solved=sum(r.solved for r in e.results.values()),
+                evaluations=e.evaluations_done, workers=len(self._workers)) for e in exps]
+        if msg.experiment is not None and not rows:
+            return ErrorReply(code="unknown_experiment", message=f"no experiment {msg.experiment!r}",
+                              field="experiment")
+        return StatusReply(experiments=rows)
+
+    def _on_work(self, payload: bytes, key: str):
+        msg = codec.decode(payload, PullRequest)
+        self._workers.add(msg.worker)
+        lease = self.dispatcher.pull(msg.worker, msg.capacity)
+        if lease is None:
+            return NoWork(retry_after_s=0.2)
+        eid, run, _ = lease.key
+        return Batch(batch=lease.batch_id, experiment=eid, run=run, generation=int(lease.payload["generation"]),
+                     plant=lease.payload["plant"], model=lease.payload["model"], genomes=np.asarray(lease.genomes),
+                     starts=np.asarray(lease.starts), indices=np.asarray(lease.indices),
+                     lease_s=self.dispatcher.lease_s)
+
+    def _on_result(self, payload: bytes, key: str):
+        msg = codec.decode(payload, Result)
+        out = self.dispatcher.complete(msg.batch, msg.worker, msg.fitness, msg.steps, msg.status, msg.reasons)
+        if out.finished is not None:
+            self._finished.put(out.finished)
+            self._wake.set()
+        return Ack(batch=msg.batch, accepted=out.accepted, reason=out.reason)
+
+    def _on_summary(self, payload: bytes, key: str):
+        """A finished experiment's summary (for watchers that arrive after the end), read from the store."""
+        eid = key.split("/")[-2]
+        store = Store(self.db_path)
+        try:
+            if store.status_of(eid) != "done":
+                return ErrorReply(code="not_ready", message=f"experiment {eid!r} is not finished", field=None)
+            return Event(experiment=eid, kind="experiment_done", run=None,
+                         data=summary_object(eid, store.spec(eid), store.runs(eid)))
+        finally:
+            store.close()
+
+    def _on_worker(self, sample) -> None:
+        try:
+            worker = str(sample.key_expr).rsplit("/", 1)[-1]
+            if sample.kind == zenoh.SampleKind.DELETE:
+                self._workers.discard(worker)
+                lost = self.dispatcher.worker_lost(worker)
+                if lost:
+                    log.info("worker %s lost; %d batches re-queued", worker, len(lost))
+                self._wake.set()
+            else:
+                self._workers.add(worker)
+        except Exception:  # noqa: BLE001
+            log.exception("liveliness callback")
+
+    # ---- the loop (one thread owns the drivers and the store) -----------------------------------------
+    def _loop(self) -> None:
+        store = Store(self.db_path)
+        try:
+            for eid in store.unfinished():
+                self._admit(store, eid, store.spec(eid), resume=True)
+            while not self._stop.is_set():
+                self._wake.wait(0.05)
+                self._wake.clear()
+                while True:
+                    try:
+                        eid, spec = self._submitted.get_nowait()
+                    except queue.Empty:
+                        break
+                    if eid not in self.experiments:
+                        self._admit(store, eid, spec, resume=store.status_of(eid) == "running")
+                while True:
+                    try:
+                        fin = self._finished.get_nowait()
+                    except queue.Empty:
+                        break
+                    self._deliver(store, fin)
+                self.dispatcher.expire()
+                self._feed(store)
+        except Exception:  # noqa: BLE001
+            log.exception("coordinator loop crashed")
+            raise
+        finally:
+            store.close()
+
+    def _admit(self, store: Store, eid: str, spec: ExperimentSpec, resume: bool) -> None:
+        """Start (or resume from checkpoints and stored run results) an experiment."""
+        if not resume:
+            store.begin(spec)
+        done = {r.run: r for r in store.runs(eid)} if resume else {}
+        ckpt = store.checkpoints(eid) if resume else {}
+        self._seq += 1
+        exp = _Experiment(eid, spec, self._seq, results=done)
+        for run in range(spec.runs):
+            if run in done:
+                continue
+            exp.drivers[run] = RunDriver.restore(spec, ckpt[run]) if run in ckpt else RunDriver(spec, run)
+        with self._lock:
+            self.experiments[eid] = exp
+        log.info("experiment %s %s: %d runs to go", eid, "resumed" if resume else "started", len(exp.drivers))
+        if exp.done:
+            self._close(store, exp)
+
+    def _feed(self, store: Store) -> None:
+        """Give every idle run its next request (a whole generation's pending rows)."""
+        for exp in list(self.experiments.values()):
+            for run, driver in list(exp.drivers.items()):
+                if run in exp.waiting:
+                    continue
+                req = driver.request()
+                if req is None:
+                    self._finish_run(store, exp, run)
+                    continue
+                exp.requests += 1
+                payload = {"plant": exp.spec.plant.model_dump(mode="json"),
+                           "model": exp.spec.model.model_dump(mode="json"), "generation": driver.generations}
+                self.dispatcher.submit(WorkItem(key=(exp.eid, run, exp.requests), genomes=req.genomes,
+                                                starts=req.starts, indices=req.indices, payload=payload,
+                                                priority=exp.seq))
+                exp.waiting.add(run)
+
+    def _deliver(self, store: Store, fin) -> None:
+        eid, run, _ = fin.key
+        exp = self.experiments.get(eid)
+        if exp is None or run not in exp.drivers:
+            return
+        driver = exp.drivers[run]
+        driver.deliver(fin.fitness)
+        exp.waiting.discard(run)
+        exp.evaluations_done += len(fin.fitness)
+        if driver.at_generation_boundary and not driver.finished:
+            store.save_checkpoint(eid, run, driver.state())
+            self._publish(self.keys.progress(eid), Progress(
+                experiment=eid, run=run, generation=driver.generations, evaluations=driver.used,
+                best_fitness=float(driver.best), solved=driver.solved_at is not None,
+                layers=driver.search.summary()))
+
+    def _finish_run(self, store: Store, exp: _Experiment, run: int) -> None:
+        driver = exp.drivers.pop(run)
+        res = driver.result(self.generalise)
+        store.add_run(exp.eid, res)
+        exp.results[run] = res
+        self._publish(self.keys.progress(exp.eid), Progress(
+            experiment=exp.eid, run=run, generation=driver.generations, evaluations=driver.used,
+            best_fitness=float(driver.best), solved=res.solved, layers=driver.search.summary()))
+        self._publish(self.keys.events(exp.eid), Event(experiment=exp.eid, kind="run_done", run=run,
+                                                       data=res.summary()))
+        if exp.done:
+            self._close(store, exp)
+
+    def _close(self, store: Store, exp: _Experiment) -> None:
+        store.finish(exp.eid)
+        runs = [exp.results[r] for r in sorted(exp.results)]
+        self._publish(self.keys.events(exp.eid), Event(experiment=exp.eid, kind="experiment_done", run=None,
+                                                       data=summary_object(exp.eid, exp.spec, runs)))
+        log.info("experiment %s done", exp.eid)
+
+    def _publish(self, key: str, msg) -> None:
+        try:
+            self.session.put(key, codec.encode(msg))
+        except Exception:  # noqa: BLE001 - progress is best effort; results are in the store
+            log.exception("publish on %s", key)
+
+
+def serve(opts: BusOptions, db_path: str, lease_s: float = 30.0) -> None:
+    """Run a coordinator until SIGTERM/SIGINT."""
+    import signal
+
+    from workers.evaluate import generalisation
+    coord = Coordinator(opts, db_path, lease_s=lease_s, generalise=generalisation).start()
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    try:
+        while not stop.wait(0.5):
+            pass
+    finally:
+        coord.stop()

@@ -1,0 +1,217 @@
+"""``grn router | coordinator | worker | submit | watch | status`` and ``grn run --workers N`` over Zenoh."""
+from __future__ import annotations
+
+import json
+import logging
+import os
+import socket
+import subprocess
+import sys
+import time
+import uuid
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+
+
+def add_bus_flags(p, *, serves: bool) -> None:
+    """The shared --connect/--listen/--mode/--namespace/--zenoh-config flags."""
+    g = p.add_argument_group("bus")
+    g.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                   help=f"endpoint to connect to (default {DEFAULT_ENDPOINT} unless this command listens)")
+    g.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                   help=f"endpoint to listen on (default {DEFAULT_ENDPOINT} for router and coordinator)"
+                   if serves else "endpoint to listen on")
+    g.add_argument("--mode", choices=("peer", "client", "router"), default=None)
+    g.add_argument("--namespace", default=os.environ.get("GRN_NAMESPACE", "default"))
+    g.add_argument("--zenoh-config", metavar="FILE", help="Zenoh JSON5 config (TLS, auth, access control)")
+
+
+def bus_options(args, *, serves: bool, mode: str = "peer"):
+    from protocol.bus import BusOptions
+    connect, listen = tuple(args.connect), tuple(args.listen)
+    if serves and not connect and not listen:
+        listen = (DEFAULT_ENDPOINT,)
+    if not serves and not connect and not listen:
+        connect = (DEFAULT_ENDPOINT,)
+    return BusOptions(mode=args.mode or mode, connect=connect, listen=listen, namespace=args.namespace,
+                      config_file=args.zenoh_config)
+
+
+def _logging(verbose: bool) -> None:
+    logging.basicConfig(level=logging.INFO if verbose else logging.WARNING, stream=sys.stderr,
+                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+
+
+def cmd_router(args) -> int:
+    import signal
+    import threading
+
+    import zenoh
+    opts = bus_options(args, serves=True, mode="router")
+    conf = zenoh.Config.from_file(opts.config_file) if opts.config_file else zenoh.Config()
+    for key, value in opts.overrides().items():
+        conf.insert_json5(key, value)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    with zenoh.open(conf):
+        print(f"router listening on {', '.join(opts.listen)}", file=sys.stderr, flush=True)
+        stop.wait()
+    return 0
+
+
+def cmd_coordinator(args) -> int:
+    _logging(True)
+    from coordinator.service import serve
+    serve(bus_options(args, serves=True), args.db, lease_s=args.lease)
+    return 0
+
+
+def cmd_worker(args) -> int:
+    _logging(args.verbose)
+    from workers.service import serve, serve_many
+    opts = bus_options(args, serves=False)
+    jobs = args.jobs or os.cpu_count() or 1
+    if jobs == 1:
+        serve(opts)
+    else:
+        serve_many(opts, jobs)
+    return 0
+
+
+def _client(args):
+    from grn.client import Client
+    return Client(bus_options(args, serves=False))
+
+
+def cmd_submit(args) -> int:
+    from grn.cli import _spec_with_overrides
+    from grn.client import ClientError
+    spec = _spec_with_overrides(args.spec, args.runs, args.seed)
+    try:
+        with _client(args) as c:
+            print(c.submit(spec))
+    except ClientError as exc:
+        print(f"submit refused ({exc.code}{', field ' + exc.field if exc.field else ''}): {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def cmd_status(args) -> int:
+    from grn.client import ClientError
+    try:
+        with _client(args) as c:
+            reply = c.status(args.experiment)
+    except ClientError as exc:
+        print(str(exc), file=sys.stderr)
+        return 2
+    for e in reply.experiments:
+        print(f"{e.experiment}\t{e.state}\truns {e.runs_done}/{e.runs}\tsolved {e.solved}\t"
+              f"evaluations {e.evaluations}\tworkers {e.workers}\t{e.title}")
+    return 0
+
+
+def watch(client, eid: str, *, as_json: bool, total_runs: int | None = None) -> dict | None:
+    """Follow an experiment; JSON lines or a rich live view. Returns the final summary."""
+    from rich.console import Console
+    from rich.live import Live
+    from rich.table import Table
+
+    from protocol.messages import Event, Progress
+    console = Console(stderr=True)
+    runs: dict[int, Progress] = {}
+    started = time.monotonic()
+    summary = None
+
+    def view() -> Table:
+        evals = sum(p.evaluations for p in runs.values())
+        rate = evals / max(time.monotonic() - started, 1e-9)
+        solved = sum(p.solved for p in runs.values())
+        t = Table(title=f"{eid}  solved {solved}/{total_runs or '?'}  {rate:,.0f} evaluations/s")
+        for col in ("run", "generation", "evaluations", "best fitness", "solved"):
+            t.add_column(col, justify="right")
+        for r in sorted(runs)[-20:]:
+            p = runs[r]
+            t.add_row(str(r), str(p.generation), str(p.evaluations), f"{p.best_fitness:g}", "yes" if p.solved else "")
+        return t
+
+    live = None if as_json or not console.is_terminal else Live(view(), console=console, refresh_per_second=4)
+    if live:
+        live.start()
+    try:
+        for msg in client.watch(eid):
+            if as_json:
+                print(json.dumps(msg.model_dump(mode="json")), flush=True)
+            if isinstance(msg, Progress):
+                runs[msg.run] = msg
+            elif isinstance(msg, Event) and msg.kind == "experiment_done":
+                summary = msg.data
+            if live:
+                live.update(view())
+    finally:
+        if live:
+            live.stop()
+    return summary
+
+
+def cmd_watch(args) -> int:
+    from grn.client import ClientError
+    try:
+        with _client(args) as c:
+            summary = watch(c, args.experiment, as_json=args.json)
+    except ClientError as exc:
+        print(str(exc), file=sys.stderr)
+        return 2
+    _print_summary(summary, args.json)
+    return 0
+
+
+def _print_summary(summary: dict | None, as_json: bool) -> None:
+    from coordinator.report import format_table
+    if summary is None:
+        return
+    if as_json:
+        print(json.dumps(summary))
+    else:
+        print(format_table(f"{summary['experiment']}  ({summary['spec'].get('title', '')})", summary))
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def run_on_bus(spec, args) -> int:
+    """``grn run --workers N``: a coordinator in this process and N worker processes on loopback."""
+    from coordinator.service import Coordinator
+    from grn.client import Client
+    from protocol.bus import BusOptions
+    from workers.evaluate import generalisation
+    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    ns = f"run-{uuid.uuid4().hex[:8]}"
+    coordinator = Coordinator(BusOptions(listen=(endpoint,), namespace=ns), args.db, generalise=generalisation)
+    coordinator.start()
+    cmd = [sys.executable, "-m", "grn.cli", "worker", "--connect", endpoint, "--namespace", ns, "--jobs", "1"]
+    workers = [subprocess.Popen(cmd, stdin=subprocess.DEVNULL) for _ in range(args.workers)]
+    try:
+        with Client(BusOptions(connect=(endpoint,), namespace=ns)) as client:
+            eid = client.submit(spec, retries=20)
+            summary = watch(client, eid, as_json=False, total_runs=spec.runs) if not args.json else None
+            while summary is None:
+                summary = client.summary(eid)
+                if summary is None:
+                    time.sleep(0.2)
+    finally:
+        for w in workers:
+            w.terminate()
+        for w in workers:
+            try:
+                w.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                w.kill()
+        coordinator.stop()
+    _print_summary(summary, args.json)
+    if not args.json:
+        print(f"\nstored in {args.db}; `grn report {summary['experiment']}` prints it again")
+    return 0

@@ -1,0 +1,176 @@
+"""The Zenoh-facing worker: announce (liveliness token), pull a batch, evaluate it, return the result.
+
+Stateless: a batch carries its plant and model specs, genomes and start states. Pull with leases balances
+fast and slow hosts by itself; a batch that cannot be evaluated is answered with an error result (every
+row -inf with the reason), never a crashed worker. SIGTERM finishes the batch in hand, then leaves.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import signal
+import socket
+import threading
+import time
+import uuid
+
+import numpy as np
+import zenoh
+
+from protocol import codec
+from protocol.bus import BusOptions
+from protocol.keys import Keys
+from protocol.messages import Ack, Batch, NoWork, PullRequest, Result
+
+log = logging.getLogger("grn.worker")
+VERSION = "1"
+
+
+def open_session(opts: BusOptions) -> "zenoh.Session":
+    conf = zenoh.Config.from_file(opts.config_file) if opts.config_file else zenoh.Config()
+    for key, value in opts.overrides().items():
+        conf.insert_json5(key, value)
+    return zenoh.open(conf)
+
+
+class _Setups:
+    """(task, model) per distinct plant/model spec, built once per worker process."""
+
+    def __init__(self) -> None:
+        self._cache: dict[str, tuple] = {}
+
+    def get(self, plant: dict, model: dict):
+        key = hashlib.sha256(json.dumps([plant, model], sort_keys=True).encode()).hexdigest()
+        if key not in self._cache:
+            from coordinator.experiment import setup
+            from protocol.spec import ExperimentSpec
+            spec = ExperimentSpec.model_validate({"plant": plant, "model": model})
+            self._cache[key] = setup(spec)
+            if len(self._cache) > 64:
+                self._cache.pop(next(iter(self._cache)))
+        return self._cache[key]
+
+
+def evaluate_batch(batch: Batch, setups: _Setups, worker: str) -> Result:
+    """Evaluate every row; a bad batch gets -inf rows with the reason instead of an exception."""
+    from workers.evaluate import evaluate
+    n = batch.genomes.shape[0]
+    try:
+        task, model = setups.get(batch.plant, batch.model)
+        ev = evaluate(task, model, batch.genomes, batch.starts)
+        return Result(batch=batch.batch, worker=worker, fitness=ev.fitness, steps=ev.steps.astype(np.int64),
+                      status=ev.status.astype(np.int64), reasons=ev.reasons())
+    except Exception as exc:  # noqa: BLE001 - any failure of one batch is reported, the worker keeps serving
+        reason = f"batch refused: {type(exc).__name__}: {exc}"
+        log.warning("%s %s", batch.batch, reason)
+        return Result(batch=batch.batch, worker=worker, fitness=np.full(n, -np.inf), steps=np.zeros(n, np.int64),
+                      status=np.full(n, 3, np.int64), reasons=[reason] * n)
+
+
+def warm_up() -> float:
+    """Compile (or load from cache) the rollout before announcing; returns seconds taken."""
+    t0 = time.perf_counter()
+    from coordinator.experiment import setup
+    from protocol.spec import ExperimentSpec
+    from workers.evaluate import evaluate
+    task, model = setup(ExperimentSpec.model_validate({"plant": {"name": "pattern"}, "model": {"name": "imro"}}))
+    g = model.random(np.random.default_rng(0), 1)
+    evaluate(task, model, g, task.starts(0, 0, np.arange(1)))
+    return time.perf_counter() - t0
+
+
+class Worker:
+    """One single-threaded worker loop on its own Zenoh session."""
+
+    def __init__(self, opts: BusOptions, worker_id: str | None = None, poll_s: float = 0.2,
+                 timeout_s: float = 10.0) -> None:
+        self.opts = opts
+        self.keys = Keys(opts.namespace)
+        self.id = worker_id or f"{socket.gethostname().split('.')[0].lower()}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
+        self.id = "".join(c if c in "abcdefghijklmnopqrstuvwxyz0123456789-_" else "-" for c in self.id.lower())[:64]
+        self.poll_s = poll_s
+        self.timeout_s = timeout_s
+        self.stopping = threading.Event()
+        self.setups = _Setups()
+        self.batches_done = 0
+
+    def run(self) -> None:
+        seconds = warm_up()
+        log.info("worker %s warmed up in %.2f s", self.id, seconds)
+        with open_session(self.opts) as session:
+            token = session.liveliness().declare_token(self.keys.worker_token(self.id))
+            try:
+                while not self.stopping.is_set():
+                    batch = self._pull(session)
+                    if batch is None:
+                        self.stopping.wait(self.poll_s)
+                        continue
+                    result = evaluate_batch(batch, self.setups, self.id)
+                    self._deliver(session, result)
+                    self.batches_done += 1
+            finally:
+                token.undeclare()
+
+    def _ask(self, session, key: str, message):
+        """One query; returns the decoded reply or None (no coordinator, timeout, error reply)."""
+        replies = session.get(key, payload=codec.encode(message), timeout=self.timeout_s)
+        for reply in replies:
+            if reply.ok is None:
+                log.warning("error reply on %s: %s", key, reply.err.payload.to_bytes()[:200])
+                continue
+            try:
+                return codec.decode(reply.ok.payload.to_bytes())
+            except codec.CodecError as exc:
+                log.warning("undecodable reply on %s: %s", key, exc)
+        return None
+
+    def _pull(self, session) -> Batch | None:
+        msg = self._ask(session, self.keys.work, PullRequest(worker=self.id, capacity=256))
+        if isinstance(msg, Batch):
+            return msg
+        if isinstance(msg, NoWork):
+            self.stopping.wait(min(msg.retry_after_s, 1.0))
+        return None
+
+    def _deliver(self, session, result: Result) -> None:
+        for _ in range(5):  # the coordinator may be restarting: retry, the result is idempotent
+            msg = self._ask(session, self.keys.result, result)
+            if isinstance(msg, Ack):
+                if not msg.accepted:
+                    log.info("result %s not accepted: %s", result.batch, msg.reason)
+                return
+            if self.stopping.wait(0.5):
+                return
+
+
+def serve(opts: BusOptions, worker_id: str | None = None) -> None:
+    """Run one worker until SIGTERM/SIGINT (the batch in hand is finished first)."""
+    w = Worker(opts, worker_id)
+
+    def stop(*_):
+        w.stopping.set()
+
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    w.run()
+
+
+def serve_many(opts: BusOptions, jobs: int) -> None:
+    """``jobs`` worker processes (one per core by default); SIGTERM is passed on to each."""
+    import multiprocessing as mp
+    ctx = mp.get_context("spawn")
+    procs = [ctx.Process(target=serve, args=(opts,), daemon=False) for _ in range(jobs)]
+    for p in procs:
+        p.start()
+
+    def stop(*_):
+        for p in procs:
+            if p.is_alive():
+                p.terminate()
+
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    for p in procs:
+        p.join()
