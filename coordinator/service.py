@@ -61,7 +61,7 @@ class _Experiment:
 class Coordinator:
     """Serves experiments to workers over Zenoh. ``start()`` returns at once; ``stop()`` ends it."""
 
-    def __init__(self, opts: BusOptions, db_path: str, *, lease_s: float = 30.0, max_batch: int = 64,
+    def __init__(self, opts: BusOptions, db_path: str, *, lease_s: float = 30.0, max_batch: int = 256,
                  generalise=None) -> None:
         self.opts = opts
         self.keys = Keys(opts.namespace)
@@ -75,6 +75,7 @@ class Coordinator:
         self._wake = threading.Event()
         self._stop = threading.Event()
         self._workers: set[str] = set()
+        self._accepted: set[str] = set()          # submitted, not yet admitted by the loop
         self._seq = 0
         self._thread: threading.Thread | None = None
         self.session = None
@@ -138,6 +139,8 @@ class Coordinator:
             field_name = getattr(exc, "field", None)
             return ErrorReply(code="invalid_spec", message=str(exc), field=field_name)
         eid = experiment_id(msg.spec)
+        with self._lock:
+            self._accepted.add(eid)
         self._submitted.put((eid, msg.spec))
         self._wake.set()
         return SubmitReply(experiment=eid)
@@ -158,9 +161,11 @@ class Coordinator:
     def _on_work(self, payload: bytes, key: str):
         msg = codec.decode(payload, PullRequest)
         self._workers.add(msg.worker)
-        lease = self.dispatcher.pull(msg.worker, msg.capacity)
+        # share the queue fairly among the live workers so a generation is spread over all of them
+        fair = -(-self.dispatcher.queued_rows // max(1, len(self._workers)))
+        lease = self.dispatcher.pull(msg.worker, max(1, min(msg.capacity, fair)))
         if lease is None:
-            return NoWork(retry_after_s=0.2)
+            return NoWork(retry_after_s=0.02)
         eid, run, _ = lease.key
         return Batch(batch=lease.batch_id, experiment=eid, run=run, generation=int(lease.payload["generation"]),
                      plant=lease.payload["plant"], model=lease.payload["model"], genomes=np.asarray(lease.genomes),
@@ -178,6 +183,11 @@ class Coordinator:
     def _on_summary(self, payload: bytes, key: str):
         """A finished experiment's summary (for watchers that arrive after the end), read from the store."""
         eid = key.split("/")[-2]
+        with self._lock:
+            exp = self.experiments.get(eid)
+            busy = eid in self._accepted or (exp is not None and not exp.done)
+        if busy:
+            return ErrorReply(code="not_ready", message=f"experiment {eid!r} is running", field=None)
         store = Store(self.db_path)
         try:
             if store.status_of(eid) != "done":
@@ -215,8 +225,10 @@ class Coordinator:
                         eid, spec = self._submitted.get_nowait()
                     except queue.Empty:
                         break
-                    if eid not in self.experiments:
+                    if eid not in self.experiments or self.experiments[eid].done:
                         self._admit(store, eid, spec, resume=store.status_of(eid) == "running")
+                    with self._lock:
+                        self._accepted.discard(eid)
                 while True:
                     try:
                         fin = self._finished.get_nowait()

@@ -182,35 +182,43 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def run_on_bus(spec, args) -> int:
-    """``grn run --workers N``: a coordinator in this process and N worker processes on loopback."""
+def evaluate_on_bus(spec, workers: int, db: str, *, live_view: bool = False) -> dict:
+    """A coordinator in this process and ``workers`` worker processes on loopback; returns the summary."""
     from coordinator.service import Coordinator
     from grn.client import Client
     from protocol.bus import BusOptions
     from workers.evaluate import generalisation
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
     ns = f"run-{uuid.uuid4().hex[:8]}"
-    coordinator = Coordinator(BusOptions(listen=(endpoint,), namespace=ns), args.db, generalise=generalisation)
+    coordinator = Coordinator(BusOptions(listen=(endpoint,), namespace=ns), db, generalise=generalisation)
     coordinator.start()
     cmd = [sys.executable, "-m", "grn.cli", "worker", "--connect", endpoint, "--namespace", ns, "--jobs", "1"]
-    workers = [subprocess.Popen(cmd, stdin=subprocess.DEVNULL) for _ in range(args.workers)]
+    procs = [subprocess.Popen(cmd, stdin=subprocess.DEVNULL) for _ in range(workers)]
+    summary = None
     try:
         with Client(BusOptions(connect=(endpoint,), namespace=ns)) as client:
             eid = client.submit(spec, retries=20)
-            summary = watch(client, eid, as_json=False, total_runs=spec.runs) if not args.json else None
+            if live_view:
+                summary = watch(client, eid, as_json=False, total_runs=spec.runs)
             while summary is None:
                 summary = client.summary(eid)
                 if summary is None:
-                    time.sleep(0.2)
+                    time.sleep(0.1)
     finally:
-        for w in workers:
-            w.terminate()
-        for w in workers:
+        for p in procs:
+            p.terminate()
+        for p in procs:
             try:
-                w.wait(timeout=15)
+                p.wait(timeout=15)
             except subprocess.TimeoutExpired:
-                w.kill()
+                p.kill()
         coordinator.stop()
+    return summary
+
+
+def run_on_bus(spec, args) -> int:
+    """``grn run --workers N``: a coordinator in this process and N worker processes on loopback."""
+    summary = evaluate_on_bus(spec, args.workers, args.db, live_view=not args.json)
     _print_summary(summary, args.json)
     if not args.json:
         print(f"\nstored in {args.db}; `grn report {summary['experiment']}` prints it again")

@@ -92,7 +92,7 @@ def action_value(mode: int, outputs: np.ndarray, magnitude: float) -> float:
     return _action(mode, outputs, 0, magnitude)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _action(mode: int, outputs: np.ndarray, u0: int, magnitude: float) -> float:
     if mode == ACTION_BANG_BANG:
         return magnitude if outputs[u0] > 0.5 else -magnitude
@@ -117,14 +117,14 @@ def _finite(state: np.ndarray) -> bool:
 
 
 # ---- set-up shared by a batch -------------------------------------------------------------------------------
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _work_size(model: int, genomes: np.ndarray, g0: int, dims: np.ndarray) -> int:
     if model == MODEL_IMRO:
         return imro._plan(genomes, g0, dims, genomes, 0, False)
     return rnn.work_size(genomes, dims)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _plant_kernel(plant: int, params: np.ndarray, dim: int) -> int:
     if plant == PLANT_CARTPOLE:
         n = int(params[cartpole.P_NPOLES])
@@ -138,7 +138,7 @@ def _plant_kernel(plant: int, params: np.ndarray, dim: int) -> int:
     return _K_MOUNTAIN_CAR
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _consts(kernel: int, params: np.ndarray):
     """The kernels' constant tuples (zeros for the kernels not used, so that the types agree)."""
     z = 0.0
@@ -170,7 +170,7 @@ def _obs_rows(obs_spec: np.ndarray):
     return kind, idx
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _observe(state, s0, obs_spec, okind, oidx, obs, o0) -> None:
     n = obs_spec.shape[0]
     k = 0
@@ -190,7 +190,7 @@ def _observe(state, s0, obs_spec, okind, oidx, obs, o0) -> None:
         k += 1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _plant_step(kernel, state, s0, params, act, c1, c2, ca, scratch) -> None:
     if kernel == _K_CART2:
         (state[s0], state[s0 + 1], state[s0 + 2], state[s0 + 3], state[s0 + 4],
@@ -208,7 +208,7 @@ def _plant_step(kernel, state, s0, params, act, c1, c2, ca, scratch) -> None:
         cartpole.step_generic(state[s0:s0 + scratch.shape[1]], params, act, scratch)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _check(plant, state, s0, dim, params):
     """(status, reward) after a step: non-finite state, pole failure (no reward), goal (reward 0)."""
     for j in range(s0, s0 + dim):
@@ -233,7 +233,7 @@ def _check(plant, state, s0, dim, params):
     return STATUS_TIMEOUT, 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _fitness(plant, status, steps, matches, target):
     if status == STATUS_NAN:
         return -np.inf, status
@@ -248,7 +248,7 @@ def _fitness(plant, status, steps, matches, target):
 
 
 # ---- one rollout --------------------------------------------------------------------------------------------
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _episode(model, genomes, g0, dims, plant, kernel, params, c1, c2, ca, obs_spec, okind, oidx, action_mode,
              magnitude, starts, s0, dim, max_steps, target, trace, record, state, obs, outputs, work, scratch):
     """One rollout of the genome at ``genomes[g0:]`` from the start state ``starts[s0:s0 + dim]``, in the given
@@ -283,7 +283,8 @@ def _episode(model, genomes, g0, dims, plant, kernel, params, c1, c2, ca, obs_sp
         status, r = _check(plant, state, 0, dim, params)
         if status == STATUS_FAILED:
             steps = t  # the failing step earns no reward
-        if status != STATUS_NAN and plant != PLANT_PATTERN:
+        if status != STATUS_NAN and (plant == PLANT_CARTPOLE or plant == PLANT_ACROBOT
+                                     or plant == PLANT_MOUNTAIN_CAR):
             reward = r
         if record:
             for j in range(dim):

@@ -84,7 +84,7 @@ def warm_up() -> float:
 class Worker:
     """One single-threaded worker loop on its own Zenoh session."""
 
-    def __init__(self, opts: BusOptions, worker_id: str | None = None, poll_s: float = 0.2,
+    def __init__(self, opts: BusOptions, worker_id: str | None = None, poll_s: float = 0.5,
                  timeout_s: float = 10.0) -> None:
         self.opts = opts
         self.keys = Keys(opts.namespace)
@@ -95,6 +95,7 @@ class Worker:
         self.stopping = threading.Event()
         self.setups = _Setups()
         self.batches_done = 0
+        self._seen = False   # the coordinator's token was seen and its queryables answered since
 
     def run(self) -> None:
         seconds = warm_up()
@@ -103,9 +104,10 @@ class Worker:
             token = session.liveliness().declare_token(self.keys.worker_token(self.id))
             try:
                 while not self.stopping.is_set():
+                    if not self._seen and not self._coordinator_visible(session):
+                        continue
                     batch = self._pull(session)
                     if batch is None:
-                        self.stopping.wait(self.poll_s)
                         continue
                     result = evaluate_batch(batch, self.setups, self.id)
                     self._deliver(session, result)
@@ -113,9 +115,20 @@ class Worker:
             finally:
                 token.undeclare()
 
-    def _ask(self, session, key: str, message):
+    def _coordinator_visible(self, session) -> bool:
+        """A get to a queryable that is not (yet) routed waits out its whole timeout: pull only while the
+        coordinator's liveliness token is seen."""
+        if any(r.ok is not None for r in session.liveliness().get(self.keys.coordinator_token, timeout=1.0)):
+            self._seen = True
+            return True
+        self.stopping.wait(self.poll_s)
+        return False
+
+    def _ask(self, session, key: str, message, timeout_s: float | None = None):
         """One query; returns the decoded reply or None (no coordinator, timeout, error reply)."""
-        replies = session.get(key, payload=codec.encode(message), timeout=self.timeout_s)
+        replies = list(session.get(key, payload=codec.encode(message), timeout=timeout_s or self.timeout_s))
+        if not replies:
+            self._seen = False  # no coordinator answered: wait for its token again
         for reply in replies:
             if reply.ok is None:
                 log.warning("error reply on %s: %s", key, reply.err.payload.to_bytes()[:200])
@@ -127,11 +140,13 @@ class Worker:
         return None
 
     def _pull(self, session) -> Batch | None:
-        msg = self._ask(session, self.keys.work, PullRequest(worker=self.id, capacity=256))
+        msg = self._ask(session, self.keys.work, PullRequest(worker=self.id, capacity=256), timeout_s=2.0)
         if isinstance(msg, Batch):
             return msg
         if isinstance(msg, NoWork):
             self.stopping.wait(min(msg.retry_after_s, 1.0))
+        else:  # no coordinator (yet): do not spin
+            self.stopping.wait(self.poll_s)
         return None
 
     def _deliver(self, session, result: Result) -> None:
