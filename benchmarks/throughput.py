@@ -53,13 +53,14 @@ from numba import njit  # noqa: E402
 
 import reference as ref  # noqa: E402
 from models.registry import MODEL_IMRO, build_model  # noqa: E402
-from plants import acrobot, cartpole, mountain_car  # noqa: E402
-from plants.kinds import (PLANT_ACROBOT, PLANT_CARTPOLE, PLANT_MOUNTAIN_CAR, PLANT_PATTERN,  # noqa: E402
+from plants import acrobot, cartpole  # noqa: E402
+from plants.kinds import (PLANT_ACROBOT, PLANT_CARTPOLE, PLANT_PATTERN,  # noqa: E402
                           STATUS_FAILED)
 from plants.registry import build_task  # noqa: E402
 from protocol.spec import parse_spec  # noqa: E402
 from workers.evaluate import trace  # noqa: E402
-from workers.rollout import controller_reset, controller_step, rollout_batch, work_size  # noqa: E402
+from models import imro, rnn  # noqa: E402
+from workers.rollout import _consts, _plant_kernel, _plant_step, _work_bound, rollout_batch  # noqa: E402
 
 MODELS = ("imro", "rnn")
 PLANTS = {
@@ -222,31 +223,50 @@ def compile_times(pairs, parallel: int, per_pair: bool) -> dict:
 # ---- component profile --------------------------------------------------------------------------------------
 @njit(cache=True)
 def _plant_replay(plant, params, start, actions, reps):
-    """Plant steps alone, replaying a recorded action sequence from its start ``reps`` times."""
+    """Plant steps alone, replaying a recorded action sequence from its start ``reps`` times, through the
+    rollout's own plant kernels."""
+    dim = start.shape[0]
     state = start.copy()
-    scratch = np.zeros((5, max(state.shape[0], 1)))
+    scratch = np.zeros((5, max(dim, 1)))
+    kernel = _plant_kernel(plant, params, dim)
+    c1, c2, ca = _consts(kernel, params)
+    return _plant_loop(kernel, params, c1, c2, ca, start, state, actions, reps, scratch)
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _plant_loop(kernel, params, c1, c2, ca, start, state, actions, reps, scratch):
     for _ in range(reps):
-        state[:] = start
-        for a in actions:
-            if plant == PLANT_CARTPOLE:
-                cartpole.step(state, params, a, scratch)
-            elif plant == PLANT_ACROBOT:
-                acrobot.step(state, params, a, scratch)
-            elif plant == PLANT_MOUNTAIN_CAR:
-                mountain_car.step(state, a)
+        for j in range(start.shape[0]):
+            state[j] = start[j]
+        for t in range(actions.shape[0]):
+            _plant_step(kernel, state, 0, params, actions[t], c1, c2, ca, scratch)
     return state[0]
 
 
 @njit(cache=True)
 def _controller_replay(model, genome, dims, observations, reps):
-    """Controller steps alone, replaying the recorded observations ``reps`` times."""
-    work = np.zeros(work_size(model, genome, dims))
+    """Controller steps alone, replaying the recorded observations ``reps`` times (as the rollout runs them:
+    flat buffers, no array views)."""
+    work = np.zeros(_work_bound(model, genome, 0, dims))
     outputs = np.zeros(max(dims[2], 3))
+    flat = np.ascontiguousarray(observations).reshape(-1)
+    return _controller_loop(model, genome, dims, work, flat, observations.shape[1], observations.shape[0], reps,
+                            outputs)
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _controller_loop(model, genome, dims, work, obs, n_obs, n, reps, outputs):
     acc = 0.0
     for _ in range(reps):
-        controller_reset(model, genome, dims, work)
-        for t in range(observations.shape[0]):
-            controller_step(model, genome, dims, work, observations[t], outputs)
+        if model == MODEL_IMRO:
+            imro._reset(genome, 0, dims, work, 0)
+        else:
+            rnn._reset(genome, 0, dims, work, 0)
+        for t in range(n):
+            if model == MODEL_IMRO:
+                imro._step(genome, 0, dims, work, 0, obs, t * n_obs, outputs, 0)
+            else:
+                rnn._step(genome, 0, dims, work, 0, obs, t * n_obs, outputs, 0)
             acc += outputs[0]
     return acc
 

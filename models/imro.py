@@ -111,7 +111,7 @@ class _Components:
             self.builder.end_component()
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def activation(m: float, alpha: float, theta: float) -> float:
     """§6.3.2: a in [0, 1] from the matching score m, scale alpha and threshold theta in [-1, 1]."""
     v = (math.tanh(alpha * m) + 1.0) / 2.0
@@ -124,7 +124,7 @@ def activation(m: float, alpha: float, theta: float) -> float:
     return min(v, -theta) / -theta
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def scalar_output(a: float, gamma: float, mode: int) -> float:
     """§6.3.4. Boolean as 1.0/0.0. Real: max(a - g, 0) for g >= 0; for g < 0 the printed formula is garbled,
     we use the original code's -(min(a, -g) + g), which lies in [0, |g|]."""
@@ -165,20 +165,30 @@ def step(genome: np.ndarray, dims: np.ndarray, work: np.ndarray, obs: np.ndarray
 # The genome is constant during a rollout, so reset() compiles it into a plan stored in ``work``:
 #   - per cell position j, the input genes with the highest level L_j > 0 (the merge's winners among the input
 #     proteins, whose levels never change) and that level, and the regulatory genes that can take part at j at
-#     all (L_j > 0 and L_j >= the input winners' level; the others never win nor tie);
+#     all (L_j > 0 and L_j >= the input winners' level; the others can neither win nor tie);
 #   - per regulatory / output gene, the positions of its mask (M_j > 0.5) with their weights W_j.
 # step() then performs exactly the floating-point operations of the plain loops (the same sums in the same
 # order), skipping only comparisons whose outcome is fixed by the genome: the results are the same bits.
 #
-# Flat state (offsets from the start of the controller's block, ``w0``):
-#   header[6] = T, offset of S, of the position records, of the input list, of the regulatory list, of the
-#   gene list; ttl[n_reg * T]; value[n_reg * T]; sum[n_reg]; count[n_reg]; position records[N] of
-#   (input winners, regulatory candidates, input level); input list of (input index, beta); regulatory list of
-#   (gene, level); gene list, per regulatory then output gene: (count, count x (position, weight)); S[N].
-HEADER = 6
+# Flat state, at offsets from the controller's block ``work[w0:]``:
+#   header[3]: T, offset of S, offset of the gene lists;
+#   ttl[n_reg * T], value[n_reg * T], sum[n_reg], count[n_reg]: the protein store (as before);
+#   per position j: (w = input winners, c = regulatory candidates, input level), w x (input, beta),
+#   c x (gene, level);
+#   per regulatory then output gene: (k = mask size), k x (position, weight);
+#   S[N], the cell state: the block's last N values.
+# Integers are stored as float64 (exact). The public functions take whole arrays; the underscored ones take
+# offsets, so that the rollouts of a batch share flat buffers (an array view made in reference-counted code
+# costs atomic reference-count updates), and are compiled without reference counting (_nrt=False) and with
+# error_model="numpy" (no raise path: every division here has a nonzero divisor).
+HEADER = 3
+_U = np.uint64          # unsigned index arithmetic (see _step)
+_1 = np.uint64(1)
+_2 = np.uint64(2)
+_3 = np.uint64(3)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _max_lifespan(genome: np.ndarray, g0: int, dims: np.ndarray) -> int:
     n_in, n_reg, n = dims[0], dims[1], dims[3]
     in_sz, reg_sz = n + 1, 3 * n + 4
@@ -190,216 +200,211 @@ def _max_lifespan(genome: np.ndarray, g0: int, dims: np.ndarray) -> int:
     return t
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _plan(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: int, write: bool) -> int:
-    """Size of the controller's state; with ``write``, also writes the header and the plan at ``work[w0:]``."""
+    """Size of the controller's block; with ``write``, writes the header and the plan into ``work[w0:]``."""
     n_in, n_reg, n_out, n = dims[0], dims[1], dims[2], dims[3]
     in_sz, reg_sz, out_sz = n + 1, 3 * n + 4, 2 * n + 3
     reg0 = g0 + n_in * in_sz
     out0 = reg0 + n_reg * reg_sz
     t_cap = _max_lifespan(genome, g0, dims)
-    pos = HEADER + 2 * n_reg * t_cap + 2 * n_reg
-    # sizes of the lists
-    n_win = 0
-    n_cand = 0
+    p = w0 + HEADER + 2 * n_reg * t_cap + 2 * n_reg
     for j in range(n):
         best = 0.0
         for i in range(n_in):
             lvl = genome[g0 + i * in_sz + j]
             if lvl > best:
                 best = lvl
-        for i in range(n_in):
-            lvl = genome[g0 + i * in_sz + j]
-            if lvl == best and lvl > 0.0:
-                n_win += 1
-        for g in range(n_reg):
-            lvl = genome[reg0 + g * reg_sz + 2 * n + 2 + j]
-            if lvl > 0.0 and lvl >= best:
-                n_cand += 1
-    n_mask = 0
-    for k in range(n_reg + n_out):
-        base = reg0 + k * reg_sz if k < n_reg else out0 + (k - n_reg) * out_sz
-        for j in range(n):
-            if genome[base + j] > 0.5:
-                n_mask += 1
-    hp = pos
-    ip = hp + 3 * n
-    rp = ip + 2 * n_win
-    gp = rp + 2 * n_cand
-    cell = gp + (n_reg + n_out) + 2 * n_mask
-    size = cell + n
-    if not write:
-        return size
-    work[w0] = t_cap
-    work[w0 + 1] = cell
-    work[w0 + 2] = hp
-    work[w0 + 3] = ip
-    work[w0 + 4] = rp
-    work[w0 + 5] = gp
-    hp += w0
-    ip += w0
-    rp += w0
-    gp += w0
-    for j in range(n):
-        best = 0.0
-        for i in range(n_in):
-            lvl = genome[g0 + i * in_sz + j]
-            if lvl > best:
-                best = lvl
+        rec = p
+        p += 3
         wins = 0
         for i in range(n_in):
             lvl = genome[g0 + i * in_sz + j]
             if lvl == best and lvl > 0.0:
-                work[ip] = i
-                work[ip + 1] = genome[g0 + i * in_sz + n]
-                ip += 2
+                if write:
+                    work[p] = i
+                    work[p + 1] = genome[g0 + i * in_sz + n]
+                p += 2
                 wins += 1
         cands = 0
         for g in range(n_reg):
             lvl = genome[reg0 + g * reg_sz + 2 * n + 2 + j]
             if lvl > 0.0 and lvl >= best:
-                work[rp] = g
-                work[rp + 1] = lvl
-                rp += 2
+                if write:
+                    work[p] = g
+                    work[p + 1] = lvl
+                p += 2
                 cands += 1
-        work[hp] = wins
-        work[hp + 1] = cands
-        work[hp + 2] = best
-        hp += 3
+        if write:
+            work[rec] = wins
+            work[rec + 1] = cands
+            work[rec + 2] = best
+    genes = p
     for k in range(n_reg + n_out):
         base = reg0 + k * reg_sz if k < n_reg else out0 + (k - n_reg) * out_sz
-        cnt_at = gp
-        gp += 1
+        rec = p
+        p += 1
         cnt = 0
         for j in range(n):
             if genome[base + j] > 0.5:
-                work[gp] = j
-                work[gp + 1] = genome[base + n + j]
-                gp += 2
+                if write:
+                    work[p] = j
+                    work[p + 1] = genome[base + n + j]
+                p += 2
                 cnt += 1
-        work[cnt_at] = cnt
-    return size
+        if write:
+            work[rec] = cnt
+    if write:
+        work[w0] = t_cap
+        work[w0 + 1] = p - w0
+        work[w0 + 2] = genes - w0
+    return p + n - w0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _reset(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: int) -> None:
-    size = _plan(genome, g0, dims, work, w0, False)
-    for k in range(w0, w0 + size):
+    """Empty protein store and cell state, and the plan, in ``work[w0:]``."""
+    n_reg, n = dims[1], dims[3]
+    t_cap = _max_lifespan(genome, g0, dims)
+    for k in range(w0 + HEADER, w0 + HEADER + 2 * n_reg * t_cap + 2 * n_reg):
         work[k] = 0.0
-    _plan(genome, g0, dims, work, w0, True)
+    size = _plan(genome, g0, dims, work, w0, True)
+    for k in range(w0 + size - n, w0 + size):
+        work[k] = 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _bound(genome: np.ndarray, g0: int, dims: np.ndarray) -> int:
+    """An upper bound of the block size of any genome with this store depth (the plan at its largest)."""
+    n_in, n_reg, n_out, n = dims[0], dims[1], dims[2], dims[3]
+    t_cap = _max_lifespan(genome, g0, dims)
+    return (HEADER + 2 * n_reg * t_cap + 2 * n_reg + n * (3 + 2 * n_in + 2 * n_reg) + (n_reg + n_out) * (1 + 2 * n)
+            + n)
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _step(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: int, obs: np.ndarray, o0: int,
           outputs: np.ndarray, u0: int) -> None:
     """:func:`step` on the genome at ``genome[g0:]``, the state at ``work[w0:]``, the observation at ``obs[o0:]``,
-    writing ``outputs[u0:]`` (offsets, so that a batch of rollouts shares flat buffers without array views)."""
+    writing ``outputs[u0:]``. (Views are free without reference counting; unsigned indices need no negative-index
+    wraparound code, which otherwise doubles the instructions of these short loops.)"""
     n_in, n_reg, n_out, n, mode = dims[0], dims[1], dims[2], dims[3], dims[4]
     boolean_active = dims[5] == BOOLEAN_ACTIVE
     age_first = dims[6] == AGEING_PPSN2012
     in_sz, reg_sz, out_sz = n + 1, 3 * n + 4, 2 * n + 3
-    reg0 = g0 + n_in * in_sz
-    out0 = reg0 + n_reg * reg_sz
-    t_cap = int(work[w0])
-    cell0 = w0 + int(work[w0 + 1])
-    hp = w0 + int(work[w0 + 2])
-    ip = w0 + int(work[w0 + 3])
-    rp = w0 + int(work[w0 + 4])
-    gp = w0 + int(work[w0 + 5])
-    ttl0 = w0 + HEADER
-    val0 = ttl0 + n_reg * t_cap
-    sum0 = val0 + n_reg * t_cap
-    cnt0 = sum0 + n_reg
+    st = work[w0:]
+    x = obs[o0:]
+    y = outputs[u0:]
+    reg = _U(g0 + n_in * in_sz)                 # genome offsets of the regulatory and output genes
+    out = reg + _U(n_reg * reg_sz)
+    alpha_at = _U(2 * n)                        # parameter offsets within a gene
+    beta_at = _U(3 * n + 2)
+    tau_at = _U(3 * n + 3)
+    t_cap = int(st[0])
+    cell = _U(int(st[1]))
+    gp = _U(int(st[2]))
+    ttl0 = _U(HEADER)
+    val0 = ttl0 + _U(n_reg * t_cap)
+    sum0 = val0 + _U(n_reg * t_cap)
+    cnt0 = sum0 + _U(n_reg)
+    p = cnt0 + _U(n_reg)
     if age_first:
-        _age(work, ttl0, n_reg * t_cap)
+        _age(st, ttl0, _U(n_reg * t_cap))
         for g in range(n_reg):
-            _recount(work, g, ttl0 + g * t_cap, val0 + g * t_cap, t_cap, sum0, cnt0)
+            _recount(st, _U(g), ttl0 + _U(g * t_cap), val0 + _U(g * t_cap), _U(t_cap), sum0, cnt0)
     # merge the input proteins and the stored regulatory proteins into the cell state (§6.2)
     for j in range(n):
-        wins = int(work[hp])
-        cands = int(work[hp + 1])
-        best = work[hp + 2]
-        hp += 3
+        wins = int(st[p])
+        cands = int(st[p + _1])
+        best = st[p + _2]
+        p += _3
         total = 0.0
         count = 0.0
         if wins > 0:
-            total = work[ip + 1] * obs[o0 + int(work[ip])]
+            total = st[p + _1] * x[_U(int(st[p]))]
             count = 1.0
-            ip += 2
+            p += _2
             for _ in range(1, wins):
-                total += work[ip + 1] * obs[o0 + int(work[ip])]
+                total += st[p + _1] * x[_U(int(st[p]))]
                 count += 1.0
-                ip += 2
+                p += _2
         for _ in range(cands):
-            g = int(work[rp])
-            lvl = work[rp + 1]
-            rp += 2
-            c = work[cnt0 + g]
+            g = _U(int(st[p]))
+            lvl = st[p + _1]
+            p += _2
+            c = st[cnt0 + g]
             if c == 0.0:
                 continue
             if lvl > best:
                 best = lvl
-                total = work[sum0 + g]
+                total = st[sum0 + g]
                 count = c
             elif lvl == best:
-                total += work[sum0 + g]
+                total += st[sum0 + g]
                 count += c
-        work[cell0 + j] = total / count if count > 0.0 else 0.0
+        st[cell + _U(j)] = total / count if count > 0.0 else 0.0
     if not age_first:
-        _age(work, ttl0, n_reg * t_cap)  # input proteins have lifespan 1 and are never stored
+        _age(st, ttl0, _U(n_reg * t_cap))  # input proteins have lifespan 1 and are never stored
     # regulatory genes: activation, then emission of a protein merged from the next step on (§6.3.3)
     for g in range(n_reg):
-        base = reg0 + g * reg_sz
-        cnt = int(work[gp])
-        gp += 1
+        gene = reg + _U(g * reg_sz)
+        cnt = int(st[gp])
+        gp += _1
+        tau = math.floor(genome[gene + tau_at])
+        if not tau >= 1.0:
+            # a protein with lifespan 0 would expire before its first merge: the gene never emits, its store
+            # stays empty and its activation is not needed
+            gp += _U(2 * cnt)
+            continue
         m = 0.0
         for _ in range(cnt):
-            m += work[gp + 1] * work[cell0 + int(work[gp])]
-            gp += 2
-        a = activation(m, genome[base + 2 * n], genome[base + 2 * n + 1])
-        tau = math.floor(genome[base + 3 * n + 3])
-        slots = ttl0 + g * t_cap
-        if a > 1e-9 and tau >= 1.0:  # a protein with lifespan 0 would expire before its first merge
+            m += st[gp + _1] * st[cell + _U(int(st[gp]))]
+            gp += _2
+        a = activation(m, genome[gene + alpha_at], genome[gene + alpha_at + _1])
+        slots = ttl0 + _U(g * t_cap)
+        vals = val0 + _U(g * t_cap)
+        if a > 1e-9:
             for s in range(t_cap):
-                if work[slots + s] <= 0.0:
-                    work[slots + s] = tau
-                    work[val0 + g * t_cap + s] = genome[base + 3 * n + 2] * a
+                if st[slots + _U(s)] <= 0.0:
+                    st[slots + _U(s)] = tau
+                    st[vals + _U(s)] = genome[gene + beta_at] * a
                     break
-        _recount(work, g, slots, val0 + g * t_cap, t_cap, sum0, cnt0)
+        _recount(st, _U(g), slots, vals, _U(t_cap), sum0, cnt0)
     # output genes: a deactivated gene outputs 0 (§6.1.2)
     for k in range(n_out):
-        base = out0 + k * out_sz
-        cnt = int(work[gp])
-        gp += 1
+        gene = out + _U(k * out_sz)
+        cnt = int(st[gp])
+        gp += _1
         m = 0.0
         for _ in range(cnt):
-            m += work[gp + 1] * work[cell0 + int(work[gp])]
-            gp += 2
-        a = activation(m, genome[base + 2 * n], genome[base + 2 * n + 1])
+            m += st[gp + _1] * st[cell + _U(int(st[gp]))]
+            gp += _2
+        a = activation(m, genome[gene + alpha_at], genome[gene + alpha_at + _1])
         if a <= 0.0:
-            outputs[u0 + k] = 0.0
+            y[k] = 0.0
         elif mode == OUTPUT_BOOLEAN and boolean_active:
-            outputs[u0 + k] = 1.0
+            y[k] = 1.0
         else:
-            outputs[u0 + k] = scalar_output(a, genome[base + 2 * n + 2], mode)
+            y[k] = scalar_output(a, genome[gene + alpha_at + _2], mode)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _age(work: np.ndarray, start: int, n: int) -> None:
     """Decrement every stored protein's time to live; 0 means expired."""
-    for s in range(start, start + n):
+    for k in range(n):
+        s = start + _U(k)
         if work[s] > 0.0:
             work[s] -= 1.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _recount(work: np.ndarray, g: int, ttl_at: int, val_at: int, t_cap: int, sum0: int, cnt0: int) -> None:
     """Sum and count of gene g's live proteins (they share the gene's levels, so merge needs only these)."""
     total = 0.0
     count = 0.0
-    for s in range(t_cap):
-        if work[ttl_at + s] > 0.0:
-            total += work[val_at + s]
+    for k in range(t_cap):
+        if work[ttl_at + _U(k)] > 0.0:
+            total += work[val_at + _U(k)]
             count += 1.0
     work[sum0 + g] = total
     work[cnt0 + g] = count

@@ -42,8 +42,9 @@ class RNNConfig:
 
 @njit(cache=True)
 def work_size(genome: np.ndarray, dims: np.ndarray) -> int:
-    """Flat controller state: [previous outputs[n], next outputs[n]]."""
-    return 2 * dims[1]
+    """Flat controller state: [previous outputs[n], next outputs[n], weights by input column[n_in + n + 1, n]]."""
+    n_in, n = dims[0], dims[1]
+    return 2 * n + (n_in + n + 1) * n
 
 
 @njit(cache=True)
@@ -53,34 +54,59 @@ def reset(genome: np.ndarray, dims: np.ndarray, work: np.ndarray) -> None:
 
 @njit(cache=True)
 def step(genome: np.ndarray, dims: np.ndarray, work: np.ndarray, obs: np.ndarray, outputs: np.ndarray) -> None:
-    """One synchronous update of every neuron; writes ``outputs`` (float64[n_out])."""
+    """One synchronous update of every neuron; writes ``outputs`` (float64[n_out]). Needs :func:`reset` first."""
     _step(genome, 0, dims, work, 0, obs, 0, outputs, 0)
 
 
-@njit(cache=True)
+_U = np.uint64
+
+
+# The compiled controller: reset() copies the weights into ``work`` column by column (all neurons' weights of
+# input u_j side by side), so that step() accumulates every neuron's sum at once with contiguous, vectorisable
+# loops. Each neuron's sum still starts at its bias and adds w_kj u_j for j in the genome's order, so the
+# results are the same bits as the neuron-by-neuron loop. The underscored functions take offsets into flat
+# arrays (a batch's rollouts share buffers; an array view would cost atomic reference counts).
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _reset(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: int) -> None:
-    for k in range(w0, w0 + 2 * dims[1]):
+    n_in, n = dims[0], dims[1]
+    w = n_in + n + 1
+    for k in range(w0, w0 + 2 * n):
         work[k] = 0.0
+    t0 = w0 + 2 * n
+    for k in range(n):
+        for c in range(w):
+            work[t0 + c * n + k] = genome[g0 + k * w + c]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _step(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: int, obs: np.ndarray, o0: int,
           outputs: np.ndarray, u0: int) -> None:
-    """:func:`step` on ``genome[g0:]``, ``work[w0:]``, ``obs[o0:]``, writing ``outputs[u0:]``."""
+    """:func:`step` on ``work[w0:]`` and ``obs[o0:]``, writing ``outputs[u0:]`` (the weights are in ``work``).
+    Views are free without reference counting (_nrt=False); unsigned indices need no negative-index wraparound."""
     n_in, n, n_out, mode = dims[0], dims[1], dims[2], dims[3]
-    w = n_in + n + 1
-    for k in range(n):
-        base = g0 + k * w
-        s = genome[base + n_in + n]
-        for i in range(n_in):
-            s += genome[base + i] * obs[o0 + i]
-        for j in range(n):
-            s += genome[base + n_in + j] * work[w0 + j]
-        work[w0 + n + k] = math.tanh(s)
-    for k in range(n):
-        work[w0 + k] = work[w0 + n + k]
+    st = work[w0:]
+    x = obs[o0:]
+    un = _U(n)
+    s0 = un                               # the sums, then the new outputs
+    col = un + un                         # weights of the current input column
+    for k in range(un):
+        st[s0 + k] = st[col + _U(n_in + n) * un + k]     # bias
+    for i in range(n_in):
+        xi = x[i]
+        for k in range(un):
+            st[s0 + k] += st[col + k] * xi
+        col += un
+    for j in range(un):
+        yj = st[j]
+        for k in range(un):
+            st[s0 + k] += st[col + k] * yj
+        col += un
+    for k in range(un):
+        st[s0 + k] = math.tanh(st[s0 + k])
+    for k in range(un):
+        st[k] = st[s0 + k]
     for k in range(n_out):
         if mode == 0:
-            outputs[u0 + k] = 1.0 if work[w0 + k] > 0.0 else 0.0
+            outputs[u0 + k] = 1.0 if st[k] > 0.0 else 0.0
         else:
-            outputs[u0 + k] = (work[w0 + k] + 1.0) / 2.0
+            outputs[u0 + k] = (st[k] + 1.0) / 2.0

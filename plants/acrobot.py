@@ -89,7 +89,7 @@ def step(state: np.ndarray, params: np.ndarray, tau: float, work: np.ndarray) ->
 # The state in scalars and the products of constants formed once; every operation is the one of
 # :func:`derivative` and of the RK4 loop above it, in the same order (products associate left to right:
 # m1 * lc1 * lc1 is (m1 * lc1) * lc1), so the results are the same bits.
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def consts(params: np.ndarray):
     """Constants of :func:`rk4` (a tuple: no allocation)."""
     m1 = params[P_M1]
@@ -114,7 +114,7 @@ def consts(params: np.ndarray):
             params[P_V1MAX], params[P_V2MAX], params[P_DT], float(int(params[P_SUBSTEPS])))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _acc(t1, t2, w1, w2, tau, c):
     """(t1', t2', t1'', t2''): :func:`derivative`."""
     d1t = _bound(w1, c[13])
@@ -131,7 +131,7 @@ def _acc(t1, t2, w1, w2, tau, c):
     return d1t, d2t, acc1, acc2
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def rk4(t1, t2, w1, w2, tau, c):
     """One control step from (t1, t2, t1', t2'); returns the new state."""
     dt = c[15]

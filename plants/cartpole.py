@@ -124,10 +124,11 @@ def derivative(state: np.ndarray, params: np.ndarray, force: float, out: np.ndar
 def step(state: np.ndarray, params: np.ndarray, force: float, work: np.ndarray) -> None:
     """Advance ``state`` in place by one control step. ``work`` is float64[5, len(state)] scratch."""
     n = int(params[P_NPOLES])
-    if n == 1:
+    dim = state.shape[0]
+    if n == 1 and dim == 4:
         c = consts1(params)
         state[0], state[1], state[2], state[3] = rk4_1(state[0], state[1], state[2], state[3], force, c)
-    elif n == 2:
+    elif n == 2 and dim == 6:
         c = consts2(params)
         (state[0], state[1], state[2], state[3], state[4],
          state[5]) = rk4_2(state[0], state[1], state[2], state[3], state[4], state[5], force, c)
@@ -160,7 +161,7 @@ def step_generic(state: np.ndarray, params: np.ndarray, force: float, work: np.n
 # of in every derivative. Every operation is the one :func:`derivative` and :func:`step_generic` perform, in the
 # same order (products associate left to right: m * hl * thd is (m * hl) * thd), so the results are the same
 # bits; mu * thd / (m l), used twice per pole, is computed once (the same value).
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _pole(params: np.ndarray, i: int):
     base = P_POLES + POLE_FIELDS * i
     m = params[base]
@@ -168,7 +169,7 @@ def _pole(params: np.ndarray, i: int):
     return m, m * hl, 0.75 * m, params[base + 2], -0.75 / hl
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def consts1(params: np.ndarray):
     """Constants of the single-pole kernel (a tuple: no allocation)."""
     m, mhl, q, mu, r = _pole(params, 0)
@@ -176,7 +177,7 @@ def consts1(params: np.ndarray):
             float(int(params[P_SUBSTEPS])))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def consts2(params: np.ndarray):
     """Constants of the double-pole kernel (a tuple: no allocation)."""
     m1, mhl1, q1, mu1, r1 = _pole(params, 0)
@@ -185,7 +186,7 @@ def consts2(params: np.ndarray):
             params[P_DT], float(int(params[P_SUBSTEPS])))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _sgn(xdot: float) -> float:
     sgn = 0.0
     if xdot > 0.0:
@@ -195,7 +196,7 @@ def _sgn(xdot: float) -> float:
     return sgn
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _acc1(xd, th, thd, force, c):
     """(x'', theta'') of one pole: :func:`derivative` with n = 1."""
     m, mhl, q, mu, r, g, mu_c, cart = c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]
@@ -210,7 +211,7 @@ def _acc1(xd, th, thd, force, c):
     return xacc, r * (xacc * co + g * s + h)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _acc2(xd, th1, thd1, th2, thd2, force, c):
     """(x'', theta_1'', theta_2''): :func:`derivative` with n = 2."""
     m1, mhl1, q1, mu1, r1 = c[0], c[1], c[2], c[3], c[4]
@@ -232,7 +233,7 @@ def _acc2(xd, th1, thd1, th2, thd2, force, c):
     return xacc, r1 * (xacc * c1 + g * s1 + h1), r2 * (xacc * c2 + g * s2 + h2)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def rk4_1(x, xd, th, thd, force, c):
     """One control step of the single pole from (x, x', theta, theta'); returns the new state."""
     dt = c[8]
@@ -256,7 +257,7 @@ def rk4_1(x, xd, th, thd, force, c):
     return x, xd, th, thd
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def rk4_2(x, xd, t1, w1, t2, w2, force, c):
     """One control step of the double pole from (x, x', theta_1, theta_1', theta_2, theta_2')."""
     dt = c[13]

@@ -30,7 +30,7 @@ def step(state: np.ndarray, action: float) -> None:
     step_at(state, 0, action)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def step_at(state: np.ndarray, s0: int, action: float) -> None:
     """:func:`step` on ``state[s0:s0 + 2]`` (no array view in the compiled rollout)."""
     x = state[s0]

@@ -13,13 +13,18 @@ plain arrays so that it can be built from a batch received over the bus:
 Returns (fitness, steps, status) with status STATUS_*. A non-finite plant state ends the evaluation with
 fitness -inf and STATUS_NAN.
 
-Speed (see benchmarks/throughput.py): the buffers of a batch are allocated once and shared through offsets
-(an array view costs two atomic reference-count updates, which also stall the out-of-order overlap of the
-serial RK4 chain); the plant constants and the observation rows are decoded once per batch; the 1- and
-2-pole cart and the acrobot step through register kernels (plants/cartpole.py, plants/acrobot.py) and IMRO
-through its per-genome plan (models/imro.py). :func:`rollout_batch` runs ``LANES`` rollouts in lockstep, so
-that the independent dependency chains of different rollouts (sin/cos, tanh, divisions) overlap in the
-core; each rollout still performs exactly its own operations, so every result is the same as alone.
+Speed (see benchmarks/throughput.py), with every result the same bits as the plain loops:
+
+- a batch allocates its buffers once and every per-step function is compiled with ``_nrt=False`` and
+  ``error_model="numpy"`` (no raise path; no division here can be by zero for valid parameters): no reference
+  counting, whose atomic updates numba otherwise leaves around calls and array views and which also stall the
+  out-of-order overlap of the serial RK4 chain;
+- the plant constants and the observation rows are decoded once per batch; the plant's kind is a predictable
+  branch; a sin row followed by the cos row of the same state value is one sincos (glibc's sincos gives the
+  bits of sin and cos);
+- the 1- and 2-pole cart and the acrobot step through register kernels (plants/cartpole.py,
+  plants/acrobot.py); IMRO runs a per-genome plan built at reset (models/imro.py) and the RNN column-wise
+  weights (models/rnn.py).
 """
 from __future__ import annotations
 
@@ -108,19 +113,12 @@ def _action(mode: int, outputs: np.ndarray, u0: int, magnitude: float) -> float:
     return -magnitude if best == 1 else magnitude
 
 
-@njit(cache=True)
-def _finite(state: np.ndarray) -> bool:
-    for v in state:
-        if not math.isfinite(v):
-            return False
-    return True
-
-
 # ---- set-up shared by a batch -------------------------------------------------------------------------------
 @njit(cache=True, error_model="numpy", _nrt=False)
-def _work_size(model: int, genomes: np.ndarray, g0: int, dims: np.ndarray) -> int:
+def _work_bound(model: int, genomes: np.ndarray, g0: int, dims: np.ndarray) -> int:
+    """A controller block size enough for the genome at ``genomes[g0:]``."""
     if model == MODEL_IMRO:
-        return imro._plan(genomes, g0, dims, genomes, 0, False)
+        return imro._bound(genomes, g0, dims)
     return rnn.work_size(genomes, dims)
 
 
@@ -333,10 +331,9 @@ def rollout_batch(model, genomes, dims, plant, params, obs_spec, action_mode, st
     dim = starts.shape[1]
     ws = 1
     for i in range(b):
-        ws = max(ws, _work_size(model, g_flat, i * n_g, dims))
-    n_obs = obs_spec.shape[0]
+        ws = max(ws, _work_bound(model, g_flat, i * n_g, dims))
     state = np.zeros(max(dim, 1))
-    obs = np.zeros(max(n_obs, 1))
+    obs = np.zeros(max(obs_spec.shape[0], 1))
     outputs = np.zeros(max(dims[2], 3))
     work = np.zeros(ws)
     scratch = np.zeros((5, max(dim, 1)))
