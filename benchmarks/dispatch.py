@@ -18,14 +18,17 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from coordinator.local import run_experiment  # noqa: E402
 from coordinator.store import Store  # noqa: E402
-from grn.bus_commands import evaluate_on_bus  # noqa: E402
+from grn.bus_commands import LocalBus  # noqa: E402
 from protocol.spec import parse_spec  # noqa: E402
 
 
 def timed_bus(spec, workers: int, db: str) -> tuple[float, dict]:
-    t0 = time.perf_counter()
-    summary = evaluate_on_bus(spec, workers, db)
-    return time.perf_counter() - t0, summary
+    """Seconds from submit to summary, with the workers already up and warm (start-up is not dispatch)."""
+    with LocalBus(workers, db) as bus:
+        bus.wait_for_workers()
+        t0 = time.perf_counter()
+        summary = bus.run(spec)
+        return time.perf_counter() - t0, summary
 
 
 def main() -> int:
@@ -39,7 +42,6 @@ def main() -> int:
     trivial = parse_spec({"title": "dispatch capacity", "plant": {"name": "pattern", "pattern": 1},
                           "model": {"name": "imro"}, "runs": 40, "seed": 1,
                           "budget": {"evaluations": 2500, "stop_at_success": False}})
-    evaluate_on_bus(trivial.model_copy(update={"runs": 2}), 2, f"{tmp}/warm.sqlite")  # compile caches, imports
     t, s = timed_bus(trivial, 2, f"{tmp}/a.sqlite")
     n = sum(r["evaluations"] for r in s["runs"])
     out["capacity"] = {"evaluations": n, "seconds": round(t, 2), "evaluations_per_s": round(n / t)}

@@ -81,6 +81,11 @@ class Coordinator:
         self.session = None
         self.bad_messages = 0
 
+    @property
+    def workers(self) -> set[str]:
+        """Workers whose liveliness token is present."""
+        return set(self._workers)
+
     # ---- lifecycle -----------------------------------------------------------------------------------
     def start(self) -> "Coordinator":
         self.session = open_session(self.opts)

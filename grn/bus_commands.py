@@ -182,38 +182,63 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def evaluate_on_bus(spec, workers: int, db: str, *, live_view: bool = False) -> dict:
-    """A coordinator in this process and ``workers`` worker processes on loopback; returns the summary."""
-    from coordinator.service import Coordinator
-    from grn.client import Client
-    from protocol.bus import BusOptions
-    from workers.evaluate import generalisation
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
-    ns = f"run-{uuid.uuid4().hex[:8]}"
-    coordinator = Coordinator(BusOptions(listen=(endpoint,), namespace=ns), db, generalise=generalisation)
-    coordinator.start()
-    cmd = [sys.executable, "-m", "grn.cli", "worker", "--connect", endpoint, "--namespace", ns, "--jobs", "1"]
-    procs = [subprocess.Popen(cmd, stdin=subprocess.DEVNULL) for _ in range(workers)]
-    summary = None
-    try:
-        with Client(BusOptions(connect=(endpoint,), namespace=ns)) as client:
-            eid = client.submit(spec, retries=20)
-            if live_view:
-                summary = watch(client, eid, as_json=False, total_runs=spec.runs)
-            while summary is None:
-                summary = client.summary(eid)
-                if summary is None:
-                    time.sleep(0.1)
-    finally:
-        for p in procs:
+class LocalBus:
+    """A coordinator in this process and ``workers`` worker processes on loopback (``with LocalBus(...)``)."""
+
+    def __init__(self, workers: int, db: str) -> None:
+        from coordinator.service import Coordinator
+        from protocol.bus import BusOptions
+        from workers.evaluate import generalisation
+        self.endpoint = f"tcp/127.0.0.1:{_free_port()}"
+        self.namespace = f"run-{uuid.uuid4().hex[:8]}"
+        self.coordinator = Coordinator(BusOptions(listen=(self.endpoint,), namespace=self.namespace), db,
+                                       generalise=generalisation)
+        self.n_workers = workers
+        self.procs: list[subprocess.Popen] = []
+
+    def __enter__(self) -> "LocalBus":
+        from grn.client import Client
+        from protocol.bus import BusOptions
+        self.coordinator.start()
+        cmd = [sys.executable, "-m", "grn.cli", "worker", "--connect", self.endpoint, "--namespace",
+               self.namespace, "--jobs", "1"]
+        self.procs = [subprocess.Popen(cmd, stdin=subprocess.DEVNULL) for _ in range(self.n_workers)]
+        self.client = Client(BusOptions(connect=(self.endpoint,), namespace=self.namespace))
+        return self
+
+    def wait_for_workers(self, timeout_s: float = 120.0) -> None:
+        """Block until every worker has announced itself (warmed up, token declared)."""
+        deadline = time.monotonic() + timeout_s
+        while len(self.coordinator.workers) < self.n_workers:
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"{len(self.coordinator.workers)} of {self.n_workers} workers came up")
+            time.sleep(0.05)
+
+    def run(self, spec, *, live_view: bool = False) -> dict:
+        eid = self.client.submit(spec, retries=20)
+        summary = watch(self.client, eid, as_json=False, total_runs=spec.runs) if live_view else None
+        while summary is None:
+            summary = self.client.summary(eid)
+            if summary is None:
+                time.sleep(0.05)
+        return summary
+
+    def __exit__(self, *exc) -> None:
+        self.client.close()
+        for p in self.procs:
             p.terminate()
-        for p in procs:
+        for p in self.procs:
             try:
                 p.wait(timeout=15)
             except subprocess.TimeoutExpired:
                 p.kill()
-        coordinator.stop()
-    return summary
+        self.coordinator.stop()
+
+
+def evaluate_on_bus(spec, workers: int, db: str, *, live_view: bool = False) -> dict:
+    """Run one experiment on a fresh :class:`LocalBus`; returns the summary."""
+    with LocalBus(workers, db) as bus:
+        return bus.run(spec, live_view=live_view)
 
 
 def run_on_bus(spec, args) -> int:
