@@ -22,7 +22,7 @@ import zenoh
 from pydantic import ValidationError
 
 from coordinator.dispatch import Dispatcher, WorkItem
-from coordinator.experiment import RunDriver, RunResult
+from coordinator.experiment import RunDriver, RunResult, setup
 from coordinator.report import summary_object
 from coordinator.store import Store, experiment_id
 from protocol import codec
@@ -134,7 +134,10 @@ class Coordinator:
             except Exception as exc:  # noqa: BLE001 - a callback must always answer
                 log.exception("error serving %s", query.key_expr)
                 reply = ErrorReply(code="internal", message=f"{type(exc).__name__}: {exc}", field=None)
-            query.reply(query.key_expr, codec.encode(reply))
+            try:
+                query.reply(query.key_expr, codec.encode(reply))
+            finally:
+                query.drop()  # final at once: the querier's get returns now, not at its timeout
         return wrapped
 
     def _on_submit(self, payload: bytes, key: str):
@@ -143,6 +146,10 @@ class Coordinator:
         except codec.CodecError as exc:
             field_name = getattr(exc, "field", None)
             return ErrorReply(code="invalid_spec", message=str(exc), field=field_name)
+        try:
+            setup(msg.spec)  # a spec can validate yet not build (e.g. more inputs than IMRO state positions)
+        except (ValueError, TypeError) as exc:
+            return ErrorReply(code="invalid_spec", message=f"spec cannot be built: {exc}", field="model")
         eid = experiment_id(msg.spec)
         with self._lock:
             self._accepted.add(eid)
@@ -165,7 +172,6 @@ class Coordinator:
 
     def _on_work(self, payload: bytes, key: str):
         msg = codec.decode(payload, PullRequest)
-        self._workers.add(msg.worker)
         # share the queue fairly among the live workers so a generation is spread over all of them
         fair = -(-self.dispatcher.queued_rows // max(1, len(self._workers)))
         lease = self.dispatcher.pull(msg.worker, max(1, min(msg.capacity, fair)))
@@ -195,7 +201,10 @@ class Coordinator:
             return ErrorReply(code="not_ready", message=f"experiment {eid!r} is running", field=None)
         store = Store(self.db_path)
         try:
-            if store.status_of(eid) != "done":
+            state = store.status_of(eid)
+            if state is None:
+                return ErrorReply(code="unknown_experiment", message=f"no experiment {eid!r}", field="experiment")
+            if state != "done":
                 return ErrorReply(code="not_ready", message=f"experiment {eid!r} is not finished", field=None)
             return Event(experiment=eid, kind="experiment_done", run=None,
                          data=summary_object(eid, store.spec(eid), store.runs(eid)))
@@ -256,10 +265,17 @@ class Coordinator:
         ckpt = store.checkpoints(eid) if resume else {}
         self._seq += 1
         exp = _Experiment(eid, spec, self._seq, results=done)
-        for run in range(spec.runs):
-            if run in done:
-                continue
-            exp.drivers[run] = RunDriver.restore(spec, ckpt[run]) if run in ckpt else RunDriver(spec, run)
+        try:
+            for run in range(spec.runs):
+                if run in done:
+                    continue
+                exp.drivers[run] = RunDriver.restore(spec, ckpt[run]) if run in ckpt else RunDriver(spec, run)
+        except Exception as exc:  # noqa: BLE001 - one broken experiment must not stop the coordinator
+            log.error("experiment %s cannot start: %s", eid, exc)
+            store.finish(eid, status="failed")
+            self._publish(self.keys.events(eid), Event(experiment=eid, kind="experiment_failed", run=None,
+                                                       data={"reason": str(exc)}))
+            return
         with self._lock:
             self.experiments[eid] = exp
         log.info("experiment %s %s: %d runs to go", eid, "resumed" if resume else "started", len(exp.drivers))

@@ -33,6 +33,10 @@ def bus_options(args, *, serves: bool, mode: str = "peer"):
         listen = (DEFAULT_ENDPOINT,)
     if not serves and not connect and not listen:
         connect = (DEFAULT_ENDPOINT,)
+    if args.mode is None and not serves:
+        # zenoh peers exchange data only over links they open to each other, never through a router: a worker
+        # or client that reaches the bus through a router must be a client of it
+        mode = "client"
     return BusOptions(mode=args.mode or mode, connect=connect, listen=listen, namespace=args.namespace,
                       config_file=args.zenoh_config)
 

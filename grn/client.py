@@ -38,10 +38,17 @@ class Client:
         conf = zenoh.Config.from_file(opts.config_file) if opts.config_file else zenoh.Config()
         for key, value in opts.overrides().items():
             conf.insert_json5(key, value)
-        self.session = zenoh.open(conf)
+        try:
+            self.session = zenoh.open(conf)
+        except zenoh.ZError as exc:
+            raise ClientError(f"cannot open a Zenoh session ({', '.join(opts.connect) or 'no endpoint'}): {exc}",
+                              "no_session") from None
 
     def close(self) -> None:
-        self.session.close()
+        try:
+            self.session.close()
+        except zenoh.ZError:  # a link to a hung peer can time the close out; nothing is lost
+            pass
 
     def __enter__(self) -> "Client":
         return self
@@ -105,6 +112,12 @@ class Client:
                         yield Event(experiment=experiment, kind="experiment_done", run=None, data=done)
                         return
                     continue
+                if isinstance(msg, Event) and msg.kind == "experiment_done":
+                    # any session may publish on the events key: take the result from the coordinator
+                    done = self.summary(experiment)
+                    if done is None:
+                        continue
+                    msg = Event(experiment=experiment, kind="experiment_done", run=None, data=done)
                 yield msg
                 if isinstance(msg, Event) and msg.kind in ("experiment_done", "experiment_failed"):
                     return

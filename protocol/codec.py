@@ -249,11 +249,16 @@ def decode(data, expected=None, *, max_message_bytes=None, max_array_elements=No
         if not issubclass(cls, allowed):
             names = ", ".join(getattr(c, "__name__", str(c)) for c in allowed)
             raise CodecError(f"unexpected message type {tag!r} (expected {names})")
+    problem: tuple[str, str | None] | None = None
     try:
         return cls.model_validate(obj, strict=True)
     except ValidationError as exc:
         errors = exc.errors(include_url=False)
         field = ".".join(str(p) for p in errors[0]["loc"]) if errors else None
-        raise CodecError(f"invalid {tag}: {format_validation_error(exc)}", field=field or None) from exc
+        problem = (f"invalid {tag}: {format_validation_error(exc)}", field or None)
+        del errors  # the validators' exceptions would tie this frame in a reference cycle
     except (ValueError, TypeError) as exc:  # a validator that did not wrap its error
-        raise CodecError(f"invalid {tag}: {exc}") from exc
+        problem = (f"invalid {tag}: {exc}", None)
+    # raised outside the except block, without the chained exception: no frame <-> exception cycle keeps
+    # the caller's objects (a Zenoh Query) alive until the cyclic GC runs
+    raise CodecError(problem[0], field=problem[1])

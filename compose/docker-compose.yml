@@ -1,0 +1,44 @@
+# grn-control on one Docker host: a Zenoh router, the coordinator (its SQLite store in a volume) and workers.
+#
+#   docker compose -f compose/docker-compose.yml up -d --build --scale worker=8
+#
+# Written in JSON, which is YAML, so that tests/test_compose.py reads it without PyYAML (only these
+# whole-line comments are not JSON). compose/README.md explains it, and how to add workers on other hosts.
+# The coordinator and the workers run in Zenoh client mode: everything goes through the router, which a
+# peer on another host (or behind NAT) would otherwise have to bypass with direct links to the coordinator.
+{
+  "name": "grn",
+  "services": {
+    "router": {
+      "build": {"context": "..", "dockerfile": "compose/Dockerfile"},
+      "image": "grn-control:latest",
+      "command": ["router", "--listen", "tcp/0.0.0.0:7447"],
+      "ports": ["7447:7447"],
+      "restart": "unless-stopped"
+    },
+    "coordinator": {
+      "build": {"context": "..", "dockerfile": "compose/Dockerfile"},
+      "image": "grn-control:latest",
+      "command": ["coordinator", "--mode", "client", "--connect", "tcp/router:7447",
+                  "--db", "/data/grn.sqlite", "--lease", "30"],
+      "environment": {"GRN_NAMESPACE": "${GRN_NAMESPACE:-default}"},
+      "volumes": ["grn-data:/data"],
+      "depends_on": ["router"],
+      "healthcheck": {
+        "test": ["CMD", "grn", "status", "--mode", "client", "--connect", "tcp/router:7447"],
+        "interval": "30s", "timeout": "15s", "start_period": "20s", "retries": 3
+      },
+      "stop_grace_period": "30s",
+      "restart": "unless-stopped"
+    },
+    "worker": {
+      "build": {"context": "..", "dockerfile": "compose/Dockerfile"},
+      "image": "grn-control:latest",
+      "command": ["worker", "--mode", "client", "--connect", "tcp/router:7447", "--jobs", "1"],
+      "environment": {"GRN_NAMESPACE": "${GRN_NAMESPACE:-default}"},
+      "depends_on": ["router"],
+      "restart": "unless-stopped"
+    }
+  },
+  "volumes": {"grn-data": {}}
+}

@@ -1,0 +1,298 @@
+"""The distributed service end to end: router, coordinator, workers and client commands as separate processes.
+
+Every experiment test runs the reference spec over the bus and checks the ``runs`` of ``grn watch --json``'s
+summary are those of the in-process run, field for field, whatever happens on the way: more workers, killed
+or hung workers, a killed and restarted coordinator, a worker joining late, the compose file's router
+topology, TLS with user/password. The ``xfail(strict=True)`` tests pin service bugs (the reason says where).
+"""
+from __future__ import annotations
+
+import json
+import re
+import signal
+import time
+
+import pytest
+
+from tests.integration.conftest import (compose_argv, endpoint, free_ports, json5_for, make_certificates, query_store,
+                                        store_evaluations, store_status, wait_for)
+
+pytestmark = pytest.mark.integration
+
+
+def check_store(db, ref, eid) -> None:
+    """The coordinator's store holds the experiment as done, with every run's evaluations those of the
+    reference (nothing lost, nothing counted twice) and no checkpoint left."""
+    assert store_status(db, eid) == "done"
+    assert store_evaluations(db, eid) == ref.evaluations
+    assert query_store(db, "SELECT count(*) FROM checkpoints WHERE experiment = ?", eid) == [(0,)]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("workers", [1, 3])
+def test_results_do_not_depend_on_the_number_of_workers(bus, reference, workers):
+    (port,) = free_ports(1)
+    db = bus.dir / "coordinator.sqlite"
+    bus.coordinator(listen=port, db=db)
+    for i in range(workers):
+        bus.worker(port, name=f"worker{i}")
+    bus.wait_coordinator(port)
+    eid = bus.submit(port, reference.spec)
+    assert eid == reference.eid
+    summary = bus.watch(port, eid)
+    assert summary["experiment"] == eid
+    assert summary["runs"] == reference.runs
+    check_store(db, reference, eid)
+    client = bus.client(port)
+    st = bus.status(client, eid)
+    assert (st.state, st.runs_done, st.evaluations) == ("done", 4, reference.simulated)
+
+
+def cpu_state(proc) -> str:
+    """The scheduler state of a process's main thread (R: running or runnable, S: sleeping, T: stopped)."""
+    from pathlib import Path
+    return Path(f"/proc/{proc.pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+
+
+def running(bus, client, eid, **at_least):
+    """A condition: the coordinator reports ``eid`` running with every given counter >= its value."""
+    def check():
+        st = bus.status(client, eid)
+        if st is None or st.state != "running":
+            return None
+        return st if all(getattr(st, k) >= v for k, v in at_least.items()) else None
+    return check
+
+
+def evaluating(proc, window: float = 0.2) -> bool:
+    """True if ``proc`` used at least a fifth of a core over the last ``window`` seconds: it is evaluating a
+    batch (so it holds a lease). A worker polling for work uses about 2 % of a core."""
+    before = proc.cpu_seconds()
+    time.sleep(window)  # the measurement window, not a synchronisation
+    return proc.cpu_seconds() - before >= window / 5
+
+
+@pytest.mark.slow
+def test_killed_and_hung_workers_lose_and_double_count_nothing(bus, reference):
+    (port,) = free_ports(1)
+    db = bus.dir / "coordinator.sqlite"
+    coordinator = bus.coordinator(listen=port, db=db, lease=2)
+    killed, hung = bus.worker(port, name="killed"), bus.worker(port, name="hung")
+    bus.worker(port, name="survivor")
+    bus.wait_coordinator(port)
+    client = bus.client(port)
+    eid = bus.submit(port, reference.spec)
+
+    # the three workers are known and progress has been made, with most of the experiment still to do
+    st = wait_for(running(bus, client, eid, workers=3, evaluations=1), 60, "progress with three workers",
+                  diagnostics=bus.diagnostics)
+    assert st.runs_done < 4
+    # each victim is struck while it evaluates a batch
+    wait_for(lambda: evaluating(killed), 30, "the worker to kill to be evaluating", interval=0)
+    killed.send(signal.SIGKILL)         # its liveliness token goes at once: its batch is re-queued
+    killed.wait(10)
+    wait_for(lambda: evaluating(hung), 30, "the worker to hang to be evaluating", interval=0)
+    hung.sigstop()                      # its batch is re-queued when its 2 s lease (or its 2 s link lease) ends
+    # the coordinator gives both up, and the experiment ends without them
+    wait_for(lambda: (s := bus.status(client, eid)) and (s.workers == 1 or s.state == "done"), 30,
+             "the coordinator to give up the killed and the hung worker", diagnostics=bus.diagnostics)
+    wait_for(lambda: bus.status(client, eid).state == "done", 120, "the experiment to end without the hung worker",
+             diagnostics=bus.diagnostics)
+    hung.sigcont()
+    # it wakes up holding a batch long since re-issued and evaluated: its late result is refused, as a duplicate
+    wait_for(lambda: re.search(r"result \w+ not accepted: ", hung.stderr()), 30,
+             "the woken worker's stale result to be refused", diagnostics=bus.diagnostics)
+    # (`grn watch` runs after the SIGCONT: a client that links to a hung peer fails on close, see
+    # test_a_client_closes_cleanly_while_a_peer_hangs)
+    summary = bus.watch(port, eid)
+    assert summary["runs"] == reference.runs
+    check_store(db, reference, eid)
+    st = bus.status(client, eid)
+    # every generation's rows were delivered to the runs exactly once
+    assert (st.state, st.runs_done, st.evaluations) == ("done", 4, reference.simulated)
+    assert coordinator.alive and hung.alive
+    # the woken worker is back on the bus (its token is declared again)
+    wait_for(lambda: (s := bus.status(client, eid)) and s.workers == 2, 30, "the hung worker to come back",
+             diagnostics=bus.diagnostics)
+
+
+def test_a_client_closes_cleanly_while_a_peer_hangs(bus):
+    (port,) = free_ports(1)
+    bus.coordinator(listen=port)
+    worker = bus.worker(port)
+    bus.wait_coordinator(port)
+    wait_for(lambda: "warmed up" in worker.stderr(), 30, "the worker to start", diagnostics=bus.diagnostics)
+    wait_for(lambda: len(list(bus.clients[0].session.info.peers_zid())) >= 2, 30, "the worker to be on the bus",
+             diagnostics=bus.diagnostics)
+    worker.sigstop()
+    # a client that starts now learns of the hung worker (it is not expired for 2 s) and tries to link to it
+    client = bus.client(port)
+    assert client.status().experiments == []
+    bus.clients.remove(client)
+    client.close()
+
+
+@pytest.mark.slow
+def test_coordinator_killed_and_restarted_resumes_from_its_store(bus, reference):
+    (port,) = free_ports(1)
+    db = bus.dir / "coordinator.sqlite"
+    first = bus.coordinator(listen=port, db=db, name="coordinator")
+    bus.worker(port, name="worker0")
+    bus.worker(port, name="worker1")
+    bus.wait_coordinator(port)
+    eid = bus.submit(port, reference.spec)
+
+    def checkpoints() -> dict[int, int]:
+        rows = query_store(db, "SELECT run, state FROM checkpoints WHERE experiment = ?", eid)
+        return {run: json.loads(state)["generations"] for run, state in rows}
+
+    # some generations are checkpointed, the experiment is far from over
+    wait_for(lambda: len(checkpoints()) >= 2, 60, "two runs to checkpoint a generation",
+             diagnostics=bus.diagnostics)
+    first.send(9)
+    first.wait(10)
+    assert store_status(db, eid) == "running"
+    done = query_store(db, "SELECT count(*) FROM runs WHERE experiment = ?", eid)[0][0]
+    assert done < 4
+    saved = checkpoints()
+    assert saved and max(saved.values()) >= 1
+
+    second = bus.coordinator(listen=port, db=db, name="coordinator-restarted")
+    wait_for(lambda: f"experiment {eid} resumed: {4 - done} runs to go" in second.stderr(), 30,
+             "the restarted coordinator to resume the experiment", diagnostics=bus.diagnostics)
+    summary = bus.watch(port, eid)
+    assert summary["runs"] == reference.runs
+    check_store(db, reference, eid)
+    # it went on from the checkpoints: fewer rows simulated since the restart than in a whole experiment
+    st = bus.status(bus.client(port), eid)
+    assert st.state == "done" and 0 < st.evaluations < reference.simulated
+
+
+@pytest.mark.slow
+def test_a_worker_joining_mid_experiment_is_given_work(bus, reference):
+    (port,) = free_ports(1)
+    db = bus.dir / "coordinator.sqlite"
+    bus.coordinator(listen=port, db=db)
+    first = bus.worker(port, name="first")
+    bus.wait_coordinator(port)
+    client = bus.client(port)
+    eid = bus.submit(port, reference.spec)
+    wait_for(running(bus, client, eid, evaluations=1), 60, "progress with one worker", diagnostics=bus.diagnostics)
+
+    late = bus.worker(port, name="late")
+    # announced (so warmed up: the token is declared after the warm-up) while the experiment still runs
+    joined = wait_for(lambda: (s := bus.status(client, eid)) and (s.workers == 2 or s.state == "done") and s, 60,
+                      "the late worker to join", diagnostics=bus.diagnostics)
+    assert joined.state == "running", "the experiment ended before the late worker joined: make the spec longer"
+    late_at_join, first_at_join = late.cpu_seconds(), first.cpu_seconds()
+    summary = bus.watch(port, eid)
+    assert summary["runs"] == reference.runs
+    check_store(db, reference, eid)
+    # No message or log line says which worker evaluated a batch, so the observable is CPU time from the late
+    # worker's announcement to the end of the experiment: an idle worker polling NoWork uses ~0.02 s of CPU
+    # per second, an evaluating one a core. With the queue shared among live workers, the late worker's share
+    # is comparable to the first one's; an idle late worker would be at a few per cent of it.
+    late_used, first_used = late.cpu_seconds() - late_at_join, first.cpu_seconds() - first_at_join
+    assert late_used > 0.3 and late_used > 0.25 * first_used, \
+        f"the late worker used {late_used:.2f} s of CPU after joining, the first {first_used:.2f} s: no work?"
+
+
+@pytest.mark.slow
+def test_router_topology_with_the_compose_files_commands(bus, reference):
+    """router, coordinator and workers run the compose file's own commands (router address -> 127.0.0.1);
+    clients connect to the router as compose/README.md says. Nothing listens but the router."""
+    (router_port,) = free_ports(1)
+    db = bus.dir / "coordinator.sqlite"
+    bus.start("router", *compose_argv("router", router_port))
+    coordinator = bus.start("coordinator", *compose_argv("coordinator", router_port, db))
+    assert "--listen" not in coordinator.argv and "--connect" in coordinator.argv
+    bus.start("worker", *compose_argv("worker", router_port))
+    bus.start("worker", *compose_argv("worker", router_port))
+    client = ("--mode", "client")
+    bus.wait_status(router_port, *client)
+    eid = bus.submit(router_port, reference.spec, *client)
+    summary = bus.watch(router_port, eid, *client)
+    assert summary["runs"] == reference.runs
+    check_store(db, reference, eid)
+    res = bus.grn("status", eid, "--connect", endpoint(router_port), *client)
+    assert res.returncode == 0, res.stderr
+    fields = res.stdout.strip().split("\t")
+    assert fields[:3] == [eid, "done", "runs 4/4"]
+    assert f"evaluations {reference.simulated}" in fields
+
+
+@pytest.mark.slow
+def test_tls_and_password_with_the_compose_json5_files(bus):
+    """compose/zenoh-router.json5 and zenoh-peer.json5 as compose/README.md uses them: a TLS router checking
+    user/password; coordinator, worker and clients in client mode. A wrong password and plain TCP see nothing."""
+    from coordinator.experiment import run_one
+    from protocol.spec import load_spec
+    from workers.evaluate import evaluate
+
+    certs = make_certificates(bus.dir / "certs")
+    router_cfg = json5_for("zenoh-router.json5", certs, bus.dir / "router.json5")
+    peer_cfg = json5_for("zenoh-peer.json5", certs, bus.dir / "peer.json5")
+    wrong_cfg = json5_for("zenoh-peer.json5", certs, bus.dir / "wrong.json5", **{'"change-me"': '"wrong"'})
+    spec = bus.dir / "small.toml"
+    spec.write_text('title = "tls"\nruns = 1\nseed = 5\n[plant]\nname = "single-pole"\n[model]\nname = "imro"\n'
+                    '[budget]\nevaluations = 200\n')
+    (port,) = free_ports(1)
+    tls = f"tls/localhost:{port}"
+    client = ("--mode", "client", "--zenoh-config", str(peer_cfg))
+    bus.start("router", "router", "--listen", f"tls/127.0.0.1:{port}", "--zenoh-config", str(router_cfg))
+    bus.start("coordinator", "coordinator", "--connect", tls, *client, "--db", str(bus.dir / "c.sqlite"))
+    bus.start("worker", "worker", "--connect", tls, *client, "--jobs", "1")
+    bus.wait_status(tls, *client)
+    eid = bus.submit(tls, spec, *client)
+    summary = bus.watch(tls, eid, *client, timeout=60)
+    want = run_one(load_spec(spec), 0, evaluate).summary()
+    assert summary["runs"] == [json.loads(json.dumps(want))]
+
+    for name, target, flags in (("wrong password", tls, ("--mode", "client", "--zenoh-config", str(wrong_cfg))),
+                                ("plain TCP", endpoint(port), ("--mode", "client")),
+                                ("plain TCP, peer mode", endpoint(port), ())):
+        res = bus.grn("status", eid, "--connect", target, *flags, timeout=30)
+        assert res.returncode != 0 and eid not in res.stdout, (name, res)
+
+
+def test_peers_that_cannot_link_to_each_other_still_meet_through_the_router(bus):
+    (port,) = free_ports(1)
+    isolated = bus.dir / "isolated.json5"
+    isolated.write_text("{ listen: { endpoints: [] }, scouting: { gossip: { enabled: false } } }")
+    bus.router(port)
+    bus.coordinator(connect=port, extra=("--zenoh-config", str(isolated)))
+    bus.wait_status(port, "--zenoh-config", str(isolated), timeout=10)
+
+
+def test_a_client_that_cannot_reach_its_router_exits_2_with_a_message(bus):
+    (port,) = free_ports(1)  # nothing listens there
+    res = bus.grn("status", "--mode", "client", "--connect", endpoint(port), timeout=30)
+    assert res.returncode == 2 and "Traceback" not in res.stderr, res
+
+
+def test_submit_refuses_a_misspelt_spec_and_prints_only_the_id_of_a_valid_one(bus, reference):
+    (port,) = free_ports(1)
+    bus.coordinator(listen=port)
+    bus.wait_coordinator(port)
+    text = reference.spec.read_text()
+    for wrong, right in (("evalutions = 3000", "evaluations = 3000"), ("velocites = true", "velocities = true")):
+        bad = bus.dir / f"bad-{wrong.split()[0]}.toml"
+        bad.write_text(text.replace(right, wrong))
+        res = bus.grn("submit", str(bad), "--connect", endpoint(port))
+        assert res.returncode == 2, (res.returncode, res.stdout, res.stderr)
+        assert res.stdout == ""
+        assert wrong.split()[0] in res.stderr
+    res = bus.grn("submit", str(reference.spec), "--connect", endpoint(port))
+    assert res.returncode == 0, res.stderr
+    assert res.stdout == reference.eid + "\n"
+    # the coordinator knows the valid experiment and nothing else
+    status = bus.client(port).status()
+    assert [e.experiment for e in status.experiments] == [reference.eid]
+
+
+def test_watch_of_an_unknown_experiment_fails(bus):
+    (port,) = free_ports(1)
+    bus.coordinator(listen=port)
+    bus.wait_coordinator(port)
+    res = bus.grn("watch", "no-such-experiment", "--json", "--connect", endpoint(port), timeout=6)
+    assert res.returncode == 2

@@ -1,0 +1,169 @@
+"""compose/: the docker-compose file, the Dockerfile and the README (no Docker, no Zenoh: files and argparse).
+
+The compose file is JSON (which is YAML) with whole-line ``#`` comments, so it is read here without PyYAML;
+where PyYAML is installed it must read the same thing.
+"""
+from __future__ import annotations
+
+import json
+import re
+import shlex
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from grn.cli import build_parser
+
+ROOT = Path(__file__).resolve().parents[1]
+COMPOSE = ROOT / "compose"
+ROUTER_PORT = 7447
+
+
+def load_compose(path: Path = COMPOSE / "docker-compose.yml") -> dict:
+    text = path.read_text()
+    data = json.loads("\n".join(line for line in text.splitlines() if not line.lstrip().startswith("#")))
+    try:
+        import yaml
+    except ImportError:  # PyYAML is not a dependency: JSON is enough
+        return data
+    assert yaml.safe_load(text) == data, "YAML and JSON readings of the compose file differ"
+    return data
+
+
+@pytest.fixture(scope="module")
+def compose() -> dict:
+    return load_compose()
+
+
+def command(service: dict) -> list[str]:
+    cmd = service["command"]
+    return shlex.split(cmd) if isinstance(cmd, str) else list(cmd)
+
+
+def parse(argv: list[str]):
+    """argparse's reading of ``grn ARGV`` (SystemExit, i.e. a failed test, if it is not a grn command line)."""
+    return build_parser().parse_args(argv)
+
+
+def test_services_exist_and_share_one_image(compose):
+    services = compose["services"]
+    assert {"router", "coordinator", "worker"} <= set(services)
+    images = {s.get("image") for s in services.values()}
+    assert len(images) == 1 and None not in images
+    for name, s in services.items():
+        assert s["build"] == {"context": "..", "dockerfile": "compose/Dockerfile"}, name
+        assert (COMPOSE / s["build"]["context"] / s["build"]["dockerfile"]).resolve() == COMPOSE / "Dockerfile"
+
+
+@pytest.mark.parametrize("name", ["router", "coordinator", "worker"])
+def test_each_command_is_a_grn_command_line(compose, name):
+    args = parse(command(compose["services"][name]))
+    assert args.command == name
+    assert args.func.__name__ == f"cmd_{name}"
+
+
+def test_the_router_listens_on_the_published_port(compose):
+    router = compose["services"]["router"]
+    args = parse(command(router))
+    assert args.listen == [f"tcp/0.0.0.0:{ROUTER_PORT}"] and not args.connect
+    assert f"{ROUTER_PORT}:{ROUTER_PORT}" in router["ports"]
+
+
+@pytest.mark.parametrize("name", ["coordinator", "worker"])
+def test_coordinator_and_workers_reach_only_the_router_in_client_mode(compose, name):
+    args = parse(command(compose["services"][name]))
+    assert args.connect == [f"tcp/router:{ROUTER_PORT}"] and not args.listen
+    assert args.mode == "client"
+    assert "router" in compose["services"][name]["depends_on"]
+
+
+def test_the_worker_is_scalable(compose):
+    worker = compose["services"]["worker"]
+    assert "container_name" not in worker
+    assert "hostname" not in worker
+    assert not worker.get("ports"), "a fixed host port cannot be bound by more than one replica"
+    assert not worker.get("volumes"), "workers are stateless"
+    assert parse(command(worker)).jobs == 1, "one process per container: scale with --scale worker=N"
+
+
+def test_the_coordinator_keeps_its_store_in_a_volume(compose):
+    coord = compose["services"]["coordinator"]
+    args = parse(command(coord))
+    db = Path(args.db_here or args.db)
+    mounts = {v.split(":")[1]: v.split(":")[0] for v in coord["volumes"]}
+    assert str(db.parent) in mounts
+    assert mounts[str(db.parent)] in compose["volumes"]
+
+
+def test_the_health_check_is_a_grn_status(compose):
+    test = compose["services"]["coordinator"]["healthcheck"]["test"]
+    assert test[:2] == ["CMD", "grn"]
+    args = parse(test[2:])
+    assert args.command == "status" and args.mode == "client" and args.connect == [f"tcp/router:{ROUTER_PORT}"]
+
+
+def test_namespaces_come_from_the_environment(compose):
+    for name in ("coordinator", "worker"):
+        env = compose["services"][name]["environment"]
+        assert env["GRN_NAMESPACE"].startswith("${GRN_NAMESPACE")
+
+
+def dockerfile() -> list[tuple[str, str]]:
+    """(INSTRUCTION, arguments) of compose/Dockerfile, continuation lines joined, comments dropped."""
+    text = re.sub(r"\\\n", " ", (COMPOSE / "Dockerfile").read_text())
+    out = []
+    for line in text.splitlines():
+        line = line.strip()
+        if line and not line.startswith("#"):
+            word, _, rest = line.partition(" ")
+            out.append((word.upper(), rest.strip()))
+    return out
+
+
+def test_dockerfile_builds_the_package_with_grn_as_entrypoint():
+    steps = dockerfile()
+    assert steps[0] == ("FROM", "python:3.11-slim")
+    runs = [arg for ins, arg in steps if ins == "RUN"]
+    assert any(re.search(r"\bpip install \.(\s|$)", r) for r in runs)
+    entry = [arg for ins, arg in steps if ins == "ENTRYPOINT"]
+    assert entry and json.loads(entry[-1]) == ["grn"]
+    # every package pyproject installs is copied in (with pyproject.toml and the README it names)
+    copied = {arg.split()[0].rstrip("/") for ins, arg in steps if ins == "COPY"}
+    copied |= {w for ins, arg in steps if ins == "COPY" for w in arg.split()[:-1]}
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    packages = {p.rstrip("*") for p in project["tool"]["setuptools"]["packages"]["find"]["include"]}
+    assert packages <= copied, packages - copied
+    assert {"pyproject.toml", project["project"]["readme"]} <= copied
+    for package in packages:
+        assert (ROOT / package / "__init__.py").exists(), package
+
+
+def test_readme_explains_scaling_other_hosts_and_security():
+    text = (COMPOSE / "README.md").read_text()
+    assert "docker compose up --scale worker=8" in text
+    assert re.search(r"grn worker --mode client --connect tcp/ROUTER:7447", text)
+    assert re.search(r"grn router --listen tcp/0\.0\.0\.0:7447", text)
+    assert "--zenoh-config" in text and "tls/" in text
+    for f in ("zenoh-router.json5", "zenoh-peer.json5"):
+        assert f in text and (COMPOSE / f).exists()
+    # every grn command line shown in the README parses
+    for line in text.splitlines():
+        m = re.match(r"\s{4,}(grn \S.*)", line)
+        if not m:
+            continue
+        argv = shlex.split(m.group(1).split("  #")[0])[1:]
+        argv = [a.replace("EXP", "exp-1").replace("SPEC.toml", "spec.toml") for a in argv]
+        parse(argv)
+
+
+def test_json5_files_name_the_settings_the_readme_describes():
+    router = (COMPOSE / "zenoh-router.json5").read_text()
+    peer = (COMPOSE / "zenoh-peer.json5").read_text()
+    for key in ("listen_private_key", "listen_certificate", "root_ca_certificate", "dictionary_file"):
+        assert key in router
+    for key in ("root_ca_certificate", "user", "password"):
+        assert key in peer
+    # grn owns these: a mode or endpoints in the files would be silently overridden by the flags
+    for text in (router, peer):
+        assert not re.search(r"^\s*(mode|connect)\s*:", text, re.M)
