@@ -6,6 +6,8 @@
 # whole-line comments are not JSON). compose/README.md explains it, and how to add workers on other hosts.
 # The coordinator and the workers run in Zenoh client mode: everything goes through the router, which a
 # peer on another host (or behind NAT) would otherwise have to bypass with direct links to the coordinator.
+# They start once the router accepts connections (a client-mode worker that finds no router exits; the
+# restart policy brings it back).
 {
   "name": "grn",
   "services": {
@@ -14,6 +16,10 @@
       "image": "grn-control:latest",
       "command": ["router", "--listen", "tcp/0.0.0.0:7447"],
       "ports": ["7447:7447"],
+      "healthcheck": {
+        "test": ["CMD", "python", "-c", "import socket; socket.create_connection(('127.0.0.1', 7447), 2)"],
+        "interval": "10s", "timeout": "5s", "start_period": "30s", "start_interval": "1s", "retries": 3
+      },
       "restart": "unless-stopped"
     },
     "coordinator": {
@@ -23,7 +29,7 @@
                   "--db", "/data/grn.sqlite", "--lease", "30"],
       "environment": {"GRN_NAMESPACE": "${GRN_NAMESPACE:-default}"},
       "volumes": ["grn-data:/data"],
-      "depends_on": ["router"],
+      "depends_on": {"router": {"condition": "service_healthy"}},
       "healthcheck": {
         "test": ["CMD", "grn", "status", "--mode", "client", "--connect", "tcp/router:7447"],
         "interval": "30s", "timeout": "15s", "start_period": "20s", "retries": 3
@@ -36,7 +42,7 @@
       "image": "grn-control:latest",
       "command": ["worker", "--mode", "client", "--connect", "tcp/router:7447", "--jobs", "1"],
       "environment": {"GRN_NAMESPACE": "${GRN_NAMESPACE:-default}"},
-      "depends_on": ["router"],
+      "depends_on": {"router": {"condition": "service_healthy"}},
       "restart": "unless-stopped"
     }
   },

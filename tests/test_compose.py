@@ -75,7 +75,9 @@ def test_coordinator_and_workers_reach_only_the_router_in_client_mode(compose, n
     args = parse(command(compose["services"][name]))
     assert args.connect == [f"tcp/router:{ROUTER_PORT}"] and not args.listen
     assert args.mode == "client"
-    assert "router" in compose["services"][name]["depends_on"]
+    # started once the router accepts connections: a client-mode session that finds no router fails to open
+    assert compose["services"][name]["depends_on"]["router"]["condition"] == "service_healthy"
+    assert compose["services"]["router"]["healthcheck"]["test"][0] == "CMD"
 
 
 def test_the_worker_is_scalable(compose):

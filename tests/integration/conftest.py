@@ -278,6 +278,13 @@ class Bus:
         assert res.returncode == 0, f"grn watch failed ({res.returncode}):\n{res.stderr}\n{self.diagnostics()}"
         return json.loads(res.stdout.splitlines()[-1])
 
+    def wait_listening(self, router: Proc, timeout: float = 30) -> Proc:
+        """Until ``grn router`` says it listens (it prints that once its session is open)."""
+        wait_for(lambda: "router listening on" in router.stderr() or not router.alive, timeout,
+                 "the router to listen", diagnostics=self.diagnostics)
+        assert router.alive, router.tail()
+        return router
+
     def wait_status(self, target: int | str, *flags: str, timeout: float = 40) -> str:
         """Poll ``grn status --connect TARGET FLAGS`` until it succeeds (a coordinator answered); its stdout."""
         def answered():

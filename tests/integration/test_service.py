@@ -34,9 +34,9 @@ def test_results_do_not_depend_on_the_number_of_workers(bus, reference, workers)
     (port,) = free_ports(1)
     db = bus.dir / "coordinator.sqlite"
     bus.coordinator(listen=port, db=db)
+    bus.wait_coordinator(port)
     for i in range(workers):
         bus.worker(port, name=f"worker{i}")
-    bus.wait_coordinator(port)
     eid = bus.submit(port, reference.spec)
     assert eid == reference.eid
     summary = bus.watch(port, eid)
@@ -77,9 +77,9 @@ def test_killed_and_hung_workers_lose_and_double_count_nothing(bus, reference):
     (port,) = free_ports(1)
     db = bus.dir / "coordinator.sqlite"
     coordinator = bus.coordinator(listen=port, db=db, lease=2)
+    bus.wait_coordinator(port)
     killed, hung = bus.worker(port, name="killed"), bus.worker(port, name="hung")
     bus.worker(port, name="survivor")
-    bus.wait_coordinator(port)
     client = bus.client(port)
     eid = bus.submit(port, reference.spec)
 
@@ -116,11 +116,14 @@ def test_killed_and_hung_workers_lose_and_double_count_nothing(bus, reference):
              diagnostics=bus.diagnostics)
 
 
+@pytest.mark.slow
 def test_a_client_closes_cleanly_while_a_peer_hangs(bus):
+    """A session that starts while a peer hangs tries to link to it; closing it then times out inside zenoh
+    (~10 s): Client.close must still return quietly (`grn watch` prints its summary after closing)."""
     (port,) = free_ports(1)
     bus.coordinator(listen=port)
-    worker = bus.worker(port)
     bus.wait_coordinator(port)
+    worker = bus.worker(port)
     wait_for(lambda: "warmed up" in worker.stderr(), 30, "the worker to start", diagnostics=bus.diagnostics)
     wait_for(lambda: len(list(bus.clients[0].session.info.peers_zid())) >= 2, 30, "the worker to be on the bus",
              diagnostics=bus.diagnostics)
@@ -137,9 +140,9 @@ def test_coordinator_killed_and_restarted_resumes_from_its_store(bus, reference)
     (port,) = free_ports(1)
     db = bus.dir / "coordinator.sqlite"
     first = bus.coordinator(listen=port, db=db, name="coordinator")
+    bus.wait_coordinator(port)
     bus.worker(port, name="worker0")
     bus.worker(port, name="worker1")
-    bus.wait_coordinator(port)
     eid = bus.submit(port, reference.spec)
 
     def checkpoints() -> dict[int, int]:
@@ -173,8 +176,8 @@ def test_a_worker_joining_mid_experiment_is_given_work(bus, reference):
     (port,) = free_ports(1)
     db = bus.dir / "coordinator.sqlite"
     bus.coordinator(listen=port, db=db)
-    first = bus.worker(port, name="first")
     bus.wait_coordinator(port)
+    first = bus.worker(port, name="first")
     client = bus.client(port)
     eid = bus.submit(port, reference.spec)
     wait_for(running(bus, client, eid, evaluations=1), 60, "progress with one worker", diagnostics=bus.diagnostics)
@@ -203,7 +206,7 @@ def test_router_topology_with_the_compose_files_commands(bus, reference):
     clients connect to the router as compose/README.md says. Nothing listens but the router."""
     (router_port,) = free_ports(1)
     db = bus.dir / "coordinator.sqlite"
-    bus.start("router", *compose_argv("router", router_port))
+    bus.wait_listening(bus.start("router", *compose_argv("router", router_port)))
     coordinator = bus.start("coordinator", *compose_argv("coordinator", router_port, db))
     assert "--listen" not in coordinator.argv and "--connect" in coordinator.argv
     bus.start("worker", *compose_argv("worker", router_port))
@@ -239,7 +242,8 @@ def test_tls_and_password_with_the_compose_json5_files(bus):
     (port,) = free_ports(1)
     tls = f"tls/localhost:{port}"
     client = ("--mode", "client", "--zenoh-config", str(peer_cfg))
-    bus.start("router", "router", "--listen", f"tls/127.0.0.1:{port}", "--zenoh-config", str(router_cfg))
+    bus.wait_listening(bus.start("router", "router", "--listen", f"tls/127.0.0.1:{port}", "--zenoh-config",
+                                 str(router_cfg)))
     bus.start("coordinator", "coordinator", "--connect", tls, *client, "--db", str(bus.dir / "c.sqlite"))
     bus.start("worker", "worker", "--connect", tls, *client, "--jobs", "1")
     bus.wait_status(tls, *client)
@@ -255,13 +259,38 @@ def test_tls_and_password_with_the_compose_json5_files(bus):
         assert res.returncode != 0 and eid not in res.stdout, (name, res)
 
 
-def test_peers_that_cannot_link_to_each_other_still_meet_through_the_router(bus):
+def test_a_coordinator_behind_a_router_is_reached_without_direct_links(bus):
+    """The README's layout: a coordinator that only --connects to the router (peer mode, its default) and
+    client commands in their default mode meet through the router even where no direct link between them is
+    possible (other hosts, NAT, container networks: here no listener and no gossip on either)."""
     (port,) = free_ports(1)
     isolated = bus.dir / "isolated.json5"
     isolated.write_text("{ listen: { endpoints: [] }, scouting: { gossip: { enabled: false } } }")
-    bus.router(port)
+    bus.wait_listening(bus.router(port))
     bus.coordinator(connect=port, extra=("--zenoh-config", str(isolated)))
-    bus.wait_status(port, "--zenoh-config", str(isolated), timeout=10)
+    bus.wait_status(port, "--zenoh-config", str(isolated), timeout=30)
+
+
+@pytest.mark.xfail(strict=True, reason="BUG workers/service.py Worker.run: `with open_session(self.opts)` is not "
+                   "retried; since bus_options (grn/bus_commands.py) makes client mode the default for workers, "
+                   "zenoh.open raises ZError 'Unable to connect to any of [...]' when the router/coordinator is "
+                   "not listening yet, and the worker exits with a traceback (a worker started before its "
+                   "coordinator, or while the router restarts, is lost)")
+def test_a_worker_started_before_its_coordinator_waits_for_it(bus):
+    from protocol.spec import parse_spec
+    (port,) = free_ports(1)
+    worker = bus.worker(port)  # nothing listens on the port yet
+    wait_for(lambda: "warmed up" in worker.stderr() or not worker.alive, 60, "the worker to warm up",
+             diagnostics=bus.diagnostics)
+    bus.coordinator(listen=port)
+    bus.wait_coordinator(port)
+    client = bus.client(port)
+    eid = client.submit(parse_spec({"title": "early worker", "plant": {"name": "single-pole"},
+                                    "model": {"name": "imro"}, "runs": 1, "seed": 5,
+                                    "budget": {"evaluations": 50}}))
+    wait_for(lambda: not worker.alive or ((st := bus.status(client, eid)) and st.state == "done"), 60,
+             "the early worker to evaluate the experiment (or to die)", diagnostics=bus.diagnostics)
+    assert worker.alive, worker.tail()
 
 
 def test_a_client_that_cannot_reach_its_router_exits_2_with_a_message(bus):
