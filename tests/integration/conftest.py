@@ -253,9 +253,9 @@ class Bus:
             args += ["--lease", str(lease)]
         return self.start(name, "coordinator", *args, *extra)
 
-    def worker(self, port: int, name: str = "worker", verbose: bool = True) -> Proc:
+    def worker(self, port: int, name: str = "worker", verbose: bool = True, extra: tuple[str, ...] = ()) -> Proc:
         return self.start(name, "worker", "--connect", endpoint(port), "--jobs", "1",
-                          *(["--verbose"] if verbose else []))
+                          *(["--verbose"] if verbose else []), *extra)
 
     def grn(self, command: str, *args: str, timeout: float = 60) -> subprocess.CompletedProcess:
         """Run a client command to completion (killed, and AssertionError, after ``timeout``)."""

@@ -163,6 +163,7 @@ def refusal(reply) -> str | None:
     return f"accepted: {msg!r}"[:300]
 
 
+@pytest.mark.slow
 def test_hostile_payloads_get_refusals_and_the_coordinator_keeps_serving(bus, reference):
     (port,) = free_ports(1)
     db = bus.dir / "coordinator.sqlite"
@@ -342,14 +343,25 @@ def test_a_worker_answers_bad_batches_with_minus_inf_and_keeps_serving(bus):
     assert "Traceback" not in err
 
 
+@pytest.mark.slow
 def test_a_spec_that_cannot_be_built_is_refused_and_the_coordinator_keeps_serving(bus, reference):
+    """A spec can validate yet not build (IMRO with fewer state positions than the plant has inputs): a
+    submit of it is refused, and one left 'running' in the store (by an older coordinator) is marked failed
+    on resume instead of stopping the coordinator's loop."""
+    from coordinator.store import Store, experiment_id
     (port,) = free_ports(1)
     db = bus.dir / "coordinator.sqlite"
-    coordinator = bus.coordinator(listen=port, db=db)
-    bus.wait_coordinator(port)
     bad = bus.dir / "unbuildable.toml"
     bad.write_text(SPEC_TOML.replace('name = "double-pole"\nvelocities = true', 'name = "mountain-car"')
                    .replace('name = "imro"', 'name = "imro"\nstate_size = 1'))
+    store = Store(db)
+    store.begin(load_spec(bad))  # left running, as by a coordinator that accepted it and died
+    store.close()
+    poisoned = experiment_id(load_spec(bad))
+    coordinator = bus.coordinator(listen=port, db=db)
+    bus.wait_coordinator(port)
+    wait_for(lambda: store_status(db, poisoned) == "failed", 30, "the unbuildable stored experiment to fail",
+             diagnostics=bus.diagnostics)
     res = bus.grn("submit", str(bad), "--connect", endpoint(port))
     assert res.returncode == 2 and ("state_size" in res.stderr or "inputs" in res.stderr), res
     bus.worker(port)
@@ -389,6 +401,7 @@ def test_a_refused_message_is_answered_at_once(bus):
     assert took < 2, f"the refusal took {took:.1f} s to be final"
 
 
+@pytest.mark.slow
 def test_watch_does_not_end_on_a_forged_experiment_done_event(bus, reference):
     from protocol.messages import Event
     (port,) = free_ports(1)

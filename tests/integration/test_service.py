@@ -8,7 +8,6 @@ topology, TLS with user/password. The ``xfail(strict=True)`` tests pin service b
 from __future__ import annotations
 
 import json
-import re
 import signal
 import time
 
@@ -79,7 +78,7 @@ def test_killed_and_hung_workers_lose_and_double_count_nothing(bus, reference):
     coordinator = bus.coordinator(listen=port, db=db, lease=2)
     bus.wait_coordinator(port)
     killed, hung = bus.worker(port, name="killed"), bus.worker(port, name="hung")
-    bus.worker(port, name="survivor")
+    survivor = bus.worker(port, name="survivor")
     client = bus.client(port)
     eid = bus.submit(port, reference.spec)
 
@@ -98,22 +97,26 @@ def test_killed_and_hung_workers_lose_and_double_count_nothing(bus, reference):
              "the coordinator to give up the killed and the hung worker", diagnostics=bus.diagnostics)
     wait_for(lambda: bus.status(client, eid).state == "done", 120, "the experiment to end without the hung worker",
              diagnostics=bus.diagnostics)
-    hung.sigcont()
-    # it wakes up holding a batch long since re-issued and evaluated: its late result is refused, as a duplicate
-    wait_for(lambda: re.search(r"result \w+ not accepted: ", hung.stderr()), 30,
-             "the woken worker's stale result to be refused", diagnostics=bus.diagnostics)
-    # (`grn watch` runs after the SIGCONT: a client that links to a hung peer fails on close, see
-    # test_a_client_closes_cleanly_while_a_peer_hangs)
     summary = bus.watch(port, eid)
     assert summary["runs"] == reference.runs
     check_store(db, reference, eid)
     st = bus.status(client, eid)
     # every generation's rows were delivered to the runs exactly once
     assert (st.state, st.runs_done, st.evaluations) == ("done", 4, reference.simulated)
-    assert coordinator.alive and hung.alive
-    # the woken worker is back on the bus (its token is declared again)
-    wait_for(lambda: (s := bus.status(client, eid)) and s.workers == 2, 30, "the hung worker to come back",
-             diagnostics=bus.diagnostics)
+
+    # the hung worker wakes up with a stale lease: its late result is refused ("result ... not accepted" in its
+    # log), or the reply to the pull it was stopped in is lost; either way nothing changes. Then it goes back to
+    # work: with the survivor gone, it alone runs a second experiment (so its stale exchange is over by then:
+    # a worker does one thing at a time)
+    hung.sigcont()
+    survivor.kill()
+    second = bus.dir / "second.toml"
+    second.write_text('title = "after the wake-up"\nruns = 1\nseed = 9\n[plant]\nname = "single-pole"\n'
+                      '[model]\nname = "imro"\n[budget]\nevaluations = 100\n')
+    assert bus.watch(port, bus.submit(port, second))["run_count"] == 1
+    check_store(db, reference, eid)
+    assert bus.status(client, eid).evaluations == reference.simulated
+    assert coordinator.alive and hung.alive and "Traceback" not in hung.stderr()
 
 
 @pytest.mark.slow
@@ -123,7 +126,7 @@ def test_a_client_closes_cleanly_while_a_peer_hangs(bus):
     (port,) = free_ports(1)
     bus.coordinator(listen=port)
     bus.wait_coordinator(port)
-    worker = bus.worker(port)
+    worker = bus.worker(port, extra=("--mode", "peer"))  # a peer: other peers link to it directly
     wait_for(lambda: "warmed up" in worker.stderr(), 30, "the worker to start", diagnostics=bus.diagnostics)
     wait_for(lambda: len(list(bus.clients[0].session.info.peers_zid())) >= 2, 30, "the worker to be on the bus",
              diagnostics=bus.diagnostics)
