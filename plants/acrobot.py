@@ -49,32 +49,8 @@ def _bound(v: float, lim: float) -> float:
 
 @njit(cache=True)
 def derivative(state: np.ndarray, params: np.ndarray, tau: float, out: np.ndarray) -> None:
-    """Write d(state)/dt into ``out`` (§2.1.3 equations)."""
-    m1 = params[P_M1]
-    m2 = params[P_M2]
-    l1 = params[P_L1]
-    lc1 = params[P_LC1]
-    lc2 = params[P_LC2]
-    i1 = params[P_I1]
-    i2 = params[P_I2]
-    g = params[P_G]
-    t1 = state[0]
-    t2 = state[1]
-    d1t = _bound(state[2], params[P_V1MAX])
-    d2t = _bound(state[3], params[P_V2MAX])
-    c2 = math.cos(t2)
-    s2 = math.sin(t2)
-    d1 = m1 * lc1 * lc1 + m2 * (l1 * l1 + lc2 * lc2 + 2.0 * l1 * lc2 * c2) + i1 + i2
-    d2 = m2 * (lc2 * lc2 + l1 * lc2 * c2) + i2
-    phi2 = m2 * lc2 * g * math.cos(t1 + t2 - 0.5 * math.pi)
-    phi1 = (-m2 * l1 * lc2 * d2t * d2t * s2 - 2.0 * m2 * l1 * lc2 * d2t * d1t * s2
-            + (m1 * lc1 + m2 * l1) * g * math.cos(t1 - 0.5 * math.pi) + phi2)
-    acc2 = (tau + d2 / d1 * phi1 - phi2) / (m2 * lc2 * lc2 + i2 - d2 * d2 / d1)
-    acc1 = -(d2 * acc2 + phi1) / d1
-    out[0] = d1t
-    out[1] = d2t
-    out[2] = acc1
-    out[3] = acc2
+    """Write d(state)/dt into ``out`` (§2.1.3 equations, evaluated by the kernel's :func:`_acc`)."""
+    out[0], out[1], out[2], out[3] = _acc(state[0], state[1], state[2], state[3], tau, consts(params))
 
 
 @njit(cache=True)
