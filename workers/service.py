@@ -100,7 +100,10 @@ class Worker:
     def run(self) -> None:
         seconds = warm_up()
         log.info("worker %s warmed up in %.2f s", self.id, seconds)
-        with open_session(self.opts) as session:
+        session = self._open()
+        if session is None:
+            return
+        with session:
             token = session.liveliness().declare_token(self.keys.worker_token(self.id))
             try:
                 while not self.stopping.is_set():
@@ -114,6 +117,19 @@ class Worker:
                     self.batches_done += 1
             finally:
                 token.undeclare()
+
+    def _open(self):
+        """Open the session, retrying with backoff: in client mode zenoh.open fails while nothing listens
+        yet (a worker started before its router or coordinator). None if stopped meanwhile."""
+        delay = 0.2
+        while not self.stopping.is_set():
+            try:
+                return open_session(self.opts)
+            except zenoh.ZError as exc:
+                log.info("no bus yet (%s); retrying in %.1f s", exc, delay)
+                self.stopping.wait(delay)
+                delay = min(delay * 2, 5.0)
+        return None
 
     def _coordinator_visible(self, session) -> bool:
         """A get to a queryable that is not (yet) routed waits out its whole timeout: pull only while the

@@ -274,11 +274,6 @@ def test_a_coordinator_behind_a_router_is_reached_without_direct_links(bus):
     bus.wait_status(port, "--zenoh-config", str(isolated), timeout=30)
 
 
-@pytest.mark.xfail(strict=True, reason="BUG workers/service.py Worker.run: `with open_session(self.opts)` is not "
-                   "retried; since bus_options (grn/bus_commands.py) makes client mode the default for workers, "
-                   "zenoh.open raises ZError 'Unable to connect to any of [...]' when the router/coordinator is "
-                   "not listening yet, and the worker exits with a traceback (a worker started before its "
-                   "coordinator, or while the router restarts, is lost)")
 def test_a_worker_started_before_its_coordinator_waits_for_it(bus):
     from protocol.spec import parse_spec
     (port,) = free_ports(1)
