@@ -77,6 +77,11 @@ TARGET_DPB_IMRO = 2_000_000
 TARGET_RATIO = 100.0
 
 
+
+def _seeds(starts) -> np.ndarray:
+    """Evaluation random-stream seeds (only stochastic models use them)."""
+    return np.zeros(len(starts), dtype=np.int64)
+
 def build(model_name: str, plant_name: str):
     spec = parse_spec({"plant": PLANTS[plant_name], "model": {"name": model_name}})
     task = build_task(spec.plant)
@@ -86,7 +91,7 @@ def build(model_name: str, plant_name: str):
 
 def batch(task, model, genomes, starts, max_steps):
     return rollout_batch(model.kind, genomes, model.dims, task.plant, task.params, task.obs_spec,
-                         task.action_mode, starts, max_steps, task.target)
+                         task.action_mode, starts, max_steps, task.target, _seeds(starts))
 
 
 def select(task, model, plant_name: str, seed: int = 0):

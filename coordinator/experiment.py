@@ -14,13 +14,15 @@ from typing import Callable, Protocol
 import numpy as np
 
 from coordinator.alps import ALPS
+from coordinator.fga import FGA
 from models.registry import Model, build_model
-from plants.registry import Task, build_task
+from plants.registry import Task, build_task, evaluation_seeds
 from protocol.spec import ExperimentSpec
 
 
 class Evaluator(Protocol):
-    def __call__(self, task: Task, model: Model, genomes: np.ndarray, starts: np.ndarray): ...
+    def __call__(self, task: Task, model: Model, genomes: np.ndarray, starts: np.ndarray,
+                 seeds: np.ndarray | None = None): ...
 
 
 @dataclass
@@ -54,20 +56,27 @@ def setup(spec: ExperimentSpec) -> tuple[Task, Model]:
     return task, model
 
 
-def make_search(spec: ExperimentSpec, task: Task, model: Model, run: int) -> ALPS:
+def make_search(spec: ExperimentSpec, task: Task, model: Model, run: int) -> ALPS | FGA:
     rng = np.random.default_rng(np.random.SeedSequence([spec.seed, run]))
+    # a known fitness is reused only if neither the start states nor the model (stochastic gene activation)
+    # can make the same genome score differently
+    deterministic = task.deterministic and not getattr(model, "stochastic", False)
+    if spec.search.name == "fga":
+        return FGA(spec.search, model, rng, deterministic=deterministic)
     # elitism is off when the same controller can score differently (§7.3 random starts)
-    return ALPS(spec.search, model, rng, elitism=task.deterministic, deterministic=task.deterministic)
+    return ALPS(spec.search, model, rng, elitism=task.deterministic, deterministic=deterministic)
 
 
 @dataclass(frozen=True)
 class EvalRequest:
-    """Rows of the current generation that need simulating: genomes float64[B, G], starts float64[B, S] and
-    their 1-based-minus-one evaluation indices int64[B] (the seed of each start state)."""
+    """Rows of the current generation that need simulating: genomes float64[B, G], starts float64[B, S],
+    their 1-based-minus-one evaluation indices int64[B] (which seed each start state) and the evaluations'
+    random-stream seeds int64[B] (:func:`plants.registry.evaluation_seeds`)."""
 
     genomes: np.ndarray
     starts: np.ndarray
     indices: np.ndarray
+    seeds: np.ndarray
 
 
 class RunDriver:
@@ -121,7 +130,8 @@ class RunDriver:
             self._asked = todo
             self._asked_n = n
             indices = self.used + todo - self._done
-            return EvalRequest(genomes[todo], self.task.starts(self.spec.seed, self.run, indices), indices)
+            return EvalRequest(genomes[todo], self.task.starts(self.spec.seed, self.run, indices), indices,
+                               evaluation_seeds(self.spec.seed, self.run, indices))
         return None
 
     def deliver(self, fitness: np.ndarray) -> None:
@@ -211,12 +221,15 @@ class RunDriver:
 def run_one(spec: ExperimentSpec, run: int, evaluate: Evaluator, generalise: Callable | None = None,
             on_generation: Callable | None = None, chunk: int | None = -1) -> RunResult:
     """Run one evolutionary run to its end (success (+ after_success), or budget) with a local evaluator.
-    ``chunk`` -1 = one ALPS layer per call (saves simulating past a first success), None = whole generations.
+    ``chunk`` -1 = one ALPS layer (FGA: 20 rows) per call (saves simulating past a first success), None =
+    whole generations; the result is the same for any chunk.
     ``on_generation(run, evaluations, best, search)`` is called after every completed generation."""
-    driver = RunDriver(spec, run, spec.search.layer_size if chunk == -1 else chunk)
+    if chunk == -1:
+        chunk = spec.search.layer_size if spec.search.name == "alps" else 20
+    driver = RunDriver(spec, run, chunk)
     told = 0
     while (req := driver.request()) is not None:
-        driver.deliver(evaluate(driver.task, driver.model, req.genomes, req.starts).fitness)
+        driver.deliver(evaluate(driver.task, driver.model, req.genomes, req.starts, req.seeds).fitness)
         if on_generation is not None and driver.generations > told:
             told = driver.generations
             on_generation(run, driver.used, driver.best, driver.search)

@@ -181,7 +181,7 @@ class Coordinator:
         return Batch(batch=lease.batch_id, experiment=eid, run=run, generation=int(lease.payload["generation"]),
                      plant=lease.payload["plant"], model=lease.payload["model"], genomes=np.asarray(lease.genomes),
                      starts=np.asarray(lease.starts), indices=np.asarray(lease.indices),
-                     lease_s=self.dispatcher.lease_s)
+                     lease_s=self.dispatcher.lease_s, seed=int(lease.payload["seed"]))
 
     def _on_result(self, payload: bytes, key: str):
         msg = codec.decode(payload, Result)
@@ -294,7 +294,8 @@ class Coordinator:
                     continue
                 exp.requests += 1
                 payload = {"plant": exp.spec.plant.model_dump(mode="json"),
-                           "model": exp.spec.model.model_dump(mode="json"), "generation": driver.generations}
+                           "model": exp.spec.model.model_dump(mode="json"), "generation": driver.generations,
+                           "seed": exp.spec.seed}
                 self.dispatcher.submit(WorkItem(key=(exp.eid, run, exp.requests), genomes=req.genomes,
                                                 starts=req.starts, indices=req.indices, payload=payload,
                                                 priority=exp.seq))

@@ -5,14 +5,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from models import proteins
+from models.fgrn import INPUT_RANGES, FGRNConfig, FGRNGenetics, FGRNLayout
 from models.genome import GenomeLayout
 from models.imro import (AGEING_PPSN2012, AGEING_THESIS, BOOLEAN_ACTIVE, BOOLEAN_GAMMA, OUTPUT_BOOLEAN,
                          OUTPUT_REAL, IMROConfig)
 from models.rnn import RNNConfig
-from protocol.spec import IMROSpec, RNNSpec
+from protocol.spec import FGRNSpec, IMROSpec, RNNSpec
 
 MODEL_IMRO = 0
 MODEL_RNN = 1
+MODEL_FGRN = 2
 
 
 @dataclass(frozen=True, eq=False)
@@ -23,6 +26,7 @@ class Model:
     dims: np.ndarray
     layout: GenomeLayout
     mutation_rate: float
+    stochastic = False  # same genome, same episode: the controller draws no random numbers
 
     def random(self, rng: np.random.Generator, n: int) -> np.ndarray:
         return self.layout.random(rng, n)
@@ -32,7 +36,35 @@ class Model:
         return self.layout.mutate(rng, self.layout.crossover(rng, a, b), self.mutation_rate)
 
 
-def build_model(spec, n_inputs: int, n_outputs: int, real_outputs: bool) -> Model:
+@dataclass(frozen=True, eq=False)
+class FGRNModel:
+    """The FGRN (§3.1): variable-length genomes in fixed-size vectors, stochastic gene activation."""
+
+    kind: int
+    dims: np.ndarray
+    layout: FGRNLayout
+    mutation_rate: float
+    genetics: FGRNGenetics
+    stochastic = True  # gene activation draws from a per-evaluation random stream (§3.1.4)
+
+    def random(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        return self.genetics.random(rng, n)
+
+    def offspring(self, rng: np.random.Generator, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return self.genetics.offspring(rng, a, b, self.mutation_rate)
+
+
+def fgrn_config(spec: FGRNSpec, n_inputs: int, n_outputs: int, real_outputs: bool) -> FGRNConfig:
+    return FGRNConfig(n_inputs=n_inputs, n_outputs=n_outputs, n_regulatory=spec.regulatory_genes,
+                      encoding=proteins.ENCODINGS[spec.encoding], portions=spec.mondrian_portions,
+                      max_genes=spec.max_genes, input_range=INPUT_RANGES[spec.input_range],
+                      ct_check=spec.behavioural_ct_check, output_x=spec.output_x, real_output=real_outputs,
+                      genome_mutations=spec.genome_mutations, type_mutations=spec.type_mutations,
+                      per_gene=spec.mutation_scheme == "per-gene", affinity_init=spec.affinity_init,
+                      affinity_mutation=spec.affinity_mutation, concentration_mutation=spec.concentration_mutation)
+
+
+def build_model(spec, n_inputs: int, n_outputs: int, real_outputs: bool) -> Model | FGRNModel:
     if isinstance(spec, IMROSpec):
         cfg = IMROConfig(n_inputs=n_inputs, n_outputs=n_outputs, n_regulatory=spec.regulatory_genes,
                          state_size=spec.state_size, level_max=spec.level_max, lifespan_max=spec.lifespan_max,
@@ -47,4 +79,7 @@ def build_model(spec, n_inputs: int, n_outputs: int, real_outputs: bool) -> Mode
         cfg = RNNConfig(n_inputs=n_inputs, n_outputs=n_outputs, n_neurons=spec.neurons,
                         output_mode=1 if real_outputs else 0)
         return Model(MODEL_RNN, cfg.dims(), cfg.layout(), spec.mutation_rate)
+    if isinstance(spec, FGRNSpec):
+        cfg = fgrn_config(spec, n_inputs, n_outputs, real_outputs)
+        return FGRNModel(MODEL_FGRN, cfg.dims(), cfg.layout(), spec.mutation_rate, FGRNGenetics(cfg))
     raise TypeError(f"unknown model spec {type(spec).__name__}")

@@ -10,10 +10,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from plants import acrobot, cartpole, mountain_car, patterns
-from plants.kinds import (ACTION_ARGMAX3, ACTION_BANG_BANG, ACTION_PATTERN, ACTION_REAL, PLANT_ACROBOT,
-                         PLANT_CARTPOLE, PLANT_MOUNTAIN_CAR, PLANT_PATTERN)
-from protocol.spec import AcrobotSpec, MountainCarSpec, PatternSpec, PoleSpec
+from plants import acrobot, cartpole, mountain_car, patterns, pi
+from plants.kinds import (ACTION_ARGMAX3, ACTION_BANG_BANG, ACTION_PATTERN, ACTION_PI_BITS, ACTION_PI_SERIES,
+                         ACTION_REAL, PLANT_ACROBOT, PLANT_CARTPOLE, PLANT_MOUNTAIN_CAR, PLANT_PATTERN, PLANT_PI)
+from protocol.spec import AcrobotSpec, MountainCarSpec, PatternSpec, PiSpec, PoleSpec
 
 
 # §7.3 random start ranges for a cart-pole: x (m), x' (m/s), theta (deg), theta' (deg/s, as printed).
@@ -74,6 +74,8 @@ class Task:
             return fitness >= self.max_steps
         if self.plant == PLANT_PATTERN:
             return fitness >= self.target.size
+        if self.plant == PLANT_PI:  # all bits right; the series never "succeeds" (it is minimised to the end)
+            return fitness >= (self.target.size if self.action_mode == ACTION_PI_BITS else np.inf)
         return np.isfinite(fitness) & (fitness > -self.max_steps)
 
     def steps_of(self, fitness: np.ndarray) -> np.ndarray:
@@ -81,10 +83,20 @@ class Task:
         fitness = np.asarray(fitness, dtype=np.float64)
         if self.plant == PLANT_CARTPOLE:
             return np.where(np.isfinite(fitness), fitness, 0).astype(np.int64)
-        if self.plant == PLANT_PATTERN:
+        if self.plant == PLANT_PATTERN or self.plant == PLANT_PI:
             return np.full(fitness.shape, self.max_steps, dtype=np.int64)
         return np.where(self.solved(fitness), 1 - np.where(np.isfinite(fitness), fitness, 0),
                         self.max_steps).astype(np.int64)
+
+
+def evaluation_seeds(seed: int, run: int, indices: np.ndarray) -> np.ndarray:
+    """int64[len(indices)] seeds of the evaluations' own random streams (stochastic gene activation, §3.1.4):
+    a pure function of (experiment seed, run, evaluation index), like the start states."""
+    out = np.empty(len(indices), dtype=np.int64)
+    for row, idx in enumerate(indices):
+        word = np.random.SeedSequence([seed, run, int(idx), 1]).generate_state(1, np.uint64)[0]
+        out[row] = int(word >> np.uint64(1))
+    return out
 
 
 def whitley_grid(n_poles: int) -> np.ndarray:
@@ -123,6 +135,11 @@ def build_task(spec) -> Task:
         tgt = patterns.target(spec.pattern)
         return Task(PLANT_PATTERN, np.zeros(1), np.zeros((0, 4)), ACTION_PATTERN, 0, tgt.shape[0], False,
                     tgt.shape[1], np.zeros(1), False, target=tgt)
+    if isinstance(spec, PiSpec):
+        binary = spec.mode == "binary"
+        tgt = pi.binary_digits(spec.iterations)[None, :] if binary else np.zeros((0, 0))
+        return Task(PLANT_PI, np.zeros(1), np.zeros((0, 4)), ACTION_PI_BITS if binary else ACTION_PI_SERIES, 0, 1,
+                    not binary, spec.iterations, np.zeros(1), False, target=tgt)
     raise TypeError(f"unknown plant spec {type(spec).__name__}")
 
 

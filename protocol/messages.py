@@ -177,7 +177,9 @@ class Batch(_ArrayMessage):
 
     Arrays (B >= 1 the same for all): ``genomes`` float64 [B, G], G >= 1 (may hold NaN/inf: the worker
     answers such a genome with fitness -inf); ``starts`` float64 [B, S], finite start states, S >= 0;
-    ``indices`` int64 [B] >= 0, the evaluation indices (which seed each evaluation).
+    ``indices`` int64 [B] >= 0, the evaluation indices (which seed each evaluation). ``seed`` is the
+    experiment's seed: with ``run`` and ``indices`` it gives every evaluation its random stream
+    (:func:`plants.registry.evaluation_seeds`).
     The batch must be answered within ``lease_s`` seconds, else it is re-issued.
     """
 
@@ -192,6 +194,7 @@ class Batch(_ArrayMessage):
     starts: F64Matrix
     indices: I64Vector
     lease_s: float = Field(gt=0, allow_inf_nan=False)
+    seed: int = Field(0, ge=0, lt=2**63)
 
     @field_validator("genomes")
     @classmethod

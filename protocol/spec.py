@@ -65,7 +65,17 @@ class PatternSpec(_Frozen):
     pattern: Literal[1, 2, 3] = 1
 
 
-PlantSpec = Annotated[Union[PoleSpec, AcrobotSpec, MountainCarSpec, PatternSpec], Field(discriminator="name")]
+class PiSpec(_Frozen):
+    """Developmental pi tasks (§3.3.2), no inputs. ``binary``: the first behavioural gene's activation series
+    spells pi's binary expansion (fitness = correct bits before the first error); ``series``: the real outputs
+    build the approximation p of §3.3.2 (fitness = -|p - pi|, in double-double precision)."""
+
+    name: Literal["pi"]
+    mode: Literal["binary", "series"] = "binary"
+    iterations: int = Field(32, ge=1, le=1000, description="developmental iterations (§3.3.2: 32)")
+
+
+PlantSpec = Annotated[Union[PoleSpec, AcrobotSpec, MountainCarSpec, PatternSpec, PiSpec], Field(discriminator="name")]
 
 
 class IMROSpec(_Frozen):
@@ -99,7 +109,32 @@ class RNNSpec(_Frozen):
     mutation_rate: float = Field(0.1, ge=0, le=1)
 
 
-ModelSpec = Annotated[Union[IMROSpec, RNNSpec], Field(discriminator="name")]
+class FGRNSpec(_Frozen):
+    """Bentley's fractal GRN (§3.1, Alg. 3.2 / 4.1) with any protein encoding (§5.2-5.4) and the §4.4-4.5
+    variants. Defaults are the §4.2 system (inputs in [0, 1], no behavioural CT check, fractal proteins)."""
+
+    name: Literal["fgrn"]
+    encoding: Literal["fractal", "landscape", "mondrian"] = "fractal"
+    mondrian_portions: int = Field(1, ge=1, le=8, description="portions per Mondrian protein (§5.2)")
+    regulatory_genes: int = Field(4, ge=0, le=64)
+    max_genes: int = Field(32, ge=2, le=256, description="cap on genome length (gene duplication stops there)")
+    input_range: Literal["unit", "symmetric", "double"] = Field(
+        "unit", description="observations in [-1, 1] become concentrations in [0, 1] (§4.1), [-1, 1] (§4.4, "
+                            "Table 4.7) or [0, 2] (§4.4, doubled range), times saturation 200")
+    behavioural_ct_check: bool = Field(False, description="§4.5: a behavioural gene also needs c >= CT")
+    output_x: bool = Field(True, description="Eq. 3.4 multiplies a real output by the output protein's x")
+    genome_mutations: bool = Field(True, description="gene duplication and deletion (§3.1.1; off in §6.4)")
+    type_mutations: bool = Field(True, description="a type bit added or removed (§3.1.1)")
+    mutation_rate: float = Field(0.1, ge=0, le=1)
+    mutation_scheme: Literal["per-gene", "per-field"] = Field(
+        "per-gene", description="per-gene: a gene is picked with p = rate, then each of its fields mutates with "
+                                "p = rate (the ppsn2012 code); per-field: every field with p = rate")
+    affinity_init: float = Field(10_000.0, gt=0, description="AT initialised in [-a, a] (Table 3.1)")
+    affinity_mutation: float = Field(5_000.0, ge=0, description="AT mutation range [-m, m] (Table 3.1)")
+    concentration_mutation: float = Field(100.0, ge=0, description="CT mutation range (Table 3.1)")
+
+
+ModelSpec = Annotated[Union[IMROSpec, RNNSpec, FGRNSpec], Field(discriminator="name")]
 
 
 class ALPSSpec(_Frozen):
@@ -124,7 +159,26 @@ class ALPSSpec(_Frozen):
         return self
 
 
-SearchSpec = Annotated[Union[ALPSSpec], Field(discriminator="name")]
+class FGASpec(_Frozen):
+    """Bentley's GA (§3.1.2, Alg. 3.1, Table 3.2, Algs. A.1-A.3): the fittest ``population - children`` are
+    carried over (and evaluated again), children come from the top ``parent_fraction`` or, with
+    ``random_parent_probability``, from anyone; a genome lives at most ``maximum_age`` generations."""
+
+    name: Literal["fga"]
+    population: int = Field(100, ge=2)
+    children: int = Field(80, ge=1)
+    maximum_age: int = Field(10, ge=1)
+    parent_fraction: float = Field(0.4, gt=0, le=1)
+    random_parent_probability: float = Field(0.01, ge=0, le=1)
+
+    @model_validator(mode="after")
+    def _check(self) -> "FGASpec":
+        if self.children > self.population:
+            raise ValueError("children must not exceed population")
+        return self
+
+
+SearchSpec = Annotated[Union[ALPSSpec, FGASpec], Field(discriminator="name")]
 
 
 class Budget(_Frozen):

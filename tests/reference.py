@@ -21,8 +21,9 @@ from __future__ import annotations
 import math
 
 # ---- integer codes (must equal plants.kinds; asserted by the tests) -------------------------------------------
-PLANT_CARTPOLE, PLANT_ACROBOT, PLANT_MOUNTAIN_CAR, PLANT_PATTERN = 0, 1, 2, 3
-ACTION_BANG_BANG, ACTION_REAL, ACTION_ARGMAX3, ACTION_PATTERN = 0, 1, 2, 3
+PLANT_CARTPOLE, PLANT_ACROBOT, PLANT_MOUNTAIN_CAR, PLANT_PATTERN, PLANT_PI = 0, 1, 2, 3, 4
+ACTION_BANG_BANG, ACTION_REAL, ACTION_ARGMAX3, ACTION_PATTERN, ACTION_PI_BITS, ACTION_PI_SERIES = 0, 1, 2, 3, 4, 5
+PI_50 = "3.14159265358979323846264338327950288419716939937510"
 STATUS_TIMEOUT, STATUS_FAILED, STATUS_GOAL, STATUS_NAN = 0, 1, 2, 3
 
 # IMRO option codes (dims[4:7] of models.imro: output mode, boolean rule, protein ageing order)
@@ -301,7 +302,30 @@ def task_from_spec(spec) -> ReferenceTask:
         target = [[1.0 if c == "+" else 0.0 for c in row] for row in PATTERNS[spec.pattern]]
         return ReferenceTask(PLANT_PATTERN, None, [], ACTION_PATTERN, len(target[0]), [0.0], target,
                              n_outputs=len(target))
+    if name == "pi":
+        if spec.mode == "binary":
+            from fractions import Fraction
+            x, bits = Fraction(PI_50), []
+            for k in range(spec.iterations):
+                w = Fraction(2) ** (1 - k)
+                bits.append(1.0 if x >= w else 0.0)
+                x -= w if x >= w else 0
+            return ReferenceTask(PLANT_PI, None, [], ACTION_PI_BITS, spec.iterations, [0.0], [bits])
+        return ReferenceTask(PLANT_PI, None, [], ACTION_PI_SERIES, spec.iterations, [0.0])
     raise ValueError(f"unknown plant {name!r}")
+
+
+def pi_series_error(outputs_per_step) -> float:
+    """|p - pi| of §3.3.2 computed exactly with fractions (outputs_per_step: every behavioural output per step)."""
+    from fractions import Fraction
+    p, prod = Fraction(0), Fraction(1)
+    for outs in outputs_per_step:
+        if len(outs) < 2:
+            continue
+        if outs[0] != 0.0:
+            prod *= Fraction(outs[0])
+        p += sum(Fraction(v) for v in outs[1:]) / (len(outs) - 1) / prod
+    return float(abs(p - Fraction(PI_50)))
 
 
 def observe(state: list, rows) -> list:
@@ -517,12 +541,158 @@ class RNN:
         return [1.0 if y > 0.0 else 0.0 for y in self.y[:self.n_out]]
 
 
-def controller(kind: str, genome, dims):
-    """'imro' or 'rnn' (or the models.registry integer codes 0 / 1)."""
+# ---- FGRN (§3.1, Alg. 4.1 / 3.2) ----------------------------------------------------------------------------
+def fractal_bitmap(x: float, y: float, z: float) -> list:
+    """§3.1.3 with the pixel rule of REFERENCE-FACTS.md: 15 x 15 Mandelbrot escape counts, 127 - n."""
+    out = [0] * 225
+    for j in range(15):
+        for i in range(15):
+            c = complex(x - z / 2 + i * z / 14, y - z / 2 + j * z / 14)
+            w, n = c, 0
+            while (w.real * w.real + w.imag * w.imag) < 4.0 and n < 127:
+                w = w * w + c
+                n += 1
+            out[j * 15 + i] = 127 - n
+    return out
+
+
+class SplitMix64:
+    """The evaluation's random stream (must match models.fgrn._uniform draw for draw)."""
+
+    MASK = (1 << 64) - 1
+
+    def __init__(self, seed: int) -> None:
+        self.state = seed & self.MASK
+
+    def uniform(self) -> float:
+        self.state = (self.state + 0x9E3779B97F4A7C15) & self.MASK
+        z = self.state
+        z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & self.MASK
+        z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & self.MASK
+        z ^= z >> 31
+        return (z >> 11) / 9007199254740992.0
+
+
+class FGRNGene:
+    def __init__(self, record, n_params, bitmap):
+        self.type = int(record[0])
+        self.at, self.ct = record[1], record[2]
+        self.promoter_def = record[3:3 + n_params]
+        self.output_def = record[3 + n_params:3 + 2 * n_params]
+        self.bitmap = bitmap
+        self.concentration = 0.0
+        self.output = 0.0
+        self.active = False
+
+    def promoter(self):
+        return self.bitmap(self.promoter_def)
+
+    def product(self):
+        return self.bitmap(self.output_def)
+
+
+class FGRN:
+    """The FGRN controller on the ``models.fgrn`` genome vector, as gene objects and protein lists.
+
+    ``dims`` as models.fgrn (n_in, n_reg, n_out, encoding, portions, P, F, max, input range, CT check, output x,
+    real, length); ``bitmap(definition) -> list`` builds a protein (default: fractal proteins)."""
+
+    def __init__(self, genome, dims, seed: int = 0, bitmap=None):
+        g = [float(v) for v in genome]
+        d = [int(v) for v in dims]
+        self.n_in, self.n_out, self.enc, self.p, self.f = d[0], d[2], d[3], d[5], d[6]
+        self.range, self.check, self.use_x, self.real, self.length = d[8], bool(d[9]), bool(d[10]), bool(d[11]), d[12]
+        self.bitmap = bitmap or (lambda q: fractal_bitmap(*q))
+        self.records = [g[1 + k * self.f:1 + (k + 1) * self.f] for k in range(int(g[0]))]
+        self.seed = seed
+
+    def reset(self) -> None:
+        mk = lambda r: FGRNGene(r, self.p, self.bitmap)  # noqa: E731
+        self.env = [mk(r) for r in self.records if int(r[0]) & 8]
+        receptors = [mk(r) for r in self.records if int(r[0]) & 4]
+        self.reg = [mk(r) for r in self.records if int(r[0]) & 2]
+        self.beh = [mk(r) for r in self.records if int(r[0]) & 1]
+        mask = receptors[0].product() if receptors else None
+        self.env_proteins = []
+        for e in self.env:
+            prot = e.promoter()
+            if mask is not None:
+                prot = [0 if m == 0 else v for v, m in zip(prot, mask)]
+            self.env_proteins.append(prot)
+            e.concentration = 200.0
+        self.reg_products = [r.product() for r in self.reg]
+        self.promoters = [q.promoter() for q in self.reg + self.beh]
+        self.rng = SplitMix64(self.seed)
+        self.first = True
+
+    def _merge(self, proteins):
+        """[(bitmap, per-pixel concentrations)] -> (values, concentrations): per pixel the first strictly highest
+        value wins and brings its concentration; nothing above black leaves (0, 0)."""
+        values, concs = [], []
+        for i in range(self.length):
+            best, conc = 0, 0.0
+            for prot, c in proteins:
+                if prot[i] > best:
+                    best, conc = prot[i], c[i]
+            values.append(best)
+            concs.append(conc)
+        return values, concs
+
+    def step(self, inputs) -> list:
+        if self.first:
+            self.first = False
+        else:
+            for r in self.reg:
+                r.concentration = max(0.0, 0.8 * r.concentration - 0.2)
+        a, b = {0: (0.5, 0.5), 1: (1.0, 0.0), 2: (1.0, 1.0)}[self.range]
+        for k, e in enumerate(self.env[:self.n_in]):
+            e.concentration = 200.0 * (a * inputs[k] + b)
+        flat = lambda c: [c] * self.length  # noqa: E731
+        env = self._merge([(p, flat(e.concentration)) for p, e in zip(self.env_proteins, self.env)
+                           if abs(e.concentration) > 2e-5])
+        present = [(p, flat(r.concentration)) for p, r in zip(self.reg_products, self.reg) if r.concentration > 2e-5]
+        cyto, conc = self._merge(present + [env])
+        for gene, prom in zip(self.reg + self.beh, self.promoters):
+            pix = [i for i in range(self.length) if prom[i] != 0]
+            dp = float(sum(abs(cyto[i] - prom[i]) for i in pix))
+            cbar = sum(conc[i] for i in pix) / len(pix) if pix else 0.0
+            if gene.at >= 0:
+                prob = 0.5 + math.tanh((dp - gene.at) / 20.0) / 2.0
+            else:
+                prob = 0.5 - math.tanh((dp + gene.at) / 20.0) / 2.0
+            u = self.rng.uniform()
+            if gene in self.reg:
+                if u < prob:
+                    gene.concentration = min(max(gene.concentration
+                                                 + cbar * math.tanh((cbar - gene.ct) / 30.0) / 2.0, 0.0), 200.0)
+            else:
+                gene.active = False
+                if u < prob:
+                    if self.check and cbar < gene.ct:
+                        gene.output = 0.0
+                    else:
+                        x = gene.output_def[0] if (self.use_x and self.enc == 0) else 1.0
+                        sgn = (gene.at > 0) - (gene.at < 0)
+                        gene.output = sgn * (cbar - gene.ct) * x
+                        gene.active = True
+        n = max(self.n_out, len(self.beh))
+        out = []
+        for k in range(n):
+            if k < len(self.beh):
+                out.append(self.beh[k].output if self.real else (1.0 if self.beh[k].active else 0.0))
+            else:
+                out.append(0.0)
+        return out
+
+
+def controller(kind: str, genome, dims, seed: int = 0):
+    """'imro', 'rnn' or 'fgrn' (or the models.registry integer codes 0 / 1 / 2)."""
     if kind in ("imro", 0):
         return IMRO(genome, dims)
     if kind in ("rnn", 1):
         return RNN(genome, dims)
+    if kind in ("fgrn", 2):
+        return FGRN(genome, dims, seed)
     raise ValueError(f"unknown model {kind!r}")
 
 
@@ -552,6 +722,7 @@ def rollout(task: ReferenceTask, ctrl, start=None, max_steps=None, obs_rows=None
     matches = 0
     steps = 0
     status = STATUS_TIMEOUT
+    series = []
     for t in range(n_steps):
         obs = observe(state, rows_spec)
         outs = ctrl.step(obs)
@@ -562,6 +733,14 @@ def rollout(task: ReferenceTask, ctrl, start=None, max_steps=None, obs_rows=None
                 if (outs[k] > 0.5) == (row[t] > 0.5):
                     matches += 1
                     reward += 1.0
+        elif task.action_mode == ACTION_PI_BITS:
+            if (outs[0] > 0.5) != (task.target[0][t] > 0.5):
+                rows.append((list(state), obs, act, reward))
+                return Rollout(float(matches), t + 1, STATUS_FAILED, rows)
+            matches += 1
+            reward = 1.0
+        elif task.action_mode == ACTION_PI_SERIES:
+            series.append(list(outs[:len(ctrl.beh)]))
         else:
             act = action(task.action_mode, outs, magnitude)
             state = system.step(state, act)
@@ -586,7 +765,9 @@ def rollout(task: ReferenceTask, ctrl, start=None, max_steps=None, obs_rows=None
         return Rollout(-math.inf, steps, status, rows)
     if task.plant == PLANT_CARTPOLE:
         return Rollout(float(steps), steps, status, rows)
-    if task.plant == PLANT_PATTERN:
+    if task.action_mode == ACTION_PI_SERIES:
+        return Rollout(-pi_series_error(series), steps, status, rows)
+    if task.plant in (PLANT_PATTERN, PLANT_PI):
         total = sum(len(r) for r in task.target)
         return Rollout(float(matches), steps, STATUS_GOAL if matches == total else status, rows)
     return Rollout(-float(steps - 1) if status == STATUS_GOAL else -float(steps), steps, status, rows)

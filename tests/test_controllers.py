@@ -52,6 +52,11 @@ POOL = 300          # random genomes screened with the compiled code
 PER_STATUS = 2      # cross-checked per status seen in the pool
 
 
+
+def _seeds(starts) -> np.ndarray:
+    """Evaluation random-stream seeds (only stochastic models use them)."""
+    return np.zeros(len(starts), dtype=np.int64)
+
 def setup(plant_key: str, model_key: str):
     spec = parse_spec({"plant": PLANTS[plant_key], "model": MODELS[model_key]})
     task = build_task(spec.plant)
@@ -65,7 +70,7 @@ def pick_genomes(task, model, seed: int, cap: int):
     genomes = model.random(rng, POOL)
     starts = task.starts(seed, 0, np.arange(POOL))
     fitness, steps, status = rollout_batch(model.kind, genomes, model.dims, task.plant, task.params,
-                                           task.obs_spec, task.action_mode, starts, cap, task.target)
+                                           task.obs_spec, task.action_mode, starts, cap, task.target, _seeds(starts))
     chosen = []
     for st in np.unique(status):
         idx = np.nonzero(status == st)[0]
@@ -361,6 +366,6 @@ def test_model_kinds_dispatch_to_the_right_controller():
     spec, task, model = setup("pattern-3", "rnn")
     g = model.random(np.random.default_rng(2), 1)[0]
     f, steps, status = rollout_batch(MODEL_RNN, g[None, :], model.dims, task.plant, task.params, task.obs_spec,
-                                     task.action_mode, task.fixed_start[None, :], task.max_steps, task.target)
+                                     task.action_mode, task.fixed_start[None, :], task.max_steps, task.target, _seeds(task.fixed_start[None, :]))
     r = ref.rollout(ref.task_from_spec(spec.plant), ref.RNN(g.tolist(), model.dims.tolist()))
     assert f[0] == r.fitness and status[0] == r.status

@@ -25,8 +25,8 @@ class Recorder:
         self.fitness: list[float] = []
         self.calls = 0
 
-    def __call__(self, task, model, genomes, starts):
-        ev = evaluate(task, model, genomes, starts)
+    def __call__(self, task, model, genomes, starts, seeds=None):
+        ev = evaluate(task, model, genomes, starts, seeds)
         self.calls += 1
         self.genomes += list(np.array(genomes, copy=True))
         self.starts += list(np.array(starts, copy=True))
@@ -221,7 +221,7 @@ class ScriptedEvaluator:
     def __init__(self, script: dict[int, float], default: float) -> None:
         self.script, self.default, self.next = script, default, 0
 
-    def __call__(self, task, model, genomes, starts):
+    def __call__(self, task, model, genomes, starts, seeds=None):
         n = len(genomes)
         f = np.array([self.script.get(self.next + j, self.default) for j in range(n)])
         self.next += n

@@ -33,12 +33,12 @@ import math
 import numpy as np
 from numba import njit
 
-from models import imro, rnn
-from models.registry import MODEL_IMRO
-from plants import acrobot, cartpole, mountain_car
-from plants.kinds import (ACTION_ARGMAX3, ACTION_BANG_BANG, ACTION_PATTERN, ACTION_REAL, PLANT_ACROBOT,
-                         PLANT_CARTPOLE, PLANT_MOUNTAIN_CAR, PLANT_PATTERN, STATUS_FAILED, STATUS_GOAL,
-                         STATUS_NAN, STATUS_TIMEOUT)
+from models import fgrn, imro, rnn
+from models.registry import MODEL_FGRN, MODEL_IMRO
+from plants import acrobot, cartpole, mountain_car, pi
+from plants.kinds import (ACTION_ARGMAX3, ACTION_BANG_BANG, ACTION_PATTERN, ACTION_PI_BITS, ACTION_PI_SERIES,
+                         ACTION_REAL, PLANT_ACROBOT, PLANT_CARTPOLE, PLANT_MOUNTAIN_CAR, PLANT_PATTERN, PLANT_PI,
+                         STATUS_FAILED, STATUS_GOAL, STATUS_NAN, STATUS_TIMEOUT)
 
 TRACE_EXTRA = 2        # trace row: state, observation, action, reward
 
@@ -60,13 +60,17 @@ _O_SINCOS = 3          # a sin row followed by the cos row of the same state val
 def work_size(model: int, genome: np.ndarray, dims: np.ndarray) -> int:
     if model == MODEL_IMRO:
         return imro.work_size(genome, dims)
+    if model == MODEL_FGRN:
+        return fgrn._bound(genome, 0, dims)
     return rnn.work_size(genome, dims)
 
 
 @njit(cache=True)
-def controller_reset(model: int, genome: np.ndarray, dims: np.ndarray, work: np.ndarray) -> None:
+def controller_reset(model: int, genome: np.ndarray, dims: np.ndarray, work: np.ndarray, seed: int = 0) -> None:
     if model == MODEL_IMRO:
         imro.reset(genome, dims, work)
+    elif model == MODEL_FGRN:
+        fgrn._reset(genome, 0, dims, work, 0, seed)
     else:
         rnn.reset(genome, dims, work)
 
@@ -75,8 +79,20 @@ def controller_reset(model: int, genome: np.ndarray, dims: np.ndarray, work: np.
 def controller_step(model: int, genome, dims, work, obs, outputs) -> None:
     if model == MODEL_IMRO:
         imro.step(genome, dims, work, obs, outputs)
+    elif model == MODEL_FGRN:
+        fgrn._step(genome, 0, dims, work, 0, obs, 0, outputs, 0)
     else:
         rnn.step(genome, dims, work, obs, outputs)
+
+
+@njit(cache=True)
+def output_size(model: int, dims: np.ndarray) -> int:
+    """Length of the outputs buffer: the task's outputs (at least 3, for argmax), and for the FGRN every
+    behavioural gene it may grow (the pi series reads them all)."""
+    n = max(dims[2], 3)
+    if model == MODEL_FGRN:
+        n = max(n, dims[fgrn.D_MAX])
+    return n
 
 
 @njit(cache=True)
@@ -119,6 +135,8 @@ def _work_bound(model: int, genomes: np.ndarray, g0: int, dims: np.ndarray) -> i
     """A controller block size enough for the genome at ``genomes[g0:]``."""
     if model == MODEL_IMRO:
         return imro._bound(genomes, g0, dims)
+    if model == MODEL_FGRN:
+        return fgrn._bound(genomes, g0, dims)
     return rnn.work_size(genomes, dims)
 
 
@@ -237,7 +255,7 @@ def _fitness(plant, status, steps, matches, target):
         return -np.inf, status
     if plant == PLANT_CARTPOLE:
         return float(steps), status
-    if plant == PLANT_PATTERN:
+    if plant == PLANT_PATTERN or plant == PLANT_PI:
         if matches == target.shape[0] * target.shape[1]:
             status = STATUS_GOAL
         return matches, status
@@ -248,23 +266,29 @@ def _fitness(plant, status, steps, matches, target):
 # ---- one rollout --------------------------------------------------------------------------------------------
 @njit(cache=True, error_model="numpy", _nrt=False)
 def _episode(model, genomes, g0, dims, plant, kernel, params, c1, c2, ca, obs_spec, okind, oidx, action_mode,
-             magnitude, starts, s0, dim, max_steps, target, trace, record, state, obs, outputs, work, scratch):
+             magnitude, starts, s0, dim, max_steps, target, trace, record, state, obs, outputs, work, scratch, seed):
     """One rollout of the genome at ``genomes[g0:]`` from the start state ``starts[s0:s0 + dim]``, in the given
-    buffers; a trace is written when ``record``."""
+    buffers, with the evaluation's random stream ``seed`` (stochastic models); a trace is written when
+    ``record``."""
     n_obs = obs_spec.shape[0]
     for j in range(dim):
         state[j] = starts[s0 + j]
     if model == MODEL_IMRO:
         imro._reset(genomes, g0, dims, work, 0)
+    elif model == MODEL_FGRN:
+        fgrn._reset(genomes, g0, dims, work, 0, seed)
     else:
         rnn._reset(genomes, g0, dims, work, 0)
     steps = 0
     status = STATUS_TIMEOUT
     matches = 0.0
+    acc = (0.0, 0.0, 1.0, 0.0)  # the pi series: (p, product of scaling factors) in double-double
     for t in range(max_steps):
         _observe(state, 0, obs_spec, okind, oidx, obs, 0)
         if model == MODEL_IMRO:
             imro._step(genomes, g0, dims, work, 0, obs, 0, outputs, 0)
+        elif model == MODEL_FGRN:
+            fgrn._step(genomes, g0, dims, work, 0, obs, 0, outputs, 0)
         else:
             rnn._step(genomes, g0, dims, work, 0, obs, 0, outputs, 0)
         reward = 0.0
@@ -274,6 +298,17 @@ def _episode(model, genomes, g0, dims, plant, kernel, params, c1, c2, ca, obs_sp
                 if (outputs[k] > 0.5) == (target[k, t] > 0.5):
                     matches += 1.0
                     reward += 1.0
+        elif action_mode == ACTION_PI_BITS:
+            if (outputs[0] > 0.5) == (target[0, t] > 0.5):
+                matches += 1.0
+                reward = 1.0
+            else:
+                steps = t + 1
+                status = STATUS_FAILED
+                break
+        elif action_mode == ACTION_PI_SERIES:
+            n_beh = fgrn.behavioural_count(work, 0) if model == MODEL_FGRN else dims[2]
+            acc = pi.series_term(acc, outputs, 0, n_beh)
         else:
             act = _action(action_mode, outputs, 0, magnitude)
             _plant_step(kernel, state, 0, params, act, c1, c2, ca, scratch)
@@ -293,19 +328,21 @@ def _episode(model, genomes, g0, dims, plant, kernel, params, c1, c2, ca, obs_sp
             trace[t, dim + n_obs + 1] = reward
         if status != STATUS_TIMEOUT:
             break
+    if action_mode == ACTION_PI_SERIES:
+        return pi.series_fitness(acc[0], acc[1]), steps, status
     f, status = _fitness(plant, status, steps, matches, target)
     return f, steps, status
 
 
 @njit(cache=True)
-def rollout(model, genome, dims, plant, params, obs_spec, action_mode, start, max_steps, target, trace):
+def rollout(model, genome, dims, plant, params, obs_spec, action_mode, start, max_steps, target, trace, seed=0):
     """Run one evaluation; see the module docstring. ``trace`` float64[max_steps, S + n_obs + 2] or empty."""
     g = np.ascontiguousarray(genome)
     dim = start.shape[0]
     state = np.zeros(max(dim, 1))
     n_obs = obs_spec.shape[0]
     obs = np.zeros(n_obs)
-    outputs = np.zeros(max(dims[2], 3))
+    outputs = np.zeros(output_size(model, dims))
     work = np.zeros(work_size(model, g, dims))
     scratch = np.zeros((5, max(dim, 1)))
     record = trace.shape[0] >= max_steps and max_steps > 0
@@ -315,12 +352,13 @@ def rollout(model, genome, dims, plant, params, obs_spec, action_mode, start, ma
     okind, oidx = _obs_rows(obs_spec)
     return _episode(model, g, 0, dims, plant, kernel, params, c1, c2, ca, obs_spec, okind, oidx, action_mode,
                     magnitude, start, 0, dim, max_steps, target, trace, record, state, obs, outputs, work,
-                    scratch)
+                    scratch, seed)
 
 
 @njit(cache=True)
-def rollout_batch(model, genomes, dims, plant, params, obs_spec, action_mode, starts, max_steps, target):
-    """Evaluate every row of ``genomes`` (float64[B, G]) from the matching row of ``starts`` (float64[B, S])."""
+def rollout_batch(model, genomes, dims, plant, params, obs_spec, action_mode, starts, max_steps, target, seeds):
+    """Evaluate every row of ``genomes`` (float64[B, G]) from the matching row of ``starts`` (float64[B, S]),
+    each with its own random stream ``seeds`` (int64[B] >= 0; only stochastic models draw from it)."""
     b = genomes.shape[0]
     fitness = np.empty(b)
     steps = np.empty(b, dtype=np.int64)
@@ -334,7 +372,7 @@ def rollout_batch(model, genomes, dims, plant, params, obs_spec, action_mode, st
         ws = max(ws, _work_bound(model, g_flat, i * n_g, dims))
     state = np.zeros(max(dim, 1))
     obs = np.zeros(max(obs_spec.shape[0], 1))
-    outputs = np.zeros(max(dims[2], 3))
+    outputs = np.zeros(output_size(model, dims))
     work = np.zeros(ws)
     scratch = np.zeros((5, max(dim, 1)))
     no_trace = np.zeros((0, 0))
@@ -345,7 +383,7 @@ def rollout_batch(model, genomes, dims, plant, params, obs_spec, action_mode, st
     for i in range(b):
         f, s, st = _episode(model, g_flat, i * n_g, dims, plant, kernel, params, c1, c2, ca, obs_spec, okind,
                             oidx, action_mode, magnitude, s_flat, i * dim, dim, max_steps, target, no_trace, False,
-                            state, obs, outputs, work, scratch)
+                            state, obs, outputs, work, scratch, seeds[i])
         fitness[i] = f
         steps[i] = s
         status[i] = st

@@ -55,11 +55,13 @@ class _Setups:
 
 def evaluate_batch(batch: Batch, setups: _Setups, worker: str) -> Result:
     """Evaluate every row; a bad batch gets -inf rows with the reason instead of an exception."""
+    from plants.registry import evaluation_seeds
     from workers.evaluate import evaluate
     n = batch.genomes.shape[0]
     try:
         task, model = setups.get(batch.plant, batch.model)
-        ev = evaluate(task, model, batch.genomes, batch.starts)
+        seeds = evaluation_seeds(batch.seed, batch.run, batch.indices)
+        ev = evaluate(task, model, batch.genomes, batch.starts, seeds)
         return Result(batch=batch.batch, worker=worker, fitness=ev.fitness, steps=ev.steps.astype(np.int64),
                       status=ev.status.astype(np.int64), reasons=ev.reasons())
     except Exception as exc:  # noqa: BLE001 - any failure of one batch is reported, the worker keeps serving

@@ -1,0 +1,485 @@
+"""Bentley's fractal gene regulatory network (FGRN), thesis §3.1 (Alg. 3.2) and §4.1 (Alg. 4.1), with the §4.4
+input ranges, the §4.5 behavioural concentration check and any protein encoding of §5 (:mod:`models.proteins`).
+
+Genome (one float64 vector of fixed size, so that it travels as a plain array): ``[n_genes, gene_0, ...,
+gene_{max-1}]``, each gene a record ``[type, AT, CT, promoter definition[P], output definition[P]]``; records
+past ``n_genes`` are zero. ``type`` is a 4-bit mask (B = 1, R = 2, C = 4, E = 8, as the ppsn2012 code); a gene
+with several types acts as one gene of each type (§3.1.1). Only the first receptor gene counts.
+
+Running system, one control step (Alg. 4.1; Alg. 3.2 when there is no input):
+
+- decay (Eq. 3.1) of every regulatory concentration, every step but the first: c <- max(0, 0.8 c - 0.2);
+- environmental gene e < n_inputs gets concentration 200 * (a x_e + b) (input range, §4.1/§4.4); the others,
+  and all of them in a developmental task, stay at saturation 200;
+- merge (§3.1.4): environmental promoter proteins (those with |c| > 2e-5) merge first among themselves and are
+  masked by the receptor's output protein (pixel -> 0 where the mask is black); then, per pixel, the highest
+  value wins (strictly: the first protein wins ties) over the present regulatory output proteins, in genome
+  order, then the masked environmental protein; the winner's concentration goes with the pixel, a black pixel
+  carries concentration 0 (also when only one protein is present: the ppsn2012 code kept the lone protein's
+  concentration there);
+- compare: dP = sum over the promoter's non-black pixels of |cytoplasm - promoter|, c = the mean cytoplasm
+  concentration over the same pixels (0 for an all-black promoter);
+- activation (Eq. 3.2, C_t = 0, C_s = 20): p = 0.5 + tanh((dP - AT)/20)/2 for AT >= 0, else
+  0.5 - tanh((dP + AT)/20)/2; the gene activates when u < p, u ~ U[0, 1) from the evaluation's own
+  random stream (:func:`_uniform`, seeded per evaluation);
+- regulatory gene, activated: c += c_bar tanh((c_bar - CT)/30)/2 (Eq. 3.3), clamped to [0, 200]; it acts
+  from the next step on;
+- behavioural gene, activated (and c_bar >= CT with the §4.5 check, else it is inactive with output 0):
+  output o = sgn(AT) (c_bar - CT) x (Eq. 3.4, x = the output protein's first coordinate for fractal proteins,
+  1 otherwise); a gene that does not activate keeps its previous output (Alg. 3.2).
+
+Outputs: boolean = activation state of behavioural genes 0 .. n_out - 1 (a missing gene is inactive), real = their
+output values. Every protein bitmap is built once, at reset.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from models import proteins
+
+# gene type bits (ppsn2012 code)
+T_BEHAVIOURAL = 1
+T_REGULATORY = 2
+T_RECEPTOR = 4
+T_ENVIRONMENTAL = 8
+
+INPUT_UNIT = 0        # [0, 1]   (§4.1)
+INPUT_SYMMETRIC = 1   # [-1, 1]  (§4.4, Table 4.7: negative concentrations)
+INPUT_DOUBLE = 2      # [0, 2]   (§4.4, doubled range)
+INPUT_RANGES = {"unit": INPUT_UNIT, "symmetric": INPUT_SYMMETRIC, "double": INPUT_DOUBLE}
+
+SATURATION = 200.0
+ZERO_DELTA = SATURATION * 1e-7   # a protein takes part only above this concentration (ppsn2012 code)
+PERSISTENCE = 0.8                # lambda_p, Eq. 3.1
+DIFFUSION = 0.2                  # epsilon_d, Eq. 3.1
+C_T, C_S = 0.0, 20.0             # Eq. 3.2
+C_W, C_I = 30.0, 2.0             # Eq. 3.3
+
+# dims
+D_IN, D_REG, D_OUT, D_ENC, D_PORTIONS, D_P, D_F, D_MAX, D_RANGE, D_CT_CHECK, D_OUTPUT_X, D_MODE, D_LEN = range(13)
+N_DIMS = 13
+
+# gene record offsets
+R_TYPE, R_AT, R_CT, R_PROM = 0, 1, 2, 3
+
+
+@dataclass(frozen=True)
+class FGRNLayout:
+    """Shape of an FGRN genome vector (what the search and the wire need to know)."""
+
+    size: int
+    max_genes: int
+    record: int
+    n_params: int
+
+    def validate(self, genomes: np.ndarray) -> None:
+        if genomes.ndim != 2 or genomes.shape[1] != self.size:
+            raise ValueError(f"genomes must have shape (n, {self.size}), got {genomes.shape}")
+        if not np.isfinite(genomes).all():
+            raise ValueError("genomes contain NaN or infinite values")
+
+
+@dataclass(frozen=True)
+class FGRNConfig:
+    """An FGRN bound to a task; defaults are the §4.2 system (see :class:`protocol.spec.FGRNSpec`)."""
+
+    n_inputs: int
+    n_outputs: int
+    n_regulatory: int = 4
+    encoding: int = proteins.ENC_FRACTAL
+    portions: int = 1
+    max_genes: int = 32
+    input_range: int = INPUT_UNIT
+    ct_check: bool = False
+    output_x: bool = True
+    real_output: bool = False
+    genome_mutations: bool = True
+    type_mutations: bool = True
+    per_gene: bool = True
+    affinity_init: float = 10_000.0
+    affinity_mutation: float = 5_000.0
+    concentration_mutation: float = 100.0
+    length: int = 225
+
+    @property
+    def n_params(self) -> int:
+        return proteins.param_count(self.encoding, self.portions)
+
+    @property
+    def record(self) -> int:
+        return 3 + 2 * self.n_params
+
+    @property
+    def composition(self) -> list[int]:
+        """Initial genome (§3.3.2, §4.2): max(inputs, 1) environmental, 1 receptor, the regulatory genes and
+        one behavioural gene per output, in the order of Fig. 3.2."""
+        return ([T_ENVIRONMENTAL] * max(self.n_inputs, 1) + [T_RECEPTOR] + [T_REGULATORY] * self.n_regulatory
+                + [T_BEHAVIOURAL] * self.n_outputs)
+
+    def layout(self) -> FGRNLayout:
+        if len(self.composition) > self.max_genes:
+            raise ValueError(f"the initial FGRN genome has {len(self.composition)} genes; max_genes is "
+                             f"{self.max_genes}")
+        return FGRNLayout(1 + self.max_genes * self.record, self.max_genes, self.record, self.n_params)
+
+    def dims(self) -> np.ndarray:
+        d = np.zeros(N_DIMS, dtype=np.int64)
+        d[D_IN], d[D_REG], d[D_OUT] = self.n_inputs, self.n_regulatory, self.n_outputs
+        d[D_ENC], d[D_PORTIONS], d[D_P], d[D_F] = self.encoding, self.portions, self.n_params, self.record
+        d[D_MAX], d[D_RANGE], d[D_CT_CHECK] = self.max_genes, self.input_range, int(self.ct_check)
+        d[D_OUTPUT_X], d[D_MODE], d[D_LEN] = int(self.output_x), int(self.real_output), self.length
+        return d
+
+    # ---- CT initialisation range: [0, 200], or [-200, 200] with negative inputs (Table 4.7) ----------------
+    @property
+    def ct_low(self) -> float:
+        return -SATURATION if self.input_range == INPUT_SYMMETRIC else 0.0
+
+
+# ---- variation operators (plain numpy; a generation has at most a few hundred children) ----------------------
+class FGRNGenetics:
+    """Random genomes, mutation (§3.1.1, Table 3.1) and crossover on the fixed-size genome vectors."""
+
+    def __init__(self, cfg: FGRNConfig) -> None:
+        self.cfg = cfg
+        self.lay = cfg.layout()
+        self.rules = proteins.rules(cfg.encoding, cfg.portions, cfg.length)
+
+    def _genes(self, g: np.ndarray) -> np.ndarray:
+        n = int(g[0])
+        return g[1:1 + n * self.lay.record].reshape(n, self.lay.record)
+
+    def _pack(self, genes: np.ndarray) -> np.ndarray:
+        out = np.zeros(self.lay.size)
+        out[0] = genes.shape[0]
+        out[1:1 + genes.size] = genes.reshape(-1)
+        return out
+
+    def random_gene(self, rng: np.random.Generator, gtype: int) -> np.ndarray:
+        cfg, p = self.cfg, self.lay.n_params
+        rec = np.zeros(self.lay.record)
+        rec[R_TYPE] = gtype
+        a = int(cfg.affinity_init)
+        rec[R_AT] = float(rng.integers(-a, a + 1))           # AT is an integer (ppsn2012 code)
+        rec[R_CT] = rng.uniform(cfg.ct_low, SATURATION)
+        defs = proteins.random_definitions(cfg.encoding, cfg.portions, rng, 2, cfg.length)
+        rec[R_PROM:R_PROM + p] = defs[0]
+        rec[R_PROM + p:R_PROM + 2 * p] = defs[1]
+        return rec
+
+    def random(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        return np.stack([self._pack(np.stack([self.random_gene(rng, t) for t in self.cfg.composition]))
+                         for _ in range(n)])
+
+    def crossover_one(self, rng: np.random.Generator, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Field by field over the common genes; the child's length is one parent's at random, the genes past
+        the shorter parent's coming from the longer (§3.1.1; the ppsn2012 code always kept the first's)."""
+        ga, gb = self._genes(a), self._genes(b)
+        n_common = min(len(ga), len(gb))
+        longer = ga if len(ga) >= len(gb) else gb
+        n_child = len(ga) if rng.random() < 0.5 else len(gb)
+        take_a = rng.random((n_common, self.lay.record)) < 0.5
+        child = np.where(take_a, ga[:n_common], gb[:n_common])
+        if n_child > n_common:
+            child = np.concatenate([child, longer[n_common:n_child]])
+        return self._pack(child)
+
+    def mutate_one(self, rng: np.random.Generator, g: np.ndarray, rate: float) -> np.ndarray:
+        """Gene duplication (appended) and deletion, each with p = rate (off in §6.4); then, per gene (picked with
+        p = rate in the per-gene scheme), each field with p = rate: type +- one bit, AT + U(-m, m) (integer),
+        CT + U(-100, 100), protein parameters by their encoding's rules (§3.1.1, Table 3.1)."""
+        cfg, lay = self.cfg, self.lay
+        genes = self._genes(g).copy()
+        if cfg.genome_mutations and len(genes):
+            if rng.random() < rate and len(genes) < lay.max_genes:  # no duplication past max_genes
+                genes = np.concatenate([genes, genes[rng.integers(len(genes))][None, :]])
+            if rng.random() < rate:
+                genes = np.delete(genes, rng.integers(len(genes)), axis=0)
+        p = lay.n_params
+        for k in range(len(genes)):
+            if cfg.per_gene and not rng.random() < rate:
+                continue
+            rec = genes[k]
+            if cfg.type_mutations and rng.random() < rate:
+                rec[R_TYPE] = float(int(rec[R_TYPE]) ^ (1 << int(rng.integers(4))))
+            if rng.random() < rate:
+                m = int(cfg.affinity_mutation)
+                rec[R_AT] += float(rng.integers(-m, m + 1))
+            if rng.random() < rate:
+                rec[R_CT] += rng.uniform(-cfg.concentration_mutation, cfg.concentration_mutation)
+            defs = np.stack([rec[R_PROM:R_PROM + p], rec[R_PROM + p:R_PROM + 2 * p]])
+            defs = proteins.mutate_definitions(cfg.encoding, cfg.portions, rng, defs, rate, cfg.length)
+            rec[R_PROM:R_PROM + p], rec[R_PROM + p:R_PROM + 2 * p] = defs[0], defs[1]
+        return self._pack(genes)
+
+    def offspring(self, rng: np.random.Generator, a: np.ndarray, b: np.ndarray, rate: float) -> np.ndarray:
+        """Crossover always, then mutation (§3.1.1), row by row."""
+        return np.stack([self.mutate_one(rng, self.crossover_one(rng, a[i], b[i]), rate) for i in range(a.shape[0])])
+
+
+def gene_counts(genome: np.ndarray, record: int) -> dict[str, int]:
+    """Genes per type of a genome vector (a multi-typed gene counts once per type)."""
+    n = int(genome[0])
+    types = genome[1:1 + n * record].reshape(n, record)[:, R_TYPE].astype(np.int64)
+    names = {"environmental": T_ENVIRONMENTAL, "receptor": T_RECEPTOR, "regulatory": T_REGULATORY,
+             "behavioural": T_BEHAVIOURAL}
+    return {"genes": n, **{k: int(((types & bit) != 0).sum()) for k, bit in names.items()}}
+
+
+# ---- the compiled controller --------------------------------------------------------------------------------
+# Block layout in ``work[w0:]`` (integers stored as float64):
+#   header[H]: n_env, n_reg, n_beh, n_fed (inputs fed), first-step flag, rng state (two 32-bit halves), length;
+#   then one block of size 8 + 3L per running environmental, regulatory, then behavioural gene:
+#     [conc, AT, CT, x, output, activated, n_promoter_pixels, -] + bitmap[L] + promoter index[L] + value[L]
+#   (environmental genes keep their masked promoter protein as the bitmap; regulatory genes their output
+#   protein and their promoter's non-black pixels; behavioural genes only the promoter's pixels);
+#   then the cytoplasm: value[L], concentration[L].
+H = 8
+B_CONC, B_AT, B_CT, B_X, B_OUT, B_ACT, B_NPROM = range(7)
+B_HEAD = 8
+
+_M32 = np.uint64(0xFFFFFFFF)
+_S32 = np.uint64(32)
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_MIX1 = np.uint64(0xBF58476D1CE4E5B9)
+_MIX2 = np.uint64(0x94D049BB133111EB)
+_S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
+_2M53 = 1.0 / 9007199254740992.0
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _uniform(state: np.uint64):
+    """splitmix64: (u in [0, 1), next state)."""
+    s = state + _GOLDEN
+    z = s
+    z = (z ^ (z >> _S30)) * _MIX1
+    z = (z ^ (z >> _S27)) * _MIX2
+    z = z ^ (z >> _S31)
+    return float(z >> _S11) * _2M53, s
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _counts(genome: np.ndarray, g0: int, dims: np.ndarray):
+    """(n_env, n_reg, n_beh, receptor record index or -1) of the genome at ``genome[g0:]``."""
+    f = dims[D_F]
+    n = min(int(genome[g0]), dims[D_MAX])
+    n_env = n_reg = n_beh = 0
+    receptor = -1
+    for r in range(n):
+        t = int(genome[g0 + 1 + r * f + R_TYPE])
+        if t & T_ENVIRONMENTAL:
+            n_env += 1
+        if t & T_REGULATORY:
+            n_reg += 1
+        if t & T_BEHAVIOURAL:
+            n_beh += 1
+        if t & T_RECEPTOR and receptor < 0:
+            receptor = r
+    return n_env, n_reg, n_beh, receptor
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _bound(genome: np.ndarray, g0: int, dims: np.ndarray) -> int:
+    """Block size of the controller of the genome at ``genome[g0:]``."""
+    n_env, n_reg, n_beh, _ = _counts(genome, g0, dims)
+    length = dims[D_LEN]
+    return H + (n_env + n_reg + n_beh) * (B_HEAD + 3 * length) + 2 * length
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def behavioural_count(work: np.ndarray, w0: int) -> int:
+    return int(work[w0 + 2])
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _promoter_pixels(work: np.ndarray, blk: int, length: int, bitmap_at: int) -> None:
+    """Compact the promoter bitmap built in the block's value list into its non-black (index, value) pairs
+    (in place: pair k <= pixel i is written after pixel i is read)."""
+    k = 0
+    for i in range(length):
+        v = work[bitmap_at + i]
+        if v != 0.0:
+            work[blk + B_HEAD + length + k] = i
+            work[blk + B_HEAD + 2 * length + k] = v
+            k += 1
+    work[blk + B_NPROM] = k
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _reset(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: int, seed: int) -> None:
+    """Split the genome into running genes, build every bitmap once, zero the concentrations, seed the stream."""
+    f, p, enc, portions, length = dims[D_F], dims[D_P], dims[D_ENC], dims[D_PORTIONS], dims[D_LEN]
+    n = min(int(genome[g0]), dims[D_MAX])
+    n_env, n_reg, n_beh, receptor = _counts(genome, g0, dims)
+    bs = B_HEAD + 3 * length
+    cyto = w0 + H + (n_env + n_reg + n_beh) * bs
+    work[w0 + 0] = n_env
+    work[w0 + 1] = n_reg
+    work[w0 + 2] = n_beh
+    work[w0 + 3] = min(dims[D_IN], n_env)
+    work[w0 + 4] = 1.0
+    s = np.uint64(seed)
+    work[w0 + 5] = float(s >> _S32)
+    work[w0 + 6] = float(s & _M32)
+    work[w0 + 7] = length
+    # the receptor's output protein, built in the cytoplasm area (free until the first step)
+    if receptor >= 0:
+        proteins.build(enc, genome, g0 + 1 + receptor * f + R_PROM + p, portions, length, work, cyto)
+    e = r = b = 0
+    for g in range(n):
+        rec = g0 + 1 + g * f
+        t = int(genome[rec + R_TYPE])
+        at = genome[rec + R_AT]
+        ct = genome[rec + R_CT]
+        if t & T_ENVIRONMENTAL:
+            blk = w0 + H + e * bs
+            work[blk + B_CONC] = SATURATION
+            proteins.build(enc, genome, rec + R_PROM, portions, length, work, blk + B_HEAD)
+            if receptor >= 0:
+                for i in range(length):
+                    if work[cyto + i] == 0.0:
+                        work[blk + B_HEAD + i] = 0.0
+            e += 1
+        if t & T_REGULATORY:
+            blk = w0 + H + (n_env + r) * bs
+            work[blk + B_CONC] = 0.0
+            work[blk + B_AT] = at
+            work[blk + B_CT] = ct
+            proteins.build(enc, genome, rec + R_PROM, portions, length, work, blk + B_HEAD + 2 * length)
+            _promoter_pixels(work, blk, length, blk + B_HEAD + 2 * length)
+            proteins.build(enc, genome, rec + R_PROM + p, portions, length, work, blk + B_HEAD)
+            r += 1
+        if t & T_BEHAVIOURAL:
+            blk = w0 + H + (n_env + n_reg + b) * bs
+            work[blk + B_AT] = at
+            work[blk + B_CT] = ct
+            x = 1.0
+            if dims[D_OUTPUT_X] != 0 and enc == proteins.ENC_FRACTAL:
+                x = genome[rec + R_PROM + p]
+            work[blk + B_X] = x
+            work[blk + B_OUT] = 0.0
+            work[blk + B_ACT] = 0.0
+            proteins.build(enc, genome, rec + R_PROM, portions, length, work, blk + B_HEAD + 2 * length)
+            _promoter_pixels(work, blk, length, blk + B_HEAD + 2 * length)
+            b += 1
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _probability(dp: float, at: float) -> float:
+    """Eq. 3.2 with C_t = 0, C_s = 20."""
+    if at >= 0.0:
+        return 0.5 + math.tanh((dp - at - C_T) / C_S) / 2.0
+    return 0.5 - math.tanh((dp + at - C_T) / C_S) / 2.0
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _compare(work: np.ndarray, blk: int, length: int, cyto: int):
+    """(dP, mean concentration) of the cytoplasm against the promoter whose pixel list is in block ``blk``."""
+    k = int(work[blk + B_NPROM])
+    dp = 0.0
+    csum = 0.0
+    idx_at = blk + B_HEAD + length
+    val_at = blk + B_HEAD + 2 * length
+    for q in range(k):
+        i = int(work[idx_at + q])
+        dp += abs(work[cyto + i] - work[val_at + q])
+        csum += work[cyto + length + i]
+    return dp, (csum / k if k > 0 else 0.0)
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _merge(work: np.ndarray, base: int, n_env: int, n_reg: int, bs: int, length: int, cyto: int) -> None:
+    """§3.1.4 merge into the cytoplasm (values at ``cyto``, concentrations at ``cyto + length``): per pixel the
+    first strictly highest value wins, over the present regulatory output proteins in genome order and then the
+    present environmental proteins (merged among themselves first, masked at reset), and brings its
+    concentration; no value above black leaves (0, 0)."""
+    for i in range(length):
+        best = 0.0
+        conc = 0.0
+        for r in range(n_reg):
+            blk = base + (n_env + r) * bs
+            c = work[blk + B_CONC]
+            if c > ZERO_DELTA:
+                v = work[blk + B_HEAD + i]
+                if v > best:
+                    best = v
+                    conc = c
+        ev = 0.0
+        ec = 0.0
+        for e in range(n_env):
+            blk = base + e * bs
+            c = work[blk + B_CONC]
+            if abs(c) > ZERO_DELTA:
+                v = work[blk + B_HEAD + i]
+                if v > ev:
+                    ev = v
+                    ec = c
+        if ev > best:
+            best = ev
+            conc = ec
+        work[cyto + i] = best
+        work[cyto + length + i] = conc
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _step(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: int, obs: np.ndarray, o0: int,
+          outputs: np.ndarray, u0: int) -> None:
+    """One FGRN iteration (Alg. 4.1 / 3.2) of the controller in ``work[w0:]``; writes ``outputs[u0:]``."""
+    n_env, n_reg, n_beh = int(work[w0]), int(work[w0 + 1]), int(work[w0 + 2])
+    n_fed = int(work[w0 + 3])
+    length = int(work[w0 + 7])
+    bs = B_HEAD + 3 * length
+    base = w0 + H
+    cyto = base + (n_env + n_reg + n_beh) * bs
+    # decay (Eq. 3.1), every step but the first
+    if work[w0 + 4] != 0.0:
+        work[w0 + 4] = 0.0
+    else:
+        for r in range(n_reg):
+            blk = base + (n_env + r) * bs
+            work[blk + B_CONC] = max(0.0, PERSISTENCE * work[blk + B_CONC] - DIFFUSION)
+    # inputs as environmental concentrations (§4.1, §4.4)
+    mode = dims[D_RANGE]
+    a, c0 = (0.5, 0.5) if mode == INPUT_UNIT else ((1.0, 0.0) if mode == INPUT_SYMMETRIC else (1.0, 1.0))
+    for e in range(n_fed):
+        work[base + e * bs + B_CONC] = SATURATION * (a * obs[o0 + e] + c0)
+    _merge(work, base, n_env, n_reg, bs, length, cyto)
+    # activation of regulatory then behavioural genes, one uniform draw each
+    state = (np.uint64(work[w0 + 5]) << _S32) | np.uint64(work[w0 + 6])
+    for r in range(n_reg):
+        blk = base + (n_env + r) * bs
+        dp, cbar = _compare(work, blk, length, cyto)
+        u, state = _uniform(state)
+        if u < _probability(dp, work[blk + B_AT]):
+            c = work[blk + B_CONC] + cbar * math.tanh((cbar - work[blk + B_CT]) / C_W) / C_I
+            work[blk + B_CONC] = min(max(c, 0.0), SATURATION)
+    check = dims[D_CT_CHECK] != 0
+    for b in range(n_beh):
+        blk = base + (n_env + n_reg + b) * bs
+        dp, cbar = _compare(work, blk, length, cyto)
+        u, state = _uniform(state)
+        work[blk + B_ACT] = 0.0
+        if u < _probability(dp, work[blk + B_AT]):
+            ct = work[blk + B_CT]
+            if check and cbar < ct:
+                work[blk + B_OUT] = 0.0
+            else:
+                at = work[blk + B_AT]
+                sgn = 1.0 if at > 0.0 else (-1.0 if at < 0.0 else 0.0)
+                work[blk + B_OUT] = sgn * (cbar - ct) * work[blk + B_X]
+                work[blk + B_ACT] = 1.0
+    work[w0 + 5] = float(state >> _S32)
+    work[w0 + 6] = float(state & _M32)
+    # outputs: every behavioural gene's (the pi series reads them all), zeros for missing ones
+    real = dims[D_MODE] != 0
+    n_out = max(dims[D_OUT], n_beh)
+    for k in range(n_out):
+        if k < n_beh:
+            blk = base + (n_env + n_reg + k) * bs
+            outputs[u0 + k] = work[blk + B_OUT] if real else work[blk + B_ACT]
+        else:
+            outputs[u0 + k] = 0.0
