@@ -210,6 +210,9 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--out", default="results/figures")
     pl.set_defaults(func=cmd_plot)
 
+    from grn import proteins_cli
+    proteins_cli.add_commands(sub)
+
     from grn import bus_commands as bus
     ro = sub.add_parser("router", help="a Zenoh router (no zenohd is packaged; this is one)")
     bus.add_bus_flags(ro, serves=True)

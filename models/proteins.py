@@ -36,6 +36,11 @@ Mondrian (§5.2, Table 5.1, Fig. 5.5), definition (op, then per portion d, p, v1
 Initial and mutation values are uniform (integers for the integer parameters); mutated parameters are clipped
 to the full range (Tables 5.1, 5.2).
 
+Facts taken from the ppsn2012 code where the thesis is silent: the landscape ring (both legs, the valley wraps),
+integer truncation of the gradient, the valley's start pb - floor(wb/2). Where they differ the thesis wins:
+Mondrian pb > 15 blacks the last pb - 15 lines (the code: the last 30 - pb), Tables 5.1 / 5.2 for initial
+ranges and mutation (the code: positions wrap mod L, Mondrian values flip bits, wb initialised in [0, 156]).
+
 The compiled :func:`build` allocates nothing and has no raise path (``_nrt=False``, ``error_model="numpy"``),
 so other ``_nrt=False`` numba code can call it on flat buffers; integer parameters are truncated and clamped to
 their full range there, so no definition can write out of bounds. The Python helpers validate strictly.
@@ -374,12 +379,15 @@ def rules(encoding: int, portions: int, length: int = 225) -> Rules:
         if length < 2:
             raise ValueError(f"a landscape protein needs length >= 2, got {length}")
         last = length - 1
-        pos = (0, last, True, 112, 0, last, False)
-        height = (0, WHITE, True, 64, 0, WHITE, False)
+        # rows: (init_low, init_high, integer, delta, clip_low, clip_high, flip)
+        pos = (0, last, True, 112, 0, last, False)   # Table 5.2: clipped (the code wrapped positions mod L)
+        height = (0, WHITE, True, 64, 0, WHITE, False)   # Table 5.2: init [0, 127] (the code: rand(max_value))
+        # Table 5.2: wb init [0, 157], full [0, 224] (the code: rand(157) = [0, 156], bound at 225)
         width = (0, min(LANDSCAPE_BLACK_INIT, last), True, 56, 0, last, False)
         rows = [pos, pos, height, height, pos, width]
     else:
         param_count(encoding, portions)
+        # Table 5.1: uniform steps p +-8, v +-64, pb +-15, clipped (the code flipped bits / shifted pb mod 30)
         binary = (0, 1, True, 0, 0, 1, True)
         rows = [binary]
         for _ in range(portions):

@@ -8,6 +8,7 @@ import numpy as np
 from models import proteins
 from models.fgrn import INPUT_RANGES, FGRNConfig, FGRNGenetics, FGRNLayout
 from models.genome import GenomeLayout
+from models.imro_landscape import IMROLandscapeConfig
 from models.imro import (AGEING_PPSN2012, AGEING_THESIS, BOOLEAN_ACTIVE, BOOLEAN_GAMMA, OUTPUT_BOOLEAN,
                          OUTPUT_REAL, IMROConfig)
 from models.rnn import RNNConfig
@@ -16,6 +17,7 @@ from protocol.spec import FGRNSpec, IMROSpec, RNNSpec
 MODEL_IMRO = 0
 MODEL_RNN = 1
 MODEL_FGRN = 2
+MODEL_IMRO_LANDSCAPE = 3
 
 
 @dataclass(frozen=True, eq=False)
@@ -66,7 +68,8 @@ def fgrn_config(spec: FGRNSpec, n_inputs: int, n_outputs: int, real_outputs: boo
 
 def build_model(spec, n_inputs: int, n_outputs: int, real_outputs: bool) -> Model | FGRNModel:
     if isinstance(spec, IMROSpec):
-        cfg = IMROConfig(n_inputs=n_inputs, n_outputs=n_outputs, n_regulatory=spec.regulatory_genes,
+        config = IMROLandscapeConfig if spec.protein == "landscape" else IMROConfig
+        cfg = config(n_inputs=n_inputs, n_outputs=n_outputs, n_regulatory=spec.regulatory_genes,
                          state_size=spec.state_size, level_max=spec.level_max, lifespan_max=spec.lifespan_max,
                          weight_max=spec.weight_max, alpha_max=spec.alpha_max, beta_max=spec.beta_max,
                          gamma_delta=spec.gamma_mutation,
@@ -74,7 +77,8 @@ def build_model(spec, n_inputs: int, n_outputs: int, real_outputs: bool) -> Mode
                          boolean_rule=BOOLEAN_ACTIVE if spec.boolean_output == "active" else BOOLEAN_GAMMA,
                          ageing=AGEING_PPSN2012 if spec.protein_ageing == "ppsn2012" else AGEING_THESIS,
                          component_crossover=spec.crossover == "component")
-        return Model(MODEL_IMRO, cfg.dims(), cfg.layout(), spec.mutation_rate)
+        kind = MODEL_IMRO_LANDSCAPE if spec.protein == "landscape" else MODEL_IMRO
+        return Model(kind, cfg.dims(), cfg.layout(), spec.mutation_rate)
     if isinstance(spec, RNNSpec):
         cfg = RNNConfig(n_inputs=n_inputs, n_outputs=n_outputs, n_neurons=spec.neurons,
                         output_mode=1 if real_outputs else 0)

@@ -99,6 +99,8 @@ class IMROSpec(_Frozen):
                                  "components (promoter, activation, protein output), as the ppsn2012 code")
     protein_ageing: Literal["thesis", "ppsn2012"] = Field(
         "thesis", description="thesis: Alg. 6.1 order (merge, then age); ppsn2012: age before merging")
+    protein: Literal["direct", "landscape"] = Field(
+        "direct", description="direct: level arrays (§6.3.3); landscape: IMRO(Landscape) of §7.1")
 
 
 class RNNSpec(_Frozen):

@@ -437,10 +437,11 @@ def matching_score(mask, weights, state) -> float:
 class IMRO:
     """IMRO controller (Alg. 6.1) on a flat genome laid out as models.imro (inputs, regulatory, outputs)."""
 
-    def __init__(self, genome, dims):
+    def __init__(self, genome, dims, level_width: int | None = None):
         genome = [float(v) for v in genome]
         dims = [int(d) for d in dims]
         self.n_in, self.n_reg, self.n_out, self.n, mode = dims[:5]
+        lw = level_width or self.n          # length of the protein level arrays (§7.1: 224)
         self.real = mode == OUTPUT_REAL
         self.boolean_active = len(dims) > 5 and dims[5] == BOOLEAN_ACTIVE
         self.age_first = len(dims) > 6 and dims[6] == AGEING_PPSN2012
@@ -455,14 +456,14 @@ class IMRO:
 
         self.inputs = []
         for _ in range(self.n_in):
-            levels = take(n)
+            levels = take(lw)
             (beta,) = take(1)
             self.inputs.append(InputGene(levels, beta))
         self.regulatory = []
         for _ in range(self.n_reg):
             mask, weights = take(n), take(n)
             alpha, theta = take(2)
-            levels = take(n)
+            levels = take(lw)
             beta, tau = take(2)
             self.regulatory.append(RegulatoryGene(mask, weights, alpha, theta, levels, beta, tau))
         self.outputs = []
@@ -480,6 +481,9 @@ class IMRO:
         self.proteins = []
         self.state = [0.0] * self.n
 
+    def _cell_state(self) -> list:
+        return merge(self.proteins, self.n)
+
     def _age(self) -> None:
         for p in self.proteins:
             p.ttl -= 1
@@ -490,7 +494,7 @@ class IMRO:
             self._age()
         for i, (gene, x) in enumerate(zip(self.inputs, inputs)):
             self.proteins.append(Protein(gene.levels, gene.beta * x, 1, f"in{i}"))
-        state = merge(self.proteins, self.n)
+        state = self._cell_state()
         self.state = state
         if not self.age_first:                    # Alg. 6.1: inputs, merge, age, regulate
             self._age()
@@ -514,6 +518,36 @@ class IMRO:
                 outs.append(scalar_output(a, gene.gamma, self.real))
         self.proteins.extend(emitted)             # merged from the next step on
         return outs
+
+
+class IMROLandscape(IMRO):
+    """IMRO(Landscape) (§7.1): regulatory levels are 224-long landscape proteins (built by ``bitmap(defn)``), the
+    merge runs over the 224 positions and the cell state is the mean of each portion of 224 / N."""
+
+    def __init__(self, genome, dims, bitmap):
+        genome = [float(v) for v in genome]
+        d = [int(v) for v in dims]
+        n_in, n_reg, n = d[0], d[1], d[3]
+        self.width = d[7]
+        part = self.width // n
+        flat = []          # rewrite the genome in the direct layout with expanded levels, then parse as IMRO
+        pos = 0
+        for _ in range(n_in):
+            levels, beta = genome[pos:pos + n], genome[pos + n]
+            flat += [lvl for lvl in levels for _ in range(part)] + [beta]
+            pos += n + 1
+        reg = []
+        for _ in range(n_reg):
+            g = genome[pos:pos + 2 * n + 10]
+            reg.append((g[:2 * n + 2], [float(v) for v in bitmap(g[2 * n + 2:2 * n + 8])], g[2 * n + 8:]))
+            pos += 2 * n + 10
+        outs = genome[pos:]
+        super().__init__(flat + [v for r in reg for v in r[0] + r[1] + r[2]] + outs, d[:7], level_width=self.width)
+
+    def _cell_state(self) -> list:
+        wide = merge(self.proteins, self.width)
+        part = self.width // self.n
+        return [sum(wide[j * part:(j + 1) * part]) / part for j in range(self.n)]
 
 
 # ---- RNN ----------------------------------------------------------------------------------------------------

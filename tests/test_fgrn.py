@@ -103,3 +103,27 @@ def test_pi_series_double_double_matches_exact_fractions():
         assert f == pytest.approx(r.fitness, rel=1e-24, abs=1e-30)
         nontrivial += f != -math.pi
     assert nontrivial >= 5
+
+
+@pytest.mark.parametrize("plant", [{"name": "single-pole"}, {"name": "double-pole"},
+                                   {"name": "pattern", "pattern": 3}, {"name": "mountain-car"}])
+def test_imro_landscape_rollout_equals_plain_python_twin(plant):
+    """§7.1: the merge over 224 positions and the 8 portion means, against the twin on a wide IMRO."""
+    spec = parse_spec({"plant": plant, "model": {"name": "imro", "protein": "landscape"}})
+    task, model = setup(spec)
+    rng = np.random.default_rng(11)
+    genomes = _evolved(spec, 10, rng, 300)
+    cap = 1000
+    rt = ref.task_from_spec(spec.plant)
+    rt.max_steps = min(rt.max_steps, cap)
+    task = type(task)(**{**task.__dict__, "max_steps": rt.max_steps})
+    starts = task.starts(0, 0, np.arange(len(genomes)))
+    ev = evaluate(task, model, genomes, starts)
+    build = lambda q: [int(v) for v in proteins.bitmap("landscape", np.asarray(q), 1, 224)]  # noqa: E731
+    varied = set()
+    for i, g in enumerate(genomes):
+        r = ref.rollout(rt, ref.IMROLandscape(g, model.dims, build), start=starts[i].tolist(),
+                        obs_rows=task.obs_spec.tolist())
+        assert ev.fitness[i] == r.fitness and ev.steps[i] == r.steps
+        varied.add(r.fitness)
+    assert len(varied) > 1

@@ -33,8 +33,8 @@ import math
 import numpy as np
 from numba import njit
 
-from models import fgrn, imro, rnn
-from models.registry import MODEL_FGRN, MODEL_IMRO
+from models import fgrn, imro, imro_landscape, rnn
+from models.registry import MODEL_FGRN, MODEL_IMRO, MODEL_IMRO_LANDSCAPE
 from plants import acrobot, cartpole, mountain_car, pi
 from plants.kinds import (ACTION_ARGMAX3, ACTION_BANG_BANG, ACTION_PATTERN, ACTION_PI_BITS, ACTION_PI_SERIES,
                          ACTION_REAL, PLANT_ACROBOT, PLANT_CARTPOLE, PLANT_MOUNTAIN_CAR, PLANT_PATTERN, PLANT_PI,
@@ -62,6 +62,8 @@ def work_size(model: int, genome: np.ndarray, dims: np.ndarray) -> int:
         return imro.work_size(genome, dims)
     if model == MODEL_FGRN:
         return fgrn._bound(genome, 0, dims)
+    if model == MODEL_IMRO_LANDSCAPE:
+        return imro_landscape._bound(genome, 0, dims)
     return rnn.work_size(genome, dims)
 
 
@@ -71,6 +73,8 @@ def controller_reset(model: int, genome: np.ndarray, dims: np.ndarray, work: np.
         imro.reset(genome, dims, work)
     elif model == MODEL_FGRN:
         fgrn._reset(genome, 0, dims, work, 0, seed)
+    elif model == MODEL_IMRO_LANDSCAPE:
+        imro_landscape._reset(genome, 0, dims, work, 0)
     else:
         rnn.reset(genome, dims, work)
 
@@ -81,6 +85,8 @@ def controller_step(model: int, genome, dims, work, obs, outputs) -> None:
         imro.step(genome, dims, work, obs, outputs)
     elif model == MODEL_FGRN:
         fgrn._step(genome, 0, dims, work, 0, obs, 0, outputs, 0)
+    elif model == MODEL_IMRO_LANDSCAPE:
+        imro_landscape._step(genome, 0, dims, work, 0, obs, 0, outputs, 0)
     else:
         rnn.step(genome, dims, work, obs, outputs)
 
@@ -137,6 +143,8 @@ def _work_bound(model: int, genomes: np.ndarray, g0: int, dims: np.ndarray) -> i
         return imro._bound(genomes, g0, dims)
     if model == MODEL_FGRN:
         return fgrn._bound(genomes, g0, dims)
+    if model == MODEL_IMRO_LANDSCAPE:
+        return imro_landscape._bound(genomes, g0, dims)
     return rnn.work_size(genomes, dims)
 
 
@@ -277,6 +285,8 @@ def _episode(model, genomes, g0, dims, plant, kernel, params, c1, c2, ca, obs_sp
         imro._reset(genomes, g0, dims, work, 0)
     elif model == MODEL_FGRN:
         fgrn._reset(genomes, g0, dims, work, 0, seed)
+    elif model == MODEL_IMRO_LANDSCAPE:
+        imro_landscape._reset(genomes, g0, dims, work, 0)
     else:
         rnn._reset(genomes, g0, dims, work, 0)
     steps = 0
@@ -289,6 +299,8 @@ def _episode(model, genomes, g0, dims, plant, kernel, params, c1, c2, ca, obs_sp
             imro._step(genomes, g0, dims, work, 0, obs, 0, outputs, 0)
         elif model == MODEL_FGRN:
             fgrn._step(genomes, g0, dims, work, 0, obs, 0, outputs, 0)
+        elif model == MODEL_IMRO_LANDSCAPE:
+            imro_landscape._step(genomes, g0, dims, work, 0, obs, 0, outputs, 0)
         else:
             rnn._step(genomes, g0, dims, work, 0, obs, 0, outputs, 0)
         reward = 0.0
