@@ -81,6 +81,20 @@ def compare(row: Row, summary: dict) -> dict:
         ours_f = Stat(f["mean"], f["sd"], f["median"], f["best"], f["worst"], f["n"])
         cells["final"] = (f"{ours_f.mean_sd()} med {_fmt(ours_f.median)} / {t['final_mean']}({t['final_sd']}) "
                           f"med {t['final_median']}, p {_p(welch_p(ours_f, t['final_mean'], t['final_sd'], n_thesis))}")
+    if row.metric == "pi":
+        from plants.pi import binary_value, correct_decimals
+        f = summary["final_fitness"]
+        cells["success"] = "-"
+        if row.spec["plant"]["mode"] == "binary":
+            cells["ours"] = (f"median {f['median']:.0f} bits = {binary_value(int(f['median'])):.10g}, "
+                             f"best {f['best']:.0f} bits = {binary_value(int(f['best'])):.10g}")
+            cells["thesis"] = f"median {t['median']}, best {t['best']}"
+        else:
+            cells["ours"] = (f"median {correct_decimals(f['median'])} decimals (error {-f['median']:.2g}), "
+                             f"best {correct_decimals(f['best'])} decimals (error {-f['best']:.2g})")
+            cells["thesis"] = (f"median {t['median_decimals']} decimals ({t['median']}), best {t['best_decimals']} "
+                               f"in double precision ({t['best']}), 23 in extended precision")
+        cells["p"] = "-"
     if row.metric == "trajectory":
         tr = summary["best_trajectory"]
         from coordinator.report import Stat

@@ -129,4 +129,135 @@ def _imro_rows() -> list[Row]:
     return rows
 
 
-ROWS: list[Row] = _t411() + _imro_rows()
+# ---- the FGRN family (issue 3) -------------------------------------------------------------------------------
+FGA = {"name": "fga"}
+# §4.2: the original FGRN (inputs in [0, 1]); §4.4: negative inputs; §4.4 doubled range; §4.5: + CT check.
+FGRN_ORIGINAL = {"name": "fgrn"}
+FGRN_NEGATIVE = {"name": "fgrn", "input_range": "symmetric"}
+FGRN_DOUBLE = {"name": "fgrn", "input_range": "double"}
+FGRN_CHECK = {"name": "fgrn", "input_range": "symmetric", "behavioural_ct_check": True}
+# §6.4: the §4.5 system without genome-level mutations
+FGRN_CH6 = {**FGRN_CHECK, "genome_mutations": False}
+CH4_POLES = [("SPB(0.5m)", _pole("single-pole", 0.5)), ("SPB(1.0m)", _pole("single-pole", 1.0)),
+             ("SPB(2.0m)", _pole("single-pole", 2.0)), ("DPB", _pole("double-pole")),
+             ("SPB(0.5m) NV", _pole("single-pole", 0.5, False)), ("SPB(1.0m) NV", _pole("single-pole", 1.0, False)),
+             ("SPB(2.0m) NV", _pole("single-pole", 2.0, False)), ("DPB NV", _pole("double-pole", velocities=False))]
+# per table: (model, search, rows of (success %, final median, mean, SD, ets median, mean, SD))
+CH4_TABLES = {
+    "4.5": ("fga", FGRN_ORIGINAL, FGA, [(94, 100000, 94103, 23343, 2612, 3296, 2197),
+                                        (82, 100000, 82513, 37342, 2140, 2673, 1614),
+                                        (86, 100000, 87147, 32195, 2206, 2607, 1392), (0, 80, 79, 35, None, None, None),
+                                        (24, 251, 24221, 42584, 5982, 6038, 2324), (20, 250, 21918, 39619, 5112, 4993, 2284),
+                                        (22, 253, 22229, 41303, 3720, 5109, 2407), (0, 35, 38, 7, None, None, None)]),
+    "4.6": ("alps", FGRN_ORIGINAL, ALPS_CH4, [(96, 100000, 96430, 17542, 2339, 2947, 2215),
+                                              (96, 100000, 96801, 15677, 2247, 2955, 2277),
+                                              (96, 100000, 98127, 10845, 3081, 3177, 2096), (0, 69, 69, 19, None, None, None),
+                                              (28, 3245, 32123, 43136, 6991, 6145, 2531),
+                                              (14, 264, 17216, 34437, 8822, 7973, 2037),
+                                              (34, 1497, 38408, 46815, 6155, 5551, 2276), (0, 35, 35, 3, None, None, None)]),
+    "4.8": ("negative", FGRN_NEGATIVE, ALPS_CH4, [(100, 100000, 100000, 0, 593, 756, 818),
+                                                  (100, 100000, 100000, 0, 832, 957, 732),
+                                                  (100, 100000, 100000, 0, 609, 676, 546), (0, 47, 51, 12, None, None, None),
+                                                  (4, 193, 4759, 19539, 8185, 8185, 1544),
+                                                  (10, 222, 10448, 29866, 4766, 5368, 2353),
+                                                  (14, 195, 14335, 34574, 3283, 4310, 2597), (0, 26, 27, 3, None, None, None)]),
+    "4.9": ("double", FGRN_DOUBLE, ALPS_CH4, [(88, 100000, 91491, 26659, 3365, 3916, 2303),
+                                              (82, 100000, 82936, 36511, 3660, 3540, 2072),
+                                              (68, 100000, 69757, 44311, 3917, 4392, 2470), (0, 41, 47, 17, None, None, None),
+                                              (44, 36172, 50677, 46400, 5193, 5130, 2802),
+                                              (54, 100000, 58793, 46871, 5467, 5928, 2852),
+                                              (66, 100000, 68797, 45198, 5436, 5501, 2120), (0, 33, 35, 9, None, None, None)]),
+    "4.10": ("ctcheck", FGRN_CHECK, ALPS_CH4, [(100, 100000, 100000, 0, 408, 559, 487),
+                                               (100, 100000, 100000, 0, 355, 438, 383),
+                                               (100, 100000, 100000, 0, 335, 502, 454), (0, 125, 126, 17, None, None, None),
+                                               (100, 100000, 100000, 0, 1780, 1997, 1337),
+                                               (100, 100000, 100000, 0, 2059, 2396, 1561),
+                                               (100, 100000, 100000, 0, 1906, 2179, 1515), (0, 45, 46, 8, None, None, None)]),
+}
+
+
+def _slug(text: str) -> str:
+    return text.lower().replace("(", "").replace(")", "").replace(" ", "-").replace(".", "")
+
+
+def _fgrn_rows() -> list[Row]:
+    rows = [
+        # Table 3.3: FGA, 100 runs of 1,000 generations (100 evaluations each); all mutations at 0.01 (§3.3.2)
+        Row("3.3", "FGRN pi experiment 1 (binary)", "t3.3-fgrn-pi-binary",
+            _spec("Table 3.3 FGRN pi binary", {"name": "pi", "mode": "binary"},
+                  {**FGRN_ORIGINAL, "behavioural_ct_check": True, "mutation_scheme": "per-field",
+                   "mutation_rate": 0.01}, FGA, 100_000, runs=100, stop_at_success=False),
+            "pi", {"median": 3.1411, "best": 3.1415926}),
+        Row("3.3", "FGRN pi experiment 2 (series)", "t3.3-fgrn-pi-series",
+            _spec("Table 3.3 FGRN pi series", {"name": "pi", "mode": "series"},
+                  {**FGRN_ORIGINAL, "behavioural_ct_check": True, "mutation_scheme": "per-field",
+                   "mutation_rate": 0.01}, FGA, 100_000, runs=100, stop_at_success=False),
+            "pi", {"median": 3.141592658, "best": 3.141592653589793, "median_decimals": 8, "best_decimals": 15}),
+    ]
+    for table, (tag, model, search, data) in CH4_TABLES.items():
+        for (label, plant), (succ, fmed, fmean, fsd, emed, emean, esd) in zip(CH4_POLES, data):
+            rows.append(Row(table, f"FGRN {label}", f"t{table}-fgrn-{tag}-{_slug(label)}",
+                            _spec(f"Table {table} FGRN {label}", plant, model, search, 10000), "evaluations",
+                            {"success": succ, "final_median": fmed, "final_mean": fmean, "final_sd": fsd,
+                             "median": emed, "mean": emean, "sd": esd}))
+    # Table 5.3: the §4.5 system and GA with each protein encoding: SPB(1.0 m) and the three patterns
+    t53 = {"fractal": [(100, 438, 383), (100, 3703, 3838), (100, 1475, 1346), (26, 12012, 4118)],
+           "landscape": [(100, 326, 348), (100, 3663, 3948), (100, 1125, 1128), (30, 12782, 5123)],
+           "mondrian-1": [(100, 431, 349), (94, 5317, 3954), (100, 1120, 944), (30, 9754, 5123)],
+           "mondrian-2": [(100, 534, 404), (94, 6782, 4710), (100, 2072, 1843), (28, 9392, 4751)],
+           "mondrian-4": [(100, 980, 696), (86, 8690, 4873), (98, 2343, 1986), (16, 10847, 2741)]}
+    problems = [("SPB", _pole("single-pole")), ("pattern 1", {"name": "pattern", "pattern": 1}),
+                ("pattern 2", {"name": "pattern", "pattern": 2}), ("pattern 3", {"name": "pattern", "pattern": 3})]
+    for enc, cells in t53.items():
+        name, _, portions = enc.partition("-")
+        model = {**FGRN_CHECK, "encoding": name, **({"mondrian_portions": int(portions)} if portions else {})}
+        for (label, plant), (succ, mean, sd) in zip(problems, cells):
+            # pattern 3 ran past 10,000 evaluations (means above 10,000): budget 20,000 (assumed, §5.4)
+            budget = 20_000 if label == "pattern 3" else 10_000
+            rows.append(Row("5.3", f"FGRN {enc} {label}", f"t5.3-fgrn-{enc}-{_slug(label)}",
+                            _spec(f"Table 5.3 FGRN {enc} {label}", plant, model, ALPS_CH4, budget), "evaluations",
+                            {"success": succ, "mean": mean, "sd": sd}))
+    # Tables 6.1-6.3, FGRN column: §6.4 (ALPS of §6.4, the §4.5 system, no genome-level mutations)
+    acrobot_fgrn = {**FGRN_CH6}
+    rows += [
+        Row("6.1", "FGRN pattern 1", "t6.1-fgrn-pattern-1",
+            _spec("Table 6.1 FGRN pattern 1", {"name": "pattern", "pattern": 1}, FGRN_CH6, ALPS_CH6, 10000),
+            "evaluations", {"success": 100, "mean": 2434, "sd": 2271}),
+        Row("6.1", "FGRN pattern 2", "t6.1-fgrn-pattern-2",
+            _spec("Table 6.1 FGRN pattern 2", {"name": "pattern", "pattern": 2}, FGRN_CH6, ALPS_CH6, 10000),
+            "evaluations", {"success": 100, "mean": 1073, "sd": 1102}),
+        Row("6.1", "FGRN pattern 3", "t6.1-fgrn-pattern-3",
+            _spec("Table 6.1 FGRN pattern 3", {"name": "pattern", "pattern": 3}, FGRN_CH6, ALPS_CH6, 10000),
+            "evaluations", {"success": 68, "mean": 9554, "sd": 4986}),
+        Row("6.2", "FGRN single pole", "t6.2-fgrn-spb",
+            _spec("Table 6.2 FGRN single pole", _pole("single-pole"), FGRN_CH6, ALPS_CH6, 10000),
+            "evaluations", {"success": 100, "mean": 306, "sd": 303, "best": 35, "worst": 2005}),
+        Row("6.2", "FGRN double pole", "t6.2-fgrn-dpb",
+            _spec("Table 6.2 FGRN double pole", _pole("double-pole"), FGRN_CH6, ALPS_CH6, 10000),
+            "evaluations", {"success": 0}),  # its best controller balanced 228 steps (§6.4.1)
+        Row("6.3", "FGRN acrobot", "t6.3-fgrn-acrobot",
+            _spec("Table 6.3 FGRN acrobot", {"name": "acrobot"}, acrobot_fgrn, ALPS_CH6, 3000, stop_at_success=False),
+            "trajectory", {"mean": 435.7, "sd": 172.1, "best": 270, "worst": 1050}),
+    ]
+    # Tables 7.1-7.3, IMRO(Landscape) column
+    land = {"name": "imro", "protein": "landscape"}
+    t71 = [(1, 143, 109), (2, 216, 186), (3, 1102, 958)]
+    for k, mean, sd in t71:
+        rows.append(Row("7.1", f"IMRO(Landscape) pattern {k}", f"t7.1-imrol-pattern-{k}",
+                        _spec(f"Table 7.1 IMRO(Landscape) pattern {k}", {"name": "pattern", "pattern": k}, land,
+                              ALPS_CH6, 10000), "evaluations", {"success": 100, "mean": mean, "sd": sd}))
+    t72 = [("single pole", _pole("single-pole"), 100, 143, 121, 4, 497),
+           ("double pole", _pole("double-pole"), 92, 3324, 1674, 237, 7438),
+           ("single pole NV", _pole("single-pole", velocities=False), 100, 2241, 1736, 241, 7756),
+           ("double pole NV", _pole("double-pole", velocities=False), 0, None, None, None, None)]
+    for label, plant, succ, mean, sd, best, worst in t72:
+        rows.append(Row("7.2", f"IMRO(Landscape) {label}", f"t7.2-imrol-{_slug(label)}",
+                        _spec(f"Table 7.2 IMRO(Landscape) {label}", plant, land, ALPS_CH6, 10000), "evaluations",
+                        {"success": succ, "mean": mean, "sd": sd, "best": best, "worst": worst}))
+    rows.append(Row("7.3", "IMRO(Landscape) acrobot", "t7.3-imrol-acrobot",
+                    _spec("Table 7.3 IMRO(Landscape) acrobot", {"name": "acrobot"}, land, ALPS_CH6, 3000,
+                          stop_at_success=False), "trajectory", {"mean": 335.8, "sd": 43.6, "best": 272, "worst": 442}))
+    return rows
+
+
+ROWS: list[Row] = _t411() + _imro_rows() + _fgrn_rows()

@@ -44,6 +44,8 @@ def _evolved(spec, n: int, rng, evaluations: int = 500) -> np.ndarray:
 
 
 def _twin(plant: dict, model_opts: dict, n: int, seed: int, cap: int | None = None, diverse: int | None = None):
+    if cap is not None and plant["name"] in ("single-pole", "double-pole"):
+        plant = {**plant, "success_steps": cap}   # short episodes for the evolution and the twin alike
     spec = _spec(plant, **model_opts)
     task, model = setup(spec)
     rng = np.random.default_rng(seed)
@@ -109,6 +111,8 @@ def test_pi_series_double_double_matches_exact_fractions():
                                    {"name": "pattern", "pattern": 3}, {"name": "mountain-car"}])
 def test_imro_landscape_rollout_equals_plain_python_twin(plant):
     """§7.1: the merge over 224 positions and the 8 portion means, against the twin on a wide IMRO."""
+    if plant["name"] in ("single-pole", "double-pole"):
+        plant = {**plant, "success_steps": 1000}
     spec = parse_spec({"plant": plant, "model": {"name": "imro", "protein": "landscape"}})
     task, model = setup(spec)
     rng = np.random.default_rng(11)
@@ -127,3 +131,214 @@ def test_imro_landscape_rollout_equals_plain_python_twin(plant):
         assert ev.fitness[i] == r.fitness and ev.steps[i] == r.steps
         varied.add(r.fitness)
     assert len(varied) > 1
+
+
+# ---- chemistry on hand-computed cases ----------------------------------------------------------------------
+def test_activation_probability_eq_3_2():
+    assert fgrn._probability(100.0, 100.0) == 0.5                        # dP = AT: a coin flip
+    assert fgrn._probability(120.0, 100.0) == pytest.approx(0.5 + math.tanh(1.0) / 2)
+    assert fgrn._probability(80.0, -100.0) == pytest.approx(0.5 - math.tanh(-1.0) / 2)  # AT < 0: dP + AT
+    assert fgrn._probability(0.0, 5000.0) == 0.0 and fgrn._probability(9000.0, 5000.0) == 1.0  # saturated
+
+
+def _block(length: int, n_env: int, n_reg: int, n_beh: int = 0):
+    bs = fgrn.B_HEAD + 3 * length
+    return np.zeros(fgrn.H + (n_env + n_reg + n_beh) * bs + 2 * length), bs
+
+
+def test_merge_highest_wins_first_wins_ties_and_black_carries_nothing():
+    """Regulatory proteins first in genome order, the environmental ones last; strict > (§3.1.4)."""
+    length = 4
+    work, bs = _block(length, n_env=2, n_reg=2)
+    base = fgrn.H
+    cyto = base + 4 * bs
+    env0, env1, reg0, reg1 = (base + k * bs for k in range(4))
+    work[env0 + fgrn.B_CONC], work[env0 + fgrn.B_HEAD:env0 + fgrn.B_HEAD + 4] = 150.0, [0, 50, 90, 10]
+    work[env1 + fgrn.B_CONC], work[env1 + fgrn.B_HEAD:env1 + fgrn.B_HEAD + 4] = -80.0, [0, 50, 95, 0]
+    work[reg0 + fgrn.B_CONC], work[reg0 + fgrn.B_HEAD:reg0 + fgrn.B_HEAD + 4] = 20.0, [0, 50, 10, 0]
+    work[reg1 + fgrn.B_CONC], work[reg1 + fgrn.B_HEAD:reg1 + fgrn.B_HEAD + 4] = 30.0, [0, 60, 95, 0]
+    fgrn._merge(work, base, 2, 2, bs, length, cyto)
+    np.testing.assert_array_equal(work[cyto:cyto + 4], [0, 60, 95, 10])
+    # pixel 0 black everywhere -> 0; 1: reg1 (60) wins; 2: reg1 ties env1 at 95 and was first; 3: env0
+    np.testing.assert_array_equal(work[cyto + 4:cyto + 8], [0.0, 30.0, 30.0, 150.0])
+    work[reg1 + fgrn.B_CONC] = 0.0   # an absent protein takes no part
+    fgrn._merge(work, base, 2, 2, bs, length, cyto)
+    np.testing.assert_array_equal(work[cyto:cyto + 4], [0, 50, 95, 10])
+    np.testing.assert_array_equal(work[cyto + 4:cyto + 8], [0.0, 20.0, -80.0, 150.0])
+
+
+def test_compare_sums_over_the_promoters_non_black_pixels():
+    length = 4
+    work, bs = _block(length, 0, 1)
+    blk = fgrn.H
+    cyto = fgrn.H + bs
+    work[blk + fgrn.B_HEAD + 2 * length:blk + fgrn.B_HEAD + 3 * length] = [0, 100, 20, 127]
+    fgrn._promoter_pixels(work, blk, length, blk + fgrn.B_HEAD + 2 * length)
+    work[cyto:cyto + 4] = [127, 90, 40, 0]
+    work[cyto + 4:cyto + 8] = [200, 10, 20, 0]
+    dp, cbar = fgrn._compare(work, blk, length, cyto)
+    assert dp == 10 + 20 + 127 and cbar == pytest.approx(10.0)   # pixel 0 (black in the promoter) is ignored
+
+
+def _one_gene_genome(model, records: list[list[float]]) -> np.ndarray:
+    f = int(model.dims[fgrn.D_F])
+    g = np.zeros(model.layout.size)
+    g[0] = len(records)
+    for k, r in enumerate(records):
+        g[1 + k * f:1 + k * f + len(r)] = r
+    return g
+
+
+def test_regulatory_update_eq_3_3_and_decay_eq_3_1_through_a_rollout():
+    """One environmental gene (saturated, no inputs) and one regulatory gene that always activates: the
+    concentration follows c1 = cbar tanh((cbar - CT)/30)/2, then c <- min(max(0.8 c - 0.2 + r, 0), 200)."""
+    spec = _spec({"name": "pattern", "pattern": 3}, encoding="landscape", regulatory_genes=0)
+    task, model = setup(spec)
+    land = [0, 224, 100, 100, 0, 0]       # a flat protein at 100 with no valley
+    at_always = -20000.0                   # AT < 0 with dP + AT << 0: p = 1
+    ct = 50.0
+    g = _one_gene_genome(model, [[fgrn.T_ENVIRONMENTAL, 0, 0] + land + land,
+                                 [fgrn.T_REGULATORY | fgrn.T_BEHAVIOURAL, at_always, ct] + land + land])
+    work = np.zeros(4096)
+    out = np.zeros(64)
+    fgrn._reset(g, 0, model.dims, work, 0, 1)
+    conc_at = fgrn.H + 1 * (fgrn.B_HEAD + 3 * 225) + fgrn.B_CONC
+    c = 0.0
+    for step in range(6):
+        fgrn._step(g, 0, model.dims, work, 0, np.zeros(1), 0, out, 0)
+        # the cytoplasm is all 100: the environmental protein at 200 until the regulatory one (tie: it is
+        # merged first) takes over with its own concentration
+        cbar = 200.0 if c <= fgrn.ZERO_DELTA else c
+        if step:
+            c = max(0.0, 0.8 * c - 0.2)
+            cbar = 200.0 if c <= fgrn.ZERO_DELTA else c
+        c = min(max(c + cbar * math.tanh((cbar - ct) / 30.0) / 2.0, 0.0), 200.0)
+        assert work[conc_at] == pytest.approx(c, rel=1e-12)
+        assert out[0] == 1.0   # the behavioural copy of the gene activates (no CT check)
+
+
+def test_behavioural_output_eq_3_4_and_the_ct_check():
+    spec = _spec({"name": "pi", "mode": "series"}, encoding="landscape", regulatory_genes=0,
+                 behavioural_ct_check=True)
+    task, model = setup(spec)
+    land = [0, 224, 100, 100, 0, 0]
+    g = _one_gene_genome(model, [[fgrn.T_ENVIRONMENTAL, 0, 0] + land + land,
+                                 [fgrn.T_BEHAVIOURAL, -20000.0, 150.0] + land + land,     # cbar 200 >= 150
+                                 [fgrn.T_BEHAVIOURAL, 20000.0, 250.0] + land + land])     # p = 0: never active
+    work, out = np.zeros(4096), np.zeros(64)
+    fgrn._reset(g, 0, model.dims, work, 0, 1)
+    fgrn._step(g, 0, model.dims, work, 0, np.zeros(1), 0, out, 0)
+    assert out[0] == -1.0 * (200.0 - 150.0) * 1.0 and out[1] == 0.0   # sgn(AT) (cbar - CT) x, x = 1 (landscape)
+    g2 = g.copy()
+    g2[1 + 2 * int(model.dims[fgrn.D_F]) + fgrn.R_AT] = -20000.0     # now active but cbar = 200 < CT = 250
+    fgrn._reset(g2, 0, model.dims, work, 0, 1)
+    fgrn._step(g2, 0, model.dims, work, 0, np.zeros(1), 0, out, 0)
+    assert out[1] == 0.0
+
+
+# ---- determinism and seeding -------------------------------------------------------------------------------
+def test_stochastic_activation_same_seed_same_rollout_other_seed_other_rollout():
+    spec = _spec({"name": "single-pole", "success_steps": 2000}, input_range="symmetric", behavioural_ct_check=True)
+    task, model = setup(spec)
+    g = _diverse(model, np.random.default_rng(4), 20)
+    starts = task.starts(0, 0, np.arange(20))
+    a = evaluate(task, model, g, starts, np.full(20, 5))
+    b = evaluate(task, model, g, starts, np.full(20, 5))
+    c = evaluate(task, model, g, starts, np.full(20, 6))
+    np.testing.assert_array_equal(a.fitness, b.fitness)
+    assert (a.fitness != c.fitness).any()
+    # traces too, step for step
+    t1, *_ = trace(task, model, g[0], seed=9)
+    t2, *_ = trace(task, model, g[0], seed=9)
+    np.testing.assert_array_equal(t1, t2)
+
+
+def test_a_fully_deterministic_genome_ignores_the_seed():
+    """Every activation probability 0 or 1 (|dP - AT| >> C_s): the same rollout whatever the stream."""
+    spec = _spec({"name": "single-pole", "success_steps": 2000}, input_range="symmetric", behavioural_ct_check=True)
+    task, model = setup(spec)
+    g = _diverse(model, np.random.default_rng(8), 30)
+    f = int(model.dims[fgrn.D_F])
+    for row in g:
+        for k in range(int(row[0])):
+            at = row[1 + k * f + fgrn.R_AT]
+            row[1 + k * f + fgrn.R_AT] = 1e6 if at >= 0 else -1e6
+    starts = task.starts(0, 0, np.arange(30))
+    fits = [evaluate(task, model, g, starts, np.full(30, s)).fitness for s in (0, 1, 12345)]
+    np.testing.assert_array_equal(fits[0], fits[1])
+    np.testing.assert_array_equal(fits[0], fits[2])
+
+
+def test_evaluation_seeds_are_a_pure_function_of_seed_run_and_index():
+    from plants.registry import evaluation_seeds
+    a = evaluation_seeds(3, 1, np.arange(5))
+    np.testing.assert_array_equal(a, evaluation_seeds(3, 1, np.arange(5)))
+    assert len(set(a.tolist())) == 5 and (a >= 0).all()
+    assert (a != evaluation_seeds(3, 2, np.arange(5))).all() and (a != evaluation_seeds(4, 1, np.arange(5))).all()
+
+
+# ---- variation operators (§3.1.1, Table 3.1) ---------------------------------------------------------------
+def test_initial_genome_composition_and_ranges():
+    spec = _spec({"name": "double-pole"}, input_range="symmetric")
+    task, model = setup(spec)
+    g = model.random(np.random.default_rng(0), 200)
+    f = int(model.dims[fgrn.D_F])
+    assert (g[:, 0] == 6 + 1 + 4 + 1).all()                    # E x 6, C, R x 4, B (Fig. 3.2)
+    recs = g[:, 1:1 + 12 * f].reshape(200, 12, f)
+    types = recs[:, :, fgrn.R_TYPE]
+    assert (types == [8] * 6 + [4] + [2] * 4 + [1]).all()
+    at, ct = recs[:, :, fgrn.R_AT], recs[:, :, fgrn.R_CT]
+    assert (np.abs(at) <= 10_000).all() and (at == np.round(at)).all() and np.abs(at).max() > 9000
+    assert ct.min() < -150 and ct.max() > 150 and (np.abs(ct) <= 200).all()   # [-200, 200] (Table 4.7)
+    seeds = {tuple(r) for r in recs[:, :, 3:6].reshape(-1, 3)}
+    assert seeds == {tuple(s) for s in proteins.FRACTAL_SEEDS}   # every protein one of the ten (§3.1.3)
+    unit = setup(_spec({"name": "double-pole"}))[1].random(np.random.default_rng(0), 50)
+    assert unit[:, 1:].reshape(50, -1, f)[:, :12, fgrn.R_CT].min() >= 0.0   # [0, 200] with unit inputs
+
+
+def test_crossover_takes_each_field_from_a_parent_and_a_parents_length():
+    spec = _spec({"name": "single-pole"})
+    task, model = setup(spec)
+    gen = model.genetics
+    rng = np.random.default_rng(2)
+    a, b = model.random(rng, 2)
+    b = gen.mutate_one(rng, b, 0.0)
+    long_b = gen._pack(np.concatenate([gen._genes(b), gen._genes(b)[:3]]))
+    lengths = set()
+    for _ in range(200):
+        c = gen.crossover_one(rng, a, long_b)
+        n = int(c[0])
+        lengths.add(n)
+        ga, gb, gc = gen._genes(a), gen._genes(long_b), gen._genes(c)
+        common = min(len(ga), len(gb))
+        assert ((gc[:common] == ga[:common]) | (gc[:common] == gb[:common])).all()
+        assert (gc[common:] == gb[common:n]).all()
+    assert lengths == {int(a[0]), int(long_b[0])}
+
+
+def test_mutation_ranges_duplication_deletion_and_the_gene_cap():
+    rng = np.random.default_rng(5)
+    fixed = setup(_spec({"name": "single-pole"}, mutation_scheme="per-field", genome_mutations=False))[1]
+    g = fixed.random(rng, 1)[0]
+    f = int(fixed.dims[fgrn.D_F])
+    n = int(g[0])
+    d_at, d_ct, d_xyz, types = [], [], [], set()
+    for _ in range(400):
+        m = fixed.genetics.mutate_one(rng, g, 0.5)
+        assert int(m[0]) == n
+        d = (m - g)[1:1 + n * f].reshape(n, f)
+        d_at += list(d[:, fgrn.R_AT])
+        d_ct += list(d[:, fgrn.R_CT])
+        d_xyz += list(d[:, 3:].ravel())
+        types |= {int(v) for v in np.abs(d[:, fgrn.R_TYPE])}
+    assert types == {0, 1, 2, 4, 8}                                                    # one bit flipped
+    spec = _spec({"name": "single-pole"}, max_genes=12, mutation_scheme="per-field")
+    task, model = setup(spec)
+    gen = model.genetics
+    counts = {int(gen.mutate_one(rng, g, 0.5)[0]) for _ in range(200)}
+    assert counts == {n - 1, n, n + 1}
+    assert max(abs(x) for x in d_at) <= 5000 and max(abs(x) for x in d_at) > 4000     # Table 3.1
+    assert max(abs(x) for x in d_ct) <= 100 and max(abs(x) for x in d_ct) > 90
+    assert max(abs(x) for x in d_xyz) <= 0.5 + 1e-12                                   # §3.1.3
+    full = gen._pack(np.concatenate([gen._genes(g)] * 2)[:12])
+    assert all(int(gen.mutate_one(rng, full, 1.0)[0]) <= 12 for _ in range(50))      # no growth past the cap
