@@ -52,17 +52,22 @@ import numpy as np  # noqa: E402
 from numba import njit  # noqa: E402
 
 import reference as ref  # noqa: E402
-from models.registry import MODEL_IMRO, build_model  # noqa: E402
+from models.registry import MODEL_FGRN, MODEL_IMRO, MODEL_IMRO_LANDSCAPE, build_model  # noqa: E402
 from plants import acrobot, cartpole  # noqa: E402
 from plants.kinds import (PLANT_ACROBOT, PLANT_CARTPOLE, PLANT_PATTERN,  # noqa: E402
                           STATUS_FAILED)
 from plants.registry import build_task  # noqa: E402
 from protocol.spec import parse_spec  # noqa: E402
 from workers.evaluate import trace  # noqa: E402
-from models import imro, rnn  # noqa: E402
+from models import fgrn, imro, imro_landscape, proteins, rnn  # noqa: E402
 from workers.rollout import _consts, _plant_kernel, _plant_step, _work_bound, rollout_batch  # noqa: E402
 
-MODELS = ("imro", "rnn")
+MODELS = ("imro", "rnn", "fgrn", "imro-landscape")
+# the model spec of each benchmarked model: the FGRN as in §4.5 (negative inputs, behavioural CT check)
+MODEL_SPECS = {"imro": {"name": "imro"}, "rnn": {"name": "rnn"},
+               "fgrn": {"name": "fgrn", "input_range": "symmetric", "behavioural_ct_check": True},
+               "imro-landscape": {"name": "imro", "protein": "landscape"}}
+ORIGINAL_BUILD_S = 2.7e-3  # the ppsn2012 code's FGRN controller construction, measured on this kind of machine
 PLANTS = {
     "single-pole": {"name": "single-pole"},
     "double-pole": {"name": "double-pole"},
@@ -79,11 +84,12 @@ TARGET_RATIO = 100.0
 
 
 def _seeds(starts) -> np.ndarray:
-    """Evaluation random-stream seeds (only stochastic models use them)."""
-    return np.zeros(len(starts), dtype=np.int64)
+    """Evaluation random-stream seeds (only stochastic models use them): one per row."""
+    return np.arange(len(starts), dtype=np.int64)
+
 
 def build(model_name: str, plant_name: str):
-    spec = parse_spec({"plant": PLANTS[plant_name], "model": {"name": model_name}})
+    spec = parse_spec({"plant": PLANTS[plant_name], "model": MODEL_SPECS[model_name]})
     task = build_task(spec.plant)
     model = build_model(spec.model, task.n_inputs, task.n_outputs, task.real_outputs)
     return spec, task, model
@@ -133,7 +139,6 @@ def measure_compiled(task, model, genomes, starts, min_time: float, repeats: int
 def measure_python(spec, task, model, genomes, starts, budget: float):
     rt = ref.task_from_spec(spec.plant)
     rows = task.obs_spec.tolist()
-    kind = "imro" if model.kind == MODEL_IMRO else "rnn"
     dims = model.dims.tolist()
     pairs = [(g.tolist(), s.tolist()) for g, s in zip(genomes, starts)]
     steps = 0
@@ -141,13 +146,51 @@ def measure_python(spec, task, model, genomes, starts, budget: float):
     i = 0
     while True:
         g, s = pairs[i % len(pairs)]
-        r = ref.rollout(rt, ref.controller(kind, g, dims), start=s, max_steps=min(task.max_steps, PY_CAP),
+        r = ref.rollout(rt, _twin(model, g, dims, i % len(pairs)), start=s, max_steps=min(task.max_steps, PY_CAP),
                         obs_rows=rows)
         steps += len(r.rows)                              # control steps run
         i += 1
         c1, w1 = clock()
         if c1 - c0 >= budget:
             return steps, c1 - c0, w1 - w0
+
+
+def _twin(model, genome, dims, seed: int):
+    """The plain-Python controller of a genome (the landscape IMRO's proteins come from models.proteins)."""
+    if model.kind == MODEL_IMRO_LANDSCAPE:
+        build = lambda q: [int(v) for v in proteins.bitmap("landscape", np.asarray(q), 1, 224)]  # noqa: E731
+        return ref.IMROLandscape(genome, dims, build)
+    return ref.controller({MODEL_IMRO: "imro", MODEL_FGRN: "fgrn"}.get(model.kind, "rnn"), genome, dims, seed)
+
+
+def build_cost(model, genomes, min_time: float = 0.3) -> tuple[float, float]:
+    """(compiled, plain-Python) seconds to build one FGRN controller (split genes, build every bitmap, §3.1.5)
+    from a genome, over the benchmark's genomes."""
+    work = np.zeros(max(fgrn._bound(g, 0, model.dims) for g in genomes))
+    flat = np.ascontiguousarray(genomes)
+    _reset_loop(flat, model.dims, work, 1)
+    reps = 1
+    while True:
+        t0 = time.thread_time()
+        _reset_loop(flat, model.dims, work, reps)
+        dt = time.thread_time() - t0
+        if dt >= min_time:
+            break
+        reps *= 2
+    compiled = dt / (reps * len(genomes))
+    dims = model.dims.tolist()
+    t0, n = time.thread_time(), 0
+    while time.thread_time() - t0 < min_time:
+        ref.FGRN(genomes[n % len(genomes)].tolist(), dims, 0).reset()
+        n += 1
+    return compiled, (time.thread_time() - t0) / n
+
+
+@njit(cache=True)
+def _reset_loop(genomes, dims, work, reps):
+    for _ in range(reps):
+        for i in range(genomes.shape[0]):
+            fgrn._reset(genomes[i], 0, dims, work, 0, i)
 
 
 # ---- compile time in fresh subprocesses ---------------------------------------------------------------------
@@ -162,7 +205,7 @@ from protocol.spec import parse_spec
 from workers.evaluate import evaluate
 out = {{"import_s": time.perf_counter() - t0, "first_call_s": {{}}}}
 for plant in {plants!r}:
-    spec = parse_spec({{"plant": plant[1], "model": {{"name": {model!r}}}}})
+    spec = parse_spec({{"plant": plant[1], "model": {model_spec!r}}})
     task = build_task(spec.plant)
     model = build_model(spec.model, task.n_inputs, task.n_outputs, task.real_outputs)
     g = model.random(np.random.default_rng(0), 2)
@@ -175,7 +218,7 @@ print(json.dumps(out))
 
 def _spawn(model_name: str, plants: list[str], cache_dir: str) -> subprocess.Popen:
     env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
-    code = _CHILD.format(root=str(ROOT), plants=[(p, PLANTS[p]) for p in plants], model=model_name)
+    code = _CHILD.format(root=str(ROOT), plants=[(p, PLANTS[p]) for p in plants], model_spec=MODEL_SPECS[model_name])
     return subprocess.Popen([sys.executable, "-c", code], env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
 
@@ -253,7 +296,7 @@ def _controller_replay(model, genome, dims, observations, reps):
     """Controller steps alone, replaying the recorded observations ``reps`` times (as the rollout runs them:
     flat buffers, no array views)."""
     work = np.zeros(_work_bound(model, genome, 0, dims))
-    outputs = np.zeros(max(dims[2], 3))
+    outputs = np.zeros(max(dims[2], 3, dims[fgrn.D_MAX] if model == MODEL_FGRN else 0))
     flat = np.ascontiguousarray(observations).reshape(-1)
     return _controller_loop(model, genome, dims, work, flat, observations.shape[1], observations.shape[0], reps,
                             outputs)
@@ -265,11 +308,19 @@ def _controller_loop(model, genome, dims, work, obs, n_obs, n, reps, outputs):
     for _ in range(reps):
         if model == MODEL_IMRO:
             imro._reset(genome, 0, dims, work, 0)
+        elif model == MODEL_FGRN:
+            fgrn._reset(genome, 0, dims, work, 0, 0)
+        elif model == MODEL_IMRO_LANDSCAPE:
+            imro_landscape._reset(genome, 0, dims, work, 0)
         else:
             rnn._reset(genome, 0, dims, work, 0)
         for t in range(n):
             if model == MODEL_IMRO:
                 imro._step(genome, 0, dims, work, 0, obs, t * n_obs, outputs, 0)
+            elif model == MODEL_FGRN:
+                fgrn._step(genome, 0, dims, work, 0, obs, t * n_obs, outputs, 0)
+            elif model == MODEL_IMRO_LANDSCAPE:
+                imro_landscape._step(genome, 0, dims, work, 0, obs, t * n_obs, outputs, 0)
             else:
                 rnn._step(genome, 0, dims, work, 0, obs, t * n_obs, outputs, 0)
             acc += outputs[0]
@@ -344,11 +395,12 @@ def main(argv=None) -> int:
                     help="one cold-compile process per (model, plant) pair instead of one per model (slower)")
     ap.add_argument("--profile", choices=("missed", "all", "none"), default="missed",
                     help="component profile for pairs missing a target (default), all pairs or none")
+    ap.add_argument("--models", nargs="+", choices=MODELS, default=list(MODELS), help="models to measure")
     args = ap.parse_args(argv)
     note = (lambda *a: print(*a, file=sys.stderr)) if args.json else print
     t_start = time.perf_counter()
 
-    pairs = [(m, p) for m in MODELS for p in PLANTS]
+    pairs = [(m, p) for m in args.models for p in PLANTS]
     results = []
     details = {}
     for m, p in pairs:
@@ -359,6 +411,9 @@ def main(argv=None) -> int:
         sps, py_sps = total / cpu, py_steps / py_cpu
         results.append({"model": m, "plant": p, "steps_per_s": sps, "python_steps_per_s": py_sps,
                         "ratio": sps / py_sps, "compile_s": None})
+        if model.kind == MODEL_FGRN:
+            built, py_built = build_cost(model, genomes)
+            results[-1].update(build_s=built, python_build_s=py_built, build_ratio_vs_original=ORIGINAL_BUILD_S / built)
         details[(m, p)] = dict(task=task, model=model, genomes=genomes, starts=starts, total=total,
                                wall_sps=total / wall, py_wall_sps=py_steps / py_wall,
                                mean_len=float(kept.mean()), max_len=int(kept.max()), py_steps=py_steps)
@@ -399,6 +454,13 @@ def main(argv=None) -> int:
             print(f"{r['model']:5} {r['plant']:13} {r['steps_per_s']:12,.0f} {r['python_steps_per_s']:10,.0f} "
                   f"{r['ratio']:7.0f} {cold:9.2f} {warm:7.2f} {1e9 / r['steps_per_s']:8.0f} "
                   f"{d['wall_sps']:12,.0f} {d['mean_len']:9.0f} {d['total']:11,}")
+    builds = [r for r in results if "build_s" in r]
+    if builds:
+        note("")
+        for r in builds:
+            note(f"FGRN controller build on {r['plant']}: {1e6 * r['build_s']:.1f} us compiled, "
+                 f"{1e6 * r['python_build_s']:.0f} us plain Python ({r['python_build_s'] / r['build_s']:.0f}x), "
+                 f"{r['build_ratio_vs_original']:.0f}x faster than the original's {1e3 * ORIGINAL_BUILD_S} ms")
     note("")
     note("notes: steps/s are control+plant steps per CPU-second of this (single-threaded) process, i.e. per "
          "core, so that other load on the machine does not count ('wall st/s' is the same per wall-clock "

@@ -233,11 +233,20 @@ def gene_counts(genome: np.ndarray, record: int) -> dict[str, int]:
 # ---- the compiled controller --------------------------------------------------------------------------------
 # Block layout in ``work[w0:]`` (integers stored as float64):
 #   header[H]: n_env, n_reg, n_beh, n_fed (inputs fed), first-step flag, rng state (two 32-bit halves), length;
-#   then one block of size 8 + 3L per running environmental, regulatory, then behavioural gene:
+#   one block of size 8 + 3L per running environmental, regulatory, then behavioural gene:
 #     [conc, AT, CT, x, output, activated, n_promoter_pixels, -] + bitmap[L] + promoter index[L] + value[L]
 #   (environmental genes keep their masked promoter protein as the bitmap; regulatory genes their output
 #   protein and their promoter's non-black pixels; behavioural genes only the promoter's pixels);
-#   then the cytoplasm: value[L], concentration[L].
+#   the cytoplasm: value[L] and winner[L] (the protein whose value won the pixel: regulatory gene r -> r,
+#   environmental gene e -> n_reg + e, none -> -1);
+#   merge tables (built at reset, :func:`_tables`): the regulatory proteins pixel-major [L x n_reg], the
+#   environmental proteins' own merge when all are present (value[L], index[L]);
+#   the matching cache: the presence flags it was computed for [n_reg + n_env], per activable gene g and protein
+#   k the number of g's promoter pixels won by k [(n_reg + n_beh) x (n_reg + n_env)], dP per gene, and the
+#   proteins' concentrations as merged this step [n_reg + n_env] (genes updated in the step do not see updates).
+# Which protein wins a pixel depends only on which proteins are present, so the merge and dP (an integer sum) are
+# recomputed only when a protein appears or disappears; every step then needs only the mean concentration
+# c = sum_k count_k c_k / n (the mean over the promoter's pixels, grouped by the protein that won them).
 H = 8
 B_CONC, B_AT, B_CT, B_X, B_OUT, B_ACT, B_NPROM = range(7)
 B_HEAD = 8
@@ -283,11 +292,18 @@ def _counts(genome: np.ndarray, g0: int, dims: np.ndarray):
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
+def _sizes(n_env: int, n_reg: int, n_beh: int, length: int):
+    """Offsets after the gene blocks: (cytoplasm, total size)."""
+    cyto = H + (n_env + n_reg + n_beh) * (B_HEAD + 3 * length)
+    n_prot, n_act = n_reg + n_env, n_reg + n_beh
+    return cyto, cyto + 2 * length + length * n_reg + 2 * length + n_prot + n_act * n_prot + n_act + n_prot
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _bound(genome: np.ndarray, g0: int, dims: np.ndarray) -> int:
     """Block size of the controller of the genome at ``genome[g0:]``."""
     n_env, n_reg, n_beh, _ = _counts(genome, g0, dims)
-    length = dims[D_LEN]
-    return H + (n_env + n_reg + n_beh) * (B_HEAD + 3 * length) + 2 * length
+    return _sizes(n_env, n_reg, n_beh, dims[D_LEN])[1]
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -316,7 +332,7 @@ def _reset(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: 
     n = min(int(genome[g0]), dims[D_MAX])
     n_env, n_reg, n_beh, receptor = _counts(genome, g0, dims)
     bs = B_HEAD + 3 * length
-    cyto = w0 + H + (n_env + n_reg + n_beh) * bs
+    cyto = w0 + _sizes(n_env, n_reg, n_beh, length)[0]
     work[w0 + 0] = n_env
     work[w0 + 1] = n_reg
     work[w0 + 2] = n_beh
@@ -366,6 +382,117 @@ def _reset(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: 
             proteins.build(enc, genome, rec + R_PROM, portions, length, work, blk + B_HEAD + 2 * length)
             _promoter_pixels(work, blk, length, blk + B_HEAD + 2 * length)
             b += 1
+    _tables(work, w0 + H, n_env, n_reg, bs, length, cyto)
+    flags = cyto + 4 * length + length * n_reg
+    for k in range(n_reg + n_env):
+        work[flags + k] = -1.0   # no cache yet
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _tables(work: np.ndarray, base: int, n_env: int, n_reg: int, bs: int, length: int, cyto: int) -> None:
+    """The merge tables after the cytoplasm (see the layout above), from the genes' bitmaps."""
+    rm = cyto + 2 * length
+    for r in range(n_reg):
+        blk = base + (n_env + r) * bs
+        for i in range(length):
+            work[rm + i * n_reg + r] = work[blk + B_HEAD + i]
+    ev = rm + length * n_reg
+    for i in range(length):
+        best = 0.0
+        idx = -1
+        for e in range(n_env):
+            v = work[base + e * bs + B_HEAD + i]
+            if v > best:
+                best = v
+                idx = e
+        work[ev + i] = best
+        work[ev + length + i] = idx
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _present(work: np.ndarray, base: int, n_env: int, n_reg: int, bs: int, k: int) -> bool:
+    """Protein k (regulatory r -> r, environmental e -> n_reg + e) takes part (|c| > 2e-5)."""
+    if k < n_reg:
+        return work[base + (n_env + k) * bs + B_CONC] > ZERO_DELTA
+    return abs(work[base + (k - n_reg) * bs + B_CONC]) > ZERO_DELTA
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _merge(work: np.ndarray, base: int, n_env: int, n_reg: int, bs: int, length: int, cyto: int) -> None:
+    """§3.1.4 merge into the cytoplasm (values at ``cyto``, winners at ``cyto + length``): per pixel the first
+    strictly highest value wins, over the present regulatory output proteins in genome order and then the present
+    environmental proteins (merged among themselves first, masked at reset); nothing above black: (0, -1).
+    Needs the tables of :func:`_tables`; presence is read from the concentrations."""
+    rm = cyto + 2 * length
+    ev = rm + length * n_reg
+    all_env = True
+    for e in range(n_env):
+        if not _present(work, base, n_env, n_reg, bs, n_reg + e):
+            all_env = False
+    for i in range(length):
+        best = 0.0
+        win = -1
+        row = rm + i * n_reg
+        for r in range(n_reg):
+            v = work[row + r]
+            if v > best and _present(work, base, n_env, n_reg, bs, r):
+                best = v
+                win = r
+        if all_env:
+            ev_i = work[ev + i]
+            ew = int(work[ev + length + i])
+        else:
+            ev_i = 0.0
+            ew = -1
+            for e in range(n_env):
+                v = work[base + e * bs + B_HEAD + i]
+                if v > ev_i and _present(work, base, n_env, n_reg, bs, n_reg + e):
+                    ev_i = v
+                    ew = e
+        if ev_i > best:
+            best = ev_i
+            win = n_reg + ew
+        work[cyto + i] = best
+        work[cyto + length + i] = win
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _match(work: np.ndarray, base: int, n_env: int, n_reg: int, n_beh: int, bs: int, length: int,
+           cyto: int) -> None:
+    """Compare (§3.1.4) every activable gene's promoter with the merged cytoplasm: dP = sum over the promoter's
+    non-black pixels of |cytoplasm - promoter| (exact: integers), and how many of those pixels each protein won."""
+    n_prot, n_act = n_reg + n_env, n_reg + n_beh
+    cnt = cyto + 4 * length + length * n_reg + n_prot
+    dpa = cnt + n_act * n_prot
+    for g in range(n_act):
+        blk = base + (n_env + g) * bs
+        row = cnt + g * n_prot
+        for k in range(n_prot):
+            work[row + k] = 0.0
+        dp = 0.0
+        idx_at = blk + B_HEAD + length
+        val_at = blk + B_HEAD + 2 * length
+        for q in range(int(work[blk + B_NPROM])):
+            i = int(work[idx_at + q])
+            dp += abs(work[cyto + i] - work[val_at + q])
+            w = int(work[cyto + length + i])
+            if w >= 0:
+                work[row + w] += 1.0
+        work[dpa + g] = dp
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _mean_concentration(work: np.ndarray, row: int, conc: int, n_prot: int, n_pixels: float) -> float:
+    """c = sum_k count_k c_k / n over the proteins k that won some of the promoter's n pixels (0 if n = 0);
+    counts at ``work[row:]``, the step's concentrations at ``work[conc:]``."""
+    if n_pixels == 0.0:
+        return 0.0
+    acc = 0.0
+    for k in range(n_prot):
+        c = work[row + k]
+        if c != 0.0:
+            acc += c * work[conc + k]
+    return acc / n_pixels
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -377,55 +504,6 @@ def _probability(dp: float, at: float) -> float:
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
-def _compare(work: np.ndarray, blk: int, length: int, cyto: int):
-    """(dP, mean concentration) of the cytoplasm against the promoter whose pixel list is in block ``blk``."""
-    k = int(work[blk + B_NPROM])
-    dp = 0.0
-    csum = 0.0
-    idx_at = blk + B_HEAD + length
-    val_at = blk + B_HEAD + 2 * length
-    for q in range(k):
-        i = int(work[idx_at + q])
-        dp += abs(work[cyto + i] - work[val_at + q])
-        csum += work[cyto + length + i]
-    return dp, (csum / k if k > 0 else 0.0)
-
-
-@njit(cache=True, error_model="numpy", _nrt=False)
-def _merge(work: np.ndarray, base: int, n_env: int, n_reg: int, bs: int, length: int, cyto: int) -> None:
-    """§3.1.4 merge into the cytoplasm (values at ``cyto``, concentrations at ``cyto + length``): per pixel the
-    first strictly highest value wins, over the present regulatory output proteins in genome order and then the
-    present environmental proteins (merged among themselves first, masked at reset), and brings its
-    concentration; no value above black leaves (0, 0)."""
-    for i in range(length):
-        best = 0.0
-        conc = 0.0
-        for r in range(n_reg):
-            blk = base + (n_env + r) * bs
-            c = work[blk + B_CONC]
-            if c > ZERO_DELTA:
-                v = work[blk + B_HEAD + i]
-                if v > best:
-                    best = v
-                    conc = c
-        ev = 0.0
-        ec = 0.0
-        for e in range(n_env):
-            blk = base + e * bs
-            c = work[blk + B_CONC]
-            if abs(c) > ZERO_DELTA:
-                v = work[blk + B_HEAD + i]
-                if v > ev:
-                    ev = v
-                    ec = c
-        if ev > best:
-            best = ev
-            conc = ec
-        work[cyto + i] = best
-        work[cyto + length + i] = conc
-
-
-@njit(cache=True, error_model="numpy", _nrt=False)
 def _step(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: int, obs: np.ndarray, o0: int,
           outputs: np.ndarray, u0: int) -> None:
     """One FGRN iteration (Alg. 4.1 / 3.2) of the controller in ``work[w0:]``; writes ``outputs[u0:]``."""
@@ -434,7 +512,12 @@ def _step(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: i
     length = int(work[w0 + 7])
     bs = B_HEAD + 3 * length
     base = w0 + H
-    cyto = base + (n_env + n_reg + n_beh) * bs
+    cyto = w0 + _sizes(n_env, n_reg, n_beh, length)[0]
+    n_prot, n_act = n_reg + n_env, n_reg + n_beh
+    flags = cyto + 4 * length + length * n_reg
+    cnt = flags + n_prot
+    dpa = cnt + n_act * n_prot
+    conc = dpa + n_act
     # decay (Eq. 3.1), every step but the first
     if work[w0 + 4] != 0.0:
         work[w0 + 4] = 0.0
@@ -447,23 +530,35 @@ def _step(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: i
     a, c0 = (0.5, 0.5) if mode == INPUT_UNIT else ((1.0, 0.0) if mode == INPUT_SYMMETRIC else (1.0, 1.0))
     for e in range(n_fed):
         work[base + e * bs + B_CONC] = SATURATION * (a * obs[o0 + e] + c0)
-    _merge(work, base, n_env, n_reg, bs, length, cyto)
+    # merge and compare again only if a protein appeared or disappeared
+    changed = False
+    for k in range(n_prot):
+        f = 1.0 if _present(work, base, n_env, n_reg, bs, k) else 0.0
+        if f != work[flags + k]:
+            work[flags + k] = f
+            changed = True
+    if changed:
+        _merge(work, base, n_env, n_reg, bs, length, cyto)
+        _match(work, base, n_env, n_reg, n_beh, bs, length, cyto)
+    for r in range(n_reg):
+        work[conc + r] = work[base + (n_env + r) * bs + B_CONC]
+    for e in range(n_env):
+        work[conc + n_reg + e] = work[base + e * bs + B_CONC]
     # activation of regulatory then behavioural genes, one uniform draw each
     state = (np.uint64(work[w0 + 5]) << _S32) | np.uint64(work[w0 + 6])
-    for r in range(n_reg):
-        blk = base + (n_env + r) * bs
-        dp, cbar = _compare(work, blk, length, cyto)
-        u, state = _uniform(state)
-        if u < _probability(dp, work[blk + B_AT]):
-            c = work[blk + B_CONC] + cbar * math.tanh((cbar - work[blk + B_CT]) / C_W) / C_I
-            work[blk + B_CONC] = min(max(c, 0.0), SATURATION)
     check = dims[D_CT_CHECK] != 0
-    for b in range(n_beh):
-        blk = base + (n_env + n_reg + b) * bs
-        dp, cbar = _compare(work, blk, length, cyto)
+    for g in range(n_act):
+        blk = base + (n_env + g) * bs
+        cbar = _mean_concentration(work, cnt + g * n_prot, conc, n_prot, work[blk + B_NPROM])
         u, state = _uniform(state)
+        fire = u < _probability(work[dpa + g], work[blk + B_AT])
+        if g < n_reg:
+            if fire:
+                c = work[blk + B_CONC] + cbar * math.tanh((cbar - work[blk + B_CT]) / C_W) / C_I
+                work[blk + B_CONC] = min(max(c, 0.0), SATURATION)
+            continue
         work[blk + B_ACT] = 0.0
-        if u < _probability(dp, work[blk + B_AT]):
+        if fire:
             ct = work[blk + B_CT]
             if check and cbar < ct:
                 work[blk + B_OUT] = 0.0

@@ -660,17 +660,17 @@ class FGRN:
         self.first = True
 
     def _merge(self, proteins):
-        """[(bitmap, per-pixel concentrations)] -> (values, concentrations): per pixel the first strictly highest
-        value wins and brings its concentration; nothing above black leaves (0, 0)."""
-        values, concs = [], []
+        """[(protein id, bitmap)] -> (values, winner ids): per pixel the first strictly highest value wins;
+        nothing above black leaves (0, None)."""
+        values, winners = [], []
         for i in range(self.length):
-            best, conc = 0, 0.0
-            for prot, c in proteins:
+            best, win = 0, None
+            for pid, prot in proteins:
                 if prot[i] > best:
-                    best, conc = prot[i], c[i]
+                    best, win = prot[i], pid
             values.append(best)
-            concs.append(conc)
-        return values, concs
+            winners.append(win)
+        return values, winners
 
     def step(self, inputs) -> list:
         if self.first:
@@ -681,15 +681,25 @@ class FGRN:
         a, b = {0: (0.5, 0.5), 1: (1.0, 0.0), 2: (1.0, 1.0)}[self.range]
         for k, e in enumerate(self.env[:self.n_in]):
             e.concentration = 200.0 * (a * inputs[k] + b)
-        flat = lambda c: [c] * self.length  # noqa: E731
-        env = self._merge([(p, flat(e.concentration)) for p, e in zip(self.env_proteins, self.env)
-                           if abs(e.concentration) > 2e-5])
-        present = [(p, flat(r.concentration)) for p, r in zip(self.reg_products, self.reg) if r.concentration > 2e-5]
-        cyto, conc = self._merge(present + [env])
+        env_v, env_w = self._merge([(("env", k), p) for k, (p, e) in enumerate(zip(self.env_proteins, self.env))
+                                    if abs(e.concentration) > 2e-5])
+        present = [(("reg", k), p) for k, (p, r) in enumerate(zip(self.reg_products, self.reg))
+                   if r.concentration > 2e-5]
+        cyto, winner = self._merge(present + [("env-merged", env_v)])
+        winner = [env_w[i] if w == "env-merged" else w for i, w in enumerate(winner)]
+        order = [("reg", k) for k in range(len(self.reg))] + [("env", k) for k in range(len(self.env))]
+        conc_of = {("reg", k): r.concentration for k, r in enumerate(self.reg)}
+        conc_of.update({("env", k): e.concentration for k, e in enumerate(self.env)})
         for gene, prom in zip(self.reg + self.beh, self.promoters):
             pix = [i for i in range(self.length) if prom[i] != 0]
             dp = float(sum(abs(cyto[i] - prom[i]) for i in pix))
-            cbar = sum(conc[i] for i in pix) / len(pix) if pix else 0.0
+            # the mean concentration over the promoter's pixels, grouped by the protein that won each pixel
+            won = [sum(1 for i in pix if winner[i] == pid) for pid in order]
+            acc = 0.0
+            for pid, count in zip(order, won):
+                if count:
+                    acc += count * conc_of[pid]
+            cbar = acc / len(pix) if pix else 0.0
             if gene.at >= 0:
                 prob = 0.5 + math.tanh((dp - gene.at) / 20.0) / 2.0
             else:

@@ -142,42 +142,54 @@ def test_activation_probability_eq_3_2():
 
 
 def _block(length: int, n_env: int, n_reg: int, n_beh: int = 0):
-    bs = fgrn.B_HEAD + 3 * length
-    return np.zeros(fgrn.H + (n_env + n_reg + n_beh) * bs + 2 * length), bs
+    cyto, size = fgrn._sizes(n_env, n_reg, n_beh, length)
+    return np.zeros(size), fgrn.B_HEAD + 3 * length, cyto
 
 
-def test_merge_highest_wins_first_wins_ties_and_black_carries_nothing():
-    """Regulatory proteins first in genome order, the environmental ones last; strict > (§3.1.4)."""
+def test_merge_highest_wins_first_wins_ties_and_absent_proteins_take_no_part():
+    """Regulatory proteins first in genome order, the environmental ones (merged among themselves) last; strict >
+    (§3.1.4). Winner ids: regulatory r -> r, environmental e -> n_reg + e, none -> -1."""
     length = 4
-    work, bs = _block(length, n_env=2, n_reg=2)
+    work, bs, cyto = _block(length, n_env=2, n_reg=2)
     base = fgrn.H
-    cyto = base + 4 * bs
     env0, env1, reg0, reg1 = (base + k * bs for k in range(4))
     work[env0 + fgrn.B_CONC], work[env0 + fgrn.B_HEAD:env0 + fgrn.B_HEAD + 4] = 150.0, [0, 50, 90, 10]
     work[env1 + fgrn.B_CONC], work[env1 + fgrn.B_HEAD:env1 + fgrn.B_HEAD + 4] = -80.0, [0, 50, 95, 0]
     work[reg0 + fgrn.B_CONC], work[reg0 + fgrn.B_HEAD:reg0 + fgrn.B_HEAD + 4] = 20.0, [0, 50, 10, 0]
     work[reg1 + fgrn.B_CONC], work[reg1 + fgrn.B_HEAD:reg1 + fgrn.B_HEAD + 4] = 30.0, [0, 60, 95, 0]
-    fgrn._merge(work, base, 2, 2, bs, length, cyto)
-    np.testing.assert_array_equal(work[cyto:cyto + 4], [0, 60, 95, 10])
-    # pixel 0 black everywhere -> 0; 1: reg1 (60) wins; 2: reg1 ties env1 at 95 and was first; 3: env0
-    np.testing.assert_array_equal(work[cyto + 4:cyto + 8], [0.0, 30.0, 30.0, 150.0])
-    work[reg1 + fgrn.B_CONC] = 0.0   # an absent protein takes no part
-    fgrn._merge(work, base, 2, 2, bs, length, cyto)
-    np.testing.assert_array_equal(work[cyto:cyto + 4], [0, 50, 95, 10])
-    np.testing.assert_array_equal(work[cyto + 4:cyto + 8], [0.0, 20.0, -80.0, 150.0])
+    fgrn._tables(work, base, 2, 2, bs, length, cyto)
+
+    def merged():
+        fgrn._merge(work, base, 2, 2, bs, length, cyto)
+        return list(work[cyto:cyto + 4]), list(work[cyto + 4:cyto + 8])
+
+    # pixel 0 black everywhere; 1: reg1 (60) wins; 2: reg1 ties env1 at 95 and comes first; 3: env0
+    assert merged() == ([0, 60, 95, 10], [-1, 1, 1, 2])
+    work[reg1 + fgrn.B_CONC] = 0.0          # absent: pixel 1 goes to reg0 (ties env0 at 50), 2 to env1
+    assert merged() == ([0, 50, 95, 10], [-1, 0, 3, 2])
+    work[env1 + fgrn.B_CONC] = 0.0          # an input of exactly 0: its protein is absent too (the slow path)
+    assert merged() == ([0, 50, 90, 10], [-1, 0, 2, 2])
 
 
-def test_compare_sums_over_the_promoters_non_black_pixels():
+def test_compare_dp_and_mean_concentration_over_the_promoters_non_black_pixels():
     length = 4
-    work, bs = _block(length, 0, 1)
-    blk = fgrn.H
-    cyto = fgrn.H + bs
-    work[blk + fgrn.B_HEAD + 2 * length:blk + fgrn.B_HEAD + 3 * length] = [0, 100, 20, 127]
-    fgrn._promoter_pixels(work, blk, length, blk + fgrn.B_HEAD + 2 * length)
+    work, bs, cyto = _block(length, n_env=1, n_reg=1)
+    base = fgrn.H
+    env0, reg0 = base, base + bs
+    work[env0 + fgrn.B_CONC], work[reg0 + fgrn.B_CONC] = 50.0, 10.0
+    work[reg0 + fgrn.B_HEAD + 2 * length:reg0 + fgrn.B_HEAD + 3 * length] = [0, 100, 20, 127]
+    fgrn._promoter_pixels(work, reg0, length, reg0 + fgrn.B_HEAD + 2 * length)
     work[cyto:cyto + 4] = [127, 90, 40, 0]
-    work[cyto + 4:cyto + 8] = [200, 10, 20, 0]
-    dp, cbar = fgrn._compare(work, blk, length, cyto)
-    assert dp == 10 + 20 + 127 and cbar == pytest.approx(10.0)   # pixel 0 (black in the promoter) is ignored
+    work[cyto + 4:cyto + 8] = [0, 0, 1, -1]           # won by reg0, reg0, env0, nobody
+    fgrn._match(work, base, 1, 1, 0, bs, length, cyto)
+    n_prot = 2
+    cnt = cyto + 4 * length + length * 1 + n_prot
+    dp = work[cnt + 1 * n_prot]
+    assert dp == 10 + 20 + 127                        # pixel 0 (black in the promoter) is ignored
+    conc = cnt + 1 * n_prot + 1
+    work[conc:conc + 2] = [10.0, 50.0]                # the step's concentrations: reg0, env0
+    cbar = fgrn._mean_concentration(work, cnt, conc, n_prot, work[reg0 + fgrn.B_NPROM])
+    assert cbar == pytest.approx((10.0 + 50.0 + 0.0) / 3)
 
 
 def _one_gene_genome(model, records: list[list[float]]) -> np.ndarray:
