@@ -323,3 +323,48 @@ def test_watch_of_an_unknown_experiment_fails(bus):
     bus.wait_coordinator(port)
     res = bus.grn("watch", "no-such-experiment", "--json", "--connect", endpoint(port), timeout=6)
     assert res.returncode == 2
+
+
+FGRN_SPEC = """title = "integration: stochastic FGRN under Bentley's GA"
+runs = 3
+seed = 5
+
+[plant]
+name = "single-pole"
+success_steps = 5000
+
+[model]
+name = "fgrn"
+input_range = "symmetric"
+behavioural_ct_check = true
+
+[search]
+name = "fga"
+
+[budget]
+evaluations = 700
+"""
+
+
+@pytest.mark.slow
+def test_a_stochastic_model_gives_the_same_runs_in_process_and_over_the_bus(tmp_path):
+    """FGRN gene activation draws from per-evaluation streams (seed, run, evaluation index): two workers over
+    Zenoh reproduce the in-process runs exactly, carried-over genomes re-evaluated with their own streams."""
+    import os
+    import subprocess
+    import sys
+
+    from tests.integration.conftest import REPO
+    spec = tmp_path / "fgrn.toml"
+    spec.write_text(FGRN_SPEC)
+    env = {k: v for k, v in os.environ.items() if not k.startswith("GRN_")}
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO), os.environ.get("PYTHONPATH")]))
+    out = {}
+    for workers in (0, 2):
+        run = subprocess.run([sys.executable, "-m", "grn.cli", "run", str(spec), "--workers", str(workers), "--json",
+                              "--db", str(tmp_path / f"w{workers}.sqlite")],
+                             capture_output=True, text=True, env=env, cwd=tmp_path, timeout=300)
+        assert run.returncode == 0, run.stderr
+        out[workers] = json.loads(run.stdout.splitlines()[-1])
+    assert out[0]["runs"] == out[2]["runs"]
+    assert len({r["best_fitness"] for r in out[0]["runs"]}) > 1 or any(r["solved"] for r in out[0]["runs"])
