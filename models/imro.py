@@ -46,11 +46,16 @@ class IMROConfig:
     weight_max: float = 8.0      # W_max
     alpha_max: float = 8.0
     beta_max: float = 8.0
+    input_beta: float | None = None   # input genes' beta range (default beta_max; the ppsn2012 code: 1)
     gamma_delta: float = 0.1     # §6.3.4: gamma mutates by U(-0.1, 0.1)
     output_mode: int = OUTPUT_BOOLEAN
     boolean_rule: int = BOOLEAN_GAMMA
     ageing: int = AGEING_THESIS
     component_crossover: bool = False  # True: cross whole promoters / activations / protein outputs
+
+    @property
+    def input_beta_max(self) -> float:
+        return self.beta_max if self.input_beta is None else self.input_beta
 
     def dims(self) -> np.ndarray:
         return np.array([self.n_inputs, self.n_regulatory, self.n_outputs, self.state_size, self.output_mode,
@@ -69,7 +74,7 @@ class IMROConfig:
             with part:
                 b.fixed_vector(f"in{i}.L", levels, half_l, integer=True)
             with part:
-                b.scalar(f"in{i}.beta", -self.beta_max, self.beta_max, self.beta_max / 2)
+                b.scalar(f"in{i}.beta", -self.input_beta_max, self.input_beta_max, self.input_beta_max / 2)
         for g in range(self.n_regulatory):
             self._promoter(b, part, f"reg{g}")
             with part:

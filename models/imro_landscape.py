@@ -59,7 +59,7 @@ class IMROLandscapeConfig(IMROConfig):
             with part:
                 b.fixed_vector(f"in{i}.L", levels, half_l, integer=True)
             with part:
-                b.scalar(f"in{i}.beta", -self.beta_max, self.beta_max, self.beta_max / 2)
+                b.scalar(f"in{i}.beta", -self.input_beta_max, self.input_beta_max, self.input_beta_max / 2)
         for g in range(self.n_regulatory):
             self._promoter(b, part, f"reg{g}")
             with part:

@@ -70,13 +70,13 @@ def build_model(spec, n_inputs: int, n_outputs: int, real_outputs: bool) -> Mode
     if isinstance(spec, IMROSpec):
         config = IMROLandscapeConfig if spec.protein == "landscape" else IMROConfig
         cfg = config(n_inputs=n_inputs, n_outputs=n_outputs, n_regulatory=spec.regulatory_genes,
-                         state_size=spec.state_size, level_max=spec.level_max, lifespan_max=spec.lifespan_max,
-                         weight_max=spec.weight_max, alpha_max=spec.alpha_max, beta_max=spec.beta_max,
-                         gamma_delta=spec.gamma_mutation,
-                         output_mode=OUTPUT_REAL if real_outputs else OUTPUT_BOOLEAN,
-                         boolean_rule=BOOLEAN_ACTIVE if spec.boolean_output == "active" else BOOLEAN_GAMMA,
-                         ageing=AGEING_PPSN2012 if spec.protein_ageing == "ppsn2012" else AGEING_THESIS,
-                         component_crossover=spec.crossover == "component")
+                     state_size=spec.state_size, level_max=spec.level_max, lifespan_max=spec.lifespan_max,
+                     weight_max=spec.weight_max, alpha_max=spec.alpha_max, beta_max=spec.beta_max,
+                     input_beta=spec.input_beta_max, gamma_delta=spec.gamma_mutation,
+                     output_mode=OUTPUT_REAL if real_outputs else OUTPUT_BOOLEAN,
+                     boolean_rule=BOOLEAN_ACTIVE if spec.boolean_output == "active" else BOOLEAN_GAMMA,
+                     ageing=AGEING_PPSN2012 if spec.protein_ageing == "ppsn2012" else AGEING_THESIS,
+                     component_crossover=spec.crossover == "component")
         kind = MODEL_IMRO_LANDSCAPE if spec.protein == "landscape" else MODEL_IMRO
         return Model(kind, cfg.dims(), cfg.layout(), spec.mutation_rate)
     if isinstance(spec, RNNSpec):

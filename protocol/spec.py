@@ -89,6 +89,8 @@ class IMROSpec(_Frozen):
     weight_max: float = Field(8.0, gt=0)
     alpha_max: float = Field(8.0, gt=0)
     beta_max: float = Field(8.0, gt=0)
+    input_beta_max: float | None = Field(None, gt=0, description="input genes' beta range (default beta_max; "
+                                                                 "the ppsn2012 code used 1)")
     gamma_mutation: float = Field(0.1, ge=0)
     mutation_rate: float = Field(0.1, ge=0, le=1)
     boolean_output: Literal["gamma", "active"] = Field(
