@@ -12,6 +12,7 @@ results.
 from __future__ import annotations
 
 import logging
+import math
 import queue
 import threading
 import time
@@ -52,6 +53,7 @@ class _Experiment:
     results: dict[int, RunResult] = field(default_factory=dict)
     requests: int = 0
     evaluations_done: int = 0
+    checkpointed: dict[int, float] = field(default_factory=dict)   # run -> monotonic time of its last checkpoint
 
     @property
     def done(self) -> bool:
@@ -62,8 +64,11 @@ class Coordinator:
     """Serves experiments to workers over Zenoh. ``start()`` returns at once; ``stop()`` ends it."""
 
     def __init__(self, opts: BusOptions, db_path: str, *, lease_s: float = 30.0, max_batch: int = 256,
-                 generalise=None) -> None:
+                 generalise=None, checkpoint_interval_s: float = 1.0) -> None:
         self.opts = opts
+        # a run is checkpointed at a generation boundary at most this often: a restart resumes from the last
+        # checkpoint and recomputes the generations since (the same results, RunDriver is deterministic)
+        self.checkpoint_interval_s = checkpoint_interval_s
         self.keys = Keys(opts.namespace)
         self.db_path = db_path
         self.dispatcher = Dispatcher(lease_s=lease_s, max_batch=max_batch)
@@ -311,7 +316,10 @@ class Coordinator:
         exp.waiting.discard(run)
         exp.evaluations_done += len(fin.fitness)
         if driver.at_generation_boundary and not driver.finished:
-            store.save_checkpoint(eid, run, driver.state())
+            now = time.monotonic()
+            if now - exp.checkpointed.get(run, -math.inf) >= self.checkpoint_interval_s:
+                store.save_checkpoint(eid, run, driver.state())
+                exp.checkpointed[run] = now
             self._publish(self.keys.progress(eid), Progress(
                 experiment=eid, run=run, generation=driver.generations, evaluations=driver.used,
                 best_fitness=float(driver.best), solved=driver.solved_at is not None,

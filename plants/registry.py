@@ -5,6 +5,7 @@ real force §7.2, bang-zero-bang argmax). Start states are a pure function of (s
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -91,12 +92,19 @@ class Task:
 
 def evaluation_seeds(seed: int, run: int, indices: np.ndarray) -> np.ndarray:
     """int64[len(indices)] seeds of the evaluations' own random streams (stochastic gene activation, §3.1.4):
-    a pure function of (experiment seed, run, evaluation index), like the start states."""
-    out = np.empty(len(indices), dtype=np.int64)
-    for row, idx in enumerate(indices):
-        word = np.random.SeedSequence([seed, run, int(idx), 1]).generate_state(1, np.uint64)[0]
-        out[row] = int(word >> np.uint64(1))
-    return out
+    a pure function of (experiment seed, run, evaluation index), like the start states: the splitmix64 finaliser
+    of (a per-run key from SeedSequence([seed, run, 1])) + index, vectorised (the coordinator derives one per
+    evaluation, so a SeedSequence per row would cost more than dispatching it)."""
+    z = _run_key(seed, run) + np.asarray(indices, dtype=np.uint64) * np.uint64(0x9E3779B97F4A7C15)
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    z = z ^ (z >> np.uint64(31))
+    return (z >> np.uint64(1)).astype(np.int64)
+
+
+@functools.lru_cache(maxsize=4096)
+def _run_key(seed: int, run: int) -> np.uint64:
+    return np.random.SeedSequence([seed, run, 1]).generate_state(1, np.uint64)[0]
 
 
 def whitley_grid(n_poles: int) -> np.ndarray:
