@@ -227,7 +227,8 @@ def _fgrn_rows() -> list[Row]:
             _spec("Table 6.1 FGRN pattern 2", {"name": "pattern", "pattern": 2}, FGRN_CH6, ALPS_CH6, 10000),
             "evaluations", {"success": 100, "mean": 1073, "sd": 1102}),
         Row("6.1", "FGRN pattern 3", "t6.1-fgrn-pattern-3",
-            _spec("Table 6.1 FGRN pattern 3", {"name": "pattern", "pattern": 3}, FGRN_CH6, ALPS_CH6, 10000),
+            # a mean of 9554(4986) over solved runs cannot come from a 10,000 budget: 20,000 as in Table 5.3
+            _spec("Table 6.1 FGRN pattern 3", {"name": "pattern", "pattern": 3}, FGRN_CH6, ALPS_CH6, 20000),
             "evaluations", {"success": 68, "mean": 9554, "sd": 4986}),
         Row("6.2", "FGRN single pole", "t6.2-fgrn-spb",
             _spec("Table 6.2 FGRN single pole", _pole("single-pole"), FGRN_CH6, ALPS_CH6, 10000),
