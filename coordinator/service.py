@@ -66,12 +66,11 @@ class Coordinator:
     def __init__(self, opts: BusOptions, db_path: str, *, lease_s: float = 30.0, max_batch: int = 256,
                  generalise=None, checkpoint_interval_s: float = 1.0, batch_target_s: float = 0.05) -> None:
         self.opts = opts
-        # batches are sized to take about batch_target_s on a worker (from the measured seconds per row), so a
+        # batches are sized to take about batch_target_s on a worker (from its reported compute seconds per row), so a
         # generation of slow evaluations is spread in small pieces (no worker idles behind a long half of the
         # queue) while trivial ones still travel in large batches (few round trips)
         self.batch_target_s = batch_target_s
         self._row_cost: float | None = None
-        self._issued: dict[str, tuple[float, int]] = {}
         self._cost_lock = threading.Lock()
         # a run is checkpointed at a generation boundary at most this often: a restart resumes from the last
         # checkpoint and recomputes the generations since (the same results, RunDriver is deterministic)
@@ -193,11 +192,6 @@ class Coordinator:
         lease = self.dispatcher.pull(msg.worker, max(1, limit))
         if lease is None:
             return NoWork(retry_after_s=0.02)
-        with self._cost_lock:
-            if len(self._issued) > 4096:  # batches that never came back (lost workers): forget the oldest
-                for k in list(self._issued)[:2048]:
-                    del self._issued[k]
-            self._issued[lease.batch_id] = (time.monotonic(), lease.size)
         eid, run, _ = lease.key
         return Batch(batch=lease.batch_id, experiment=eid, run=run, generation=int(lease.payload["generation"]),
                      plant=lease.payload["plant"], model=lease.payload["model"], genomes=np.asarray(lease.genomes),
@@ -207,10 +201,10 @@ class Coordinator:
     def _on_result(self, payload: bytes, key: str):
         msg = codec.decode(payload, Result)
         out = self.dispatcher.complete(msg.batch, msg.worker, msg.fitness, msg.steps, msg.status, msg.reasons)
-        with self._cost_lock:
-            issued = self._issued.pop(msg.batch, None)
-            if out.accepted and issued is not None:
-                per_row = (time.monotonic() - issued[0]) / max(1, issued[1])
+        if out.accepted and msg.compute_s > 0:
+            # the worker's own compute time, not the round trip: queueing and latency must not shrink batches
+            per_row = msg.compute_s / msg.fitness.shape[0]
+            with self._cost_lock:
                 self._row_cost = per_row if self._row_cost is None else 0.8 * self._row_cost + 0.2 * per_row
         if out.finished is not None:
             self._finished.put(out.finished)

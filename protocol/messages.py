@@ -258,6 +258,8 @@ class Result(_ArrayMessage):
     steps: I64Vector
     status: I64Vector
     reasons: list[str | None]
+    # seconds the worker spent evaluating the batch (0 = not reported): the coordinator sizes batches from it
+    compute_s: float = Field(default=0.0, ge=0.0, allow_inf_nan=False)
 
     @field_validator("fitness")
     @classmethod

@@ -58,12 +58,14 @@ def evaluate_batch(batch: Batch, setups: _Setups, worker: str) -> Result:
     from plants.registry import evaluation_seeds
     from workers.evaluate import evaluate
     n = batch.genomes.shape[0]
+    t0 = time.perf_counter()
     try:
         task, model = setups.get(batch.plant, batch.model)
         seeds = evaluation_seeds(batch.seed, batch.run, batch.indices)
         ev = evaluate(task, model, batch.genomes, batch.starts, seeds)
         return Result(batch=batch.batch, worker=worker, fitness=ev.fitness, steps=ev.steps.astype(np.int64),
-                      status=ev.status.astype(np.int64), reasons=ev.reasons())
+                      status=ev.status.astype(np.int64), reasons=ev.reasons(),
+                      compute_s=time.perf_counter() - t0)
     except Exception as exc:  # noqa: BLE001 - any failure of one batch is reported, the worker keeps serving
         reason = f"batch refused: {type(exc).__name__}: {exc}"
         log.warning("%s %s", batch.batch, reason)
