@@ -68,13 +68,7 @@ class IMROConfig:
         b = LayoutBuilder()
         part = _Components(b, self.component_crossover)
         half_l = self.level_max // 2
-        for i in range(self.n_inputs):
-            levels = [0.0] * n
-            levels[i] = float(self.level_max)
-            with part:
-                b.fixed_vector(f"in{i}.L", levels, half_l, integer=True)
-            with part:
-                b.scalar(f"in{i}.beta", -self.input_beta_max, self.input_beta_max, self.input_beta_max / 2)
+        self._input_genes(b, part)
         for g in range(self.n_regulatory):
             self._promoter(b, part, f"reg{g}")
             with part:
@@ -88,6 +82,16 @@ class IMROConfig:
             with part:
                 b.scalar(f"out{k}.gamma", -1.0, 1.0, self.gamma_delta)
         return b.build()
+
+    def _input_genes(self, b: LayoutBuilder, part: "_Components") -> None:
+        """Input genes (§6.3.3): levels 0 but L_max at the input's own position (mutation +-L_max/2), beta."""
+        for i in range(self.n_inputs):
+            levels = [0.0] * self.state_size
+            levels[i] = float(self.level_max)
+            with part:
+                b.fixed_vector(f"in{i}.L", levels, self.level_max // 2, integer=True)
+            with part:
+                b.scalar(f"in{i}.beta", -self.input_beta_max, self.input_beta_max, self.input_beta_max / 2)
 
     def _promoter(self, b: LayoutBuilder, part: "_Components", name: str) -> None:
         n = self.state_size

@@ -52,14 +52,7 @@ class IMROLandscapeConfig(IMROConfig):
         names = proteins.param_names(proteins.ENC_LANDSCAPE)
         b = LayoutBuilder()
         part = _Components(b, self.component_crossover)
-        half_l = self.level_max // 2
-        for i in range(self.n_inputs):
-            levels = [0.0] * n
-            levels[i] = float(self.level_max)
-            with part:
-                b.fixed_vector(f"in{i}.L", levels, half_l, integer=True)
-            with part:
-                b.scalar(f"in{i}.beta", -self.input_beta_max, self.input_beta_max, self.input_beta_max / 2)
+        self._input_genes(b, part)
         for g in range(self.n_regulatory):
             self._promoter(b, part, f"reg{g}")
             with part:

@@ -8,29 +8,11 @@ import numpy as np
 import pytest
 
 from coordinator.alps import ALPS, Layer, age_limits
-from models.genome import LayoutBuilder
 from protocol.spec import ALPSSpec
+from toys import ToyModel
 
 LAYER = 25
 GAP = 10
-
-
-class ToyModel:
-    """Stands in for models.registry.Model: .layout, .random, .offspring (crossover then mutation)."""
-
-    def __init__(self, size: int = 6, rate: float = 0.1) -> None:
-        b = LayoutBuilder()
-        b.vector("x", size, -1.0, 1.0, 0.5)
-        self.layout = b.build()
-        self.mutation_rate = rate
-        self.calls: list[tuple[np.ndarray, np.ndarray]] = []
-
-    def random(self, rng, n):
-        return self.layout.random(rng, n)
-
-    def offspring(self, rng, a, b):
-        self.calls.append((a.copy(), b.copy()))
-        return self.layout.mutate(rng, self.layout.crossover(rng, a, b), self.mutation_rate)
 
 
 def toy_fitness(genomes: np.ndarray) -> np.ndarray:

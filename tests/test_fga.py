@@ -9,28 +9,10 @@ import pytest
 from coordinator.experiment import make_search, run_one, setup
 from coordinator.fga import FGA
 from coordinator.store import dumps_state, loads_state
-from models.genome import LayoutBuilder
 from models.registry import build_model
 from protocol.spec import FGASpec, RNNSpec, parse_spec
 from workers.evaluate import evaluate
-
-
-class ToyModel:
-    """Stands in for models.registry.Model; ``offspring`` records its parents (crossover then mutation)."""
-
-    def __init__(self, size: int = 6, rate: float = 0.1) -> None:
-        b = LayoutBuilder()
-        b.vector("x", size, -1.0, 1.0, 0.5)
-        self.layout = b.build()
-        self.mutation_rate = rate
-        self.calls: list[tuple[np.ndarray, np.ndarray]] = []
-
-    def random(self, rng, n):
-        return self.layout.random(rng, n)
-
-    def offspring(self, rng, a, b):
-        self.calls.append((a.copy(), b.copy()))
-        return self.layout.mutate(rng, self.layout.crossover(rng, a, b), self.mutation_rate)
+from toys import ToyModel
 
 
 def make(seed: int = 0, *, deterministic: bool = True, model=None, **spec) -> FGA:
