@@ -52,6 +52,7 @@ class IMROConfig:
     boolean_rule: int = BOOLEAN_GAMMA
     ageing: int = AGEING_THESIS
     component_crossover: bool = False  # True: cross whole promoters / activations / protein outputs
+    negative_input_levels: bool = False  # input levels start at -L_max, not 0, off their position (ppsn2012)
 
     @property
     def input_beta_max(self) -> float:
@@ -86,7 +87,8 @@ class IMROConfig:
     def _input_genes(self, b: LayoutBuilder, part: "_Components") -> None:
         """Input genes (§6.3.3): levels 0 but L_max at the input's own position (mutation +-L_max/2), beta."""
         for i in range(self.n_inputs):
-            levels = [0.0] * self.state_size
+            # §6.3.3: 0 (absent, one positive mutation from present); the ppsn2012 code: -L_max
+            levels = [-float(self.level_max) if self.negative_input_levels else 0.0] * self.state_size
             levels[i] = float(self.level_max)
             with part:
                 b.fixed_vector(f"in{i}.L", levels, self.level_max // 2, integer=True)

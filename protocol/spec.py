@@ -101,6 +101,9 @@ class IMROSpec(_Frozen):
                                  "components (promoter, activation, protein output), as the ppsn2012 code")
     protein_ageing: Literal["thesis", "ppsn2012"] = Field(
         "thesis", description="thesis: Alg. 6.1 order (merge, then age); ppsn2012: age before merging")
+    input_levels: Literal["zero", "negative"] = Field(
+        "zero", description="input proteins' levels away from their own position at the start: zero (§6.3.3) "
+                            "or -L_max (the ppsn2012 code), which keeps inputs out of other positions")
     protein: Literal["direct", "landscape"] = Field(
         "direct", description="direct: level arrays (§6.3.3); landscape: IMRO(Landscape) of §7.1")
 

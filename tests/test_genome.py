@@ -132,6 +132,18 @@ def test_random_input_levels_are_zero_except_own_level(layout, population):
         assert (lv == expected).all()
 
 
+def test_negative_input_levels_option_starts_inputs_at_minus_lmax_off_their_position():
+    model = build_model(IMROSpec(name="imro", input_levels="negative"), N_IN, N_OUT, False)
+    lay = model.layout
+    pop = model.random(np.random.default_rng(3), 50)
+    for i in range(N_IN):
+        expected = np.full(N, -128.0)
+        expected[i] = 128
+        assert (pop[:, idx(lay, rf"in{i}\.L\[\d\]")] == expected).all()
+    # regulatory levels are untouched by the option
+    assert (pop[:, idx(lay, r"reg0\.L\[\d\]")] > 0).any()
+
+
 def test_random_masks_are_fair_bits(layout, population):
     v = population[:, layout.is_mask]
     assert set(np.unique(v)) == {0.0, 1.0}
