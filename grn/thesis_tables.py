@@ -212,8 +212,10 @@ def _fgrn_rows() -> list[Row]:
         name, _, portions = enc.partition("-")
         model = {**FGRN_CHECK, "encoding": name, **({"mondrian_portions": int(portions)} if portions else {})}
         for (label, plant), (succ, mean, sd) in zip(problems, cells):
-            # pattern 3 ran past 10,000 evaluations (means above 10,000): budget 20,000 (assumed, §5.4)
-            budget = 20_000 if label == "pattern 3" else 10_000
+            # the pattern runs went past 10,000 evaluations: pattern 3's means exceed it, and Mondrian-2/-4
+            # pattern 1's SDs (4710, 4873) are above the largest a mean of 6782/8690 allows within [0, 10000];
+            # budget 20,000 for every pattern row (assumed, §5.4 gives none)
+            budget = 20_000 if label.startswith("pattern") else 10_000
             rows.append(Row("5.3", f"FGRN {enc} {label}", f"t5.3-fgrn-{enc}-{_slug(label)}",
                             _spec(f"Table 5.3 FGRN {enc} {label}", plant, model, ALPS_CH4, budget), "evaluations",
                             {"success": succ, "mean": mean, "sd": sd}))
