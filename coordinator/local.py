@@ -24,14 +24,18 @@ def default_jobs() -> int:
 
 
 def run_experiment(spec: ExperimentSpec, store: Store, jobs: int | None = None,
-                   on_run: Callable[[RunResult], None] | None = None) -> tuple[str, list[RunResult]]:
-    """Run all ``spec.runs`` runs with ``jobs`` processes (0 or 1 = in this process)."""
-    eid = store.begin(spec)
+                   on_run: Callable[[RunResult], None] | None = None,
+                   resume: bool = False) -> tuple[str, list[RunResult]]:
+    """Run all ``spec.runs`` runs with ``jobs`` processes (0 or 1 = in this process). With ``resume``, runs
+    already stored for this spec are kept and only the missing ones run (a run depends only on spec, seed and
+    run index; the stored runs must come from the same code)."""
+    eid = store.begin(spec, keep_runs=resume)
     jobs = default_jobs() if jobs is None else jobs
-    results: list[RunResult] = []
+    results: list[RunResult] = [r for r in store.runs(eid) if r.run < spec.runs] if resume else []
+    todo = sorted(set(range(spec.runs)) - {r.run for r in results})
     payload = spec.model_dump_json()
     if jobs <= 1:
-        for r in range(spec.runs):
+        for r in todo:
             res = _run(payload, r)
             store.add_run(eid, res)
             results.append(res)
@@ -39,7 +43,7 @@ def run_experiment(spec: ExperimentSpec, store: Store, jobs: int | None = None,
                 on_run(res)
     else:
         with ProcessPoolExecutor(max_workers=jobs) as pool:
-            futures = [pool.submit(_run, payload, r) for r in range(spec.runs)]
+            futures = [pool.submit(_run, payload, r) for r in todo]
             for fut in as_completed(futures):
                 res = fut.result()
                 store.add_run(eid, res)

@@ -91,10 +91,12 @@ class Store:
     def close(self) -> None:
         self.db.close()
 
-    def begin(self, spec: ExperimentSpec) -> str:
+    def begin(self, spec: ExperimentSpec, *, keep_runs: bool = False) -> str:
+        """Register the experiment; its stored runs are dropped unless ``keep_runs`` (resuming)."""
         eid = experiment_id(spec)
         with self.db:
-            self.db.execute("DELETE FROM runs WHERE experiment = ?", (eid,))
+            if not keep_runs:
+                self.db.execute("DELETE FROM runs WHERE experiment = ?", (eid,))
             self.db.execute("DELETE FROM checkpoints WHERE experiment = ?", (eid,))
             self.db.execute("INSERT OR REPLACE INTO experiments VALUES (?, ?, ?, 'running', NULL)",
                             (eid, spec.model_dump_json(), time.time()))

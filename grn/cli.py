@@ -255,6 +255,8 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--list", action="store_true")
     rp.add_argument("--only", action="append", metavar="TEXT", help="rows whose spec file name contains TEXT")
     rp.add_argument("--stored", action="store_true", help="compare already stored results, run nothing")
+    rp.add_argument("--resume", action="store_true",
+                    help="keep the runs already stored for a row's spec and run only the missing ones")
     rp.set_defaults(func=cmd_reproduce)
     return p
 

@@ -164,7 +164,7 @@ def main(args) -> int:
                 continue
             took = ""
         else:
-            eid, runs = run_experiment(spec, store, jobs=args.jobs)
+            eid, runs = run_experiment(spec, store, jobs=args.jobs, resume=args.resume)
             took = f", {time.time() - t0:.0f} s"
         cells = compare(row, summarise(runs))
         cells["row"] = f"{row.label} (`{eid}`{took})"

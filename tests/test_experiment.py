@@ -270,3 +270,20 @@ def test_checkpoint_and_restore_reach_the_same_result():
     while (req := resumed.request()) is not None:
         resumed.deliver(evaluate(resumed.task, resumed.model, req.genomes, req.starts).fitness)
     assert resumed.result() == reference
+
+
+def test_resumed_experiment_keeps_stored_runs_and_runs_only_the_missing(tmp_path):
+    from coordinator.local import run_experiment
+    from coordinator.store import Store
+    spec = parse_spec({"plant": {"name": "pattern", "pattern": 1}, "model": {"name": "imro"}, "runs": 3, "seed": 4,
+                       "budget": {"evaluations": 300}})
+    store = Store(str(tmp_path / "r.sqlite"))
+    eid, fresh = run_experiment(spec, store, jobs=1)
+    store.db.execute("DELETE FROM runs WHERE experiment = ? AND run = 1", (eid,))
+    store.db.commit()
+    ran: list[int] = []
+    eid2, resumed = run_experiment(spec, store, jobs=1, on_run=lambda r: ran.append(r.run), resume=True)
+    assert eid2 == eid and ran == [1]
+    assert [r.summary() for r in resumed] == [r.summary() for r in fresh]
+    _, rerun = run_experiment(spec, store, jobs=1, on_run=lambda r: ran.append(r.run))  # no resume: all again
+    assert ran == [1, 0, 1, 2] and [r.summary() for r in rerun] == [r.summary() for r in fresh]
