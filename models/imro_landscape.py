@@ -31,6 +31,9 @@ from models.imro import (AGEING_PPSN2012, BOOLEAN_ACTIVE, OUTPUT_BOOLEAN, IMROCo
 WIDTH = 224      # §7.1: 225 - 1, a multiple of N = 8
 LANDSCAPE_PARAMS = 6
 HEADER = 2       # T (store depth), offset of S
+# With at most this many regulatory genes the merge reads a per-genome winner table (one row per set of
+# present genes, built on first use) instead of comparing levels at all 224 positions every step.
+TABLE_MAX_REGULATORY = 3
 
 
 @dataclass(frozen=True)
@@ -105,10 +108,49 @@ def _max_lifespan(genome: np.ndarray, g0: int, dims: np.ndarray) -> int:
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
+def _table_size(n_reg: int, width: int) -> int:
+    """Winner table (2^R rows of W codes, R = regulatory genes), its row flags, and the 3 x 2^(R+1) scratch
+    of per-code totals, counts and means; 0 when R is above TABLE_MAX_REGULATORY (levels compared instead)."""
+    if n_reg > TABLE_MAX_REGULATORY:
+        return 0
+    return (1 << n_reg) * (width + 1) + 3 * (2 << n_reg)
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _bound(genome: np.ndarray, g0: int, dims: np.ndarray) -> int:
     n_reg, n, width = dims[1], dims[3], dims[7]
     t_cap = _max_lifespan(genome, g0, dims)
-    return HEADER + 2 * n_reg * t_cap + 2 * n_reg + n_reg * width + n
+    return HEADER + 2 * n_reg * t_cap + 2 * n_reg + n_reg * width + _table_size(n_reg, width) + n
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _winners(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, lv0: int, row: int,
+             present: int) -> None:
+    """Row ``present`` of the winner table: per position, the set of sources holding the highest level > 0
+    (§6.2), bit 0 for the input genes of the position's portion (tied inputs together), bit 1 + g for
+    regulatory gene g if it is in ``present``; 0 = no level above 0 (state 0)."""
+    n_in, n_reg, n, width = dims[0], dims[1], dims[3], dims[7]
+    in_sz = n + 1
+    portion = width // n
+    for j in range(n):
+        top = 0.0
+        for i in range(n_in):
+            lvl = genome[g0 + i * in_sz + j]
+            if lvl > top:
+                top = lvl
+        for q in range(j * portion, (j + 1) * portion):
+            best = top
+            code = 1 if top > 0.0 else 0
+            for g in range(n_reg):
+                if (present >> g) & 1 == 0:
+                    continue
+                lvl = work[lv0 + g * width + q]
+                if lvl > best:
+                    best = lvl
+                    code = 1 << (g + 1)
+                elif lvl == best and lvl > 0.0:
+                    code |= 1 << (g + 1)
+            work[row + q] = code
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -129,28 +171,12 @@ def _reset(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: 
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
-def _step(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: int, obs: np.ndarray, o0: int,
-          outputs: np.ndarray, u0: int) -> None:
-    """One IMRO(Landscape) control iteration (Alg. 6.1 with the §7.1 merge); writes ``outputs[u0:]``."""
-    n_in, n_reg, n_out, n, mode, width = dims[0], dims[1], dims[2], dims[3], dims[4], dims[7]
-    boolean_active = dims[5] == BOOLEAN_ACTIVE
-    age_first = dims[6] == AGEING_PPSN2012
-    in_sz, reg_sz, out_sz = n + 1, 2 * n + 10, 2 * n + 3
-    reg = g0 + n_in * in_sz
-    out = reg + n_reg * reg_sz
-    t_cap = int(work[w0])
-    cell = w0 + int(work[w0 + 1])
-    ttl0 = w0 + HEADER
-    val0 = ttl0 + n_reg * t_cap
-    sum0 = val0 + n_reg * t_cap
-    cnt0 = sum0 + n_reg
-    lv0 = cnt0 + n_reg
+def _merge_by_levels(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, obs: np.ndarray, o0: int,
+                     sum0: int, cnt0: int, lv0: int, cell: int) -> None:
+    """The §6.2 merge at every position by comparing levels, then the N portion means (§7.1)."""
+    n_in, n_reg, n, width = dims[0], dims[1], dims[3], dims[7]
+    in_sz = n + 1
     portion = width // n
-    if age_first:
-        _age(work, ttl0, n_reg * t_cap)
-        for g in range(n_reg):
-            _recount(work, g, ttl0 + g * t_cap, val0 + g * t_cap, t_cap, sum0, cnt0)
-    # merge over the W positions (§6.2), then the mean of each portion of 28 (§7.1)
     for j in range(n):
         acc = 0.0
         for q in range(j * portion, (j + 1) * portion):
@@ -180,6 +206,93 @@ def _step(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: i
                     count += c
             acc += total / count if count > 0.0 else 0.0
         work[cell + j] = acc / portion
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _merge_by_table(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, obs: np.ndarray, o0: int,
+                    sum0: int, cnt0: int, lv0: int, cell: int) -> None:
+    """The same merge read from the winner table of the present regulatory genes: per portion, the total,
+    count and mean of every source set once, then the positions' means added in position order (the sums
+    run in the same order as _merge_by_levels, so the cell state is bit-identical)."""
+    n_in, n_reg, n, width = dims[0], dims[1], dims[3], dims[7]
+    in_sz = n + 1
+    portion = width // n
+    rows = 1 << n_reg
+    codes = 2 << n_reg
+    tab0 = lv0 + n_reg * width
+    flag0 = tab0 + rows * width
+    tot0 = flag0 + rows
+    num0 = tot0 + codes
+    mean0 = num0 + codes
+    present = 0
+    for g in range(n_reg):
+        if work[cnt0 + g] != 0.0:
+            present |= 1 << g
+    row = tab0 + present * width
+    if work[flag0 + present] == 0.0:
+        _winners(genome, g0, dims, work, lv0, row, present)
+        work[flag0 + present] = 1.0
+    work[mean0] = 0.0
+    for j in range(n):
+        best = 0.0
+        x_total = 0.0
+        x_count = 0.0
+        for i in range(n_in):
+            lvl = genome[g0 + i * in_sz + j]
+            if lvl > best:
+                best = lvl
+                x_total = genome[g0 + i * in_sz + n] * obs[o0 + i]
+                x_count = 1.0
+            elif lvl == best and lvl > 0.0:
+                x_total += genome[g0 + i * in_sz + n] * obs[o0 + i]
+                x_count += 1.0
+        for code in range(1, codes):
+            high = 0
+            while (code >> (high + 1)) != 0:
+                high += 1
+            if high == 0:
+                t, c = x_total, x_count
+            else:
+                t, c = work[sum0 + high - 1], work[cnt0 + high - 1]
+            rest = code ^ (1 << high)
+            if rest != 0:
+                t = work[tot0 + rest] + t
+                c = work[num0 + rest] + c
+            work[tot0 + code] = t
+            work[num0 + code] = c
+            work[mean0 + code] = t / c if c > 0.0 else 0.0
+        acc = 0.0
+        for q in range(j * portion, (j + 1) * portion):
+            acc += work[mean0 + int(work[row + q])]
+        work[cell + j] = acc / portion
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _step(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: int, obs: np.ndarray, o0: int,
+          outputs: np.ndarray, u0: int) -> None:
+    """One IMRO(Landscape) control iteration (Alg. 6.1 with the §7.1 merge); writes ``outputs[u0:]``."""
+    n_in, n_reg, n_out, n, mode, width = dims[0], dims[1], dims[2], dims[3], dims[4], dims[7]
+    boolean_active = dims[5] == BOOLEAN_ACTIVE
+    age_first = dims[6] == AGEING_PPSN2012
+    in_sz, reg_sz, out_sz = n + 1, 2 * n + 10, 2 * n + 3
+    reg = g0 + n_in * in_sz
+    out = reg + n_reg * reg_sz
+    t_cap = int(work[w0])
+    cell = w0 + int(work[w0 + 1])
+    ttl0 = w0 + HEADER
+    val0 = ttl0 + n_reg * t_cap
+    sum0 = val0 + n_reg * t_cap
+    cnt0 = sum0 + n_reg
+    lv0 = cnt0 + n_reg
+    if age_first:
+        _age(work, ttl0, n_reg * t_cap)
+        for g in range(n_reg):
+            _recount(work, g, ttl0 + g * t_cap, val0 + g * t_cap, t_cap, sum0, cnt0)
+    # merge over the W positions (§6.2), then the mean of each portion of 28 (§7.1)
+    if n_reg <= TABLE_MAX_REGULATORY:
+        _merge_by_table(genome, g0, dims, work, obs, o0, sum0, cnt0, lv0, cell)
+    else:
+        _merge_by_levels(genome, g0, dims, work, obs, o0, sum0, cnt0, lv0, cell)
     if not age_first:
         _age(work, ttl0, n_reg * t_cap)
     # regulatory genes: activation, then emission of a protein merged from the next step on (§6.3.3)

@@ -133,6 +133,37 @@ def test_imro_landscape_rollout_equals_plain_python_twin(plant):
     assert len(varied) > 1
 
 
+@pytest.mark.parametrize("n_reg", [1, 2, 3])
+def test_imro_landscape_winner_table_merge_is_bit_identical_to_comparing_levels(n_reg):
+    """The table merge (n_reg <= 3) against the level-by-level merge, with many level ties forced in."""
+    from models import imro_landscape as il
+    spec = parse_spec({"plant": {"name": "double-pole"},
+                       "model": {"name": "imro", "protein": "landscape", "regulatory_genes": n_reg}})
+    _, model = setup(spec)
+    rng = np.random.default_rng(n_reg)
+    dims = model.dims
+    n_in, n, width = int(dims[0]), int(dims[3]), int(dims[7])
+    for genome in model.random(rng, 30):
+        for i in range(n_in):  # input levels from {-1, 0, 1, 2}: ties among inputs and with regulatory levels
+            genome[i * (n + 1): i * (n + 1) + n] = rng.integers(-1, 3, n)
+        work = np.zeros(il._bound(genome, 0, dims) + 8)
+        il._reset(genome, 0, dims, work, 0)
+        t_cap = int(work[0])
+        sum0 = il.HEADER + 2 * n_reg * t_cap
+        cnt0, lv0 = sum0 + n_reg, sum0 + 2 * n_reg
+        work[lv0: lv0 + n_reg * width] = rng.integers(-1, 3, n_reg * width)
+        cell = int(work[1])
+        for _ in range(8):
+            work[sum0: sum0 + n_reg] = rng.normal(size=n_reg)
+            work[cnt0: cnt0 + n_reg] = rng.integers(0, 3, n_reg)
+            obs = rng.normal(size=n_in)
+            il._merge_by_levels(genome, 0, dims, work, obs, 0, sum0, cnt0, lv0, cell)
+            expected = work[cell: cell + n].copy()
+            work[cell: cell + n] = np.nan
+            il._merge_by_table(genome, 0, dims, work, obs, 0, sum0, cnt0, lv0, cell)
+            assert work[cell: cell + n].tobytes() == expected.tobytes()
+
+
 # ---- chemistry on hand-computed cases ----------------------------------------------------------------------
 def test_activation_probability_eq_3_2():
     assert fgrn._probability(100.0, 100.0) == 0.5                        # dP = AT: a coin flip
