@@ -103,6 +103,7 @@ class FGRNConfig:
     affinity_init: float = 10_000.0
     affinity_mutation: float = 5_000.0
     concentration_mutation: float = 100.0
+    code_protein_mutation: bool = False  # landscape / Mondrian definitions mutate as the ppsn2012 code did
     length: int = 225
 
     @property
@@ -212,7 +213,8 @@ class FGRNGenetics:
             if rng.random() < rate:
                 rec[R_CT] += rng.uniform(-cfg.concentration_mutation, cfg.concentration_mutation)
             defs = np.stack([rec[R_PROM:R_PROM + p], rec[R_PROM + p:R_PROM + 2 * p]])
-            defs = proteins.mutate_definitions(cfg.encoding, cfg.portions, rng, defs, rate, cfg.length)
+            mutate = proteins.mutate_definitions_ppsn2012 if cfg.code_protein_mutation else proteins.mutate_definitions
+            defs = mutate(cfg.encoding, cfg.portions, rng, defs, rate, cfg.length)
             rec[R_PROM:R_PROM + p], rec[R_PROM + p:R_PROM + 2 * p] = defs[0], defs[1]
         return self._pack(genes)
 

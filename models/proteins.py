@@ -431,6 +431,40 @@ def mutate_definitions(encoding: int, portions: int, rng: np.random.Generator, d
     return np.where(hit, new, defs)
 
 
+def mutate_definitions_ppsn2012(encoding: int, portions: int, rng: np.random.Generator, defs: np.ndarray,
+                                rate: float, length: int = 225) -> np.ndarray:
+    """Mutation as the ppsn2012 code did it, each parameter with probability ``rate``: landscape positions
+    p1, p2, pb + U{-L/2 .. L/2 - 1} wrapped mod L, heights + U{-64 .. 63} and wb + U{-56 .. 56} clipped;
+    Mondrian d and p flip their lowest bit, v1 / v2 one random bit of seven, pb + U{0 .. 29} mod 30, the
+    min/max operator flips. Fractal definitions mutate as in the thesis."""
+    encoding = encoding_code(encoding)
+    if encoding == ENC_FRACTAL:
+        return mutate_definitions(encoding, portions, rng, defs, rate, length)
+    r = rules(encoding, portions, length)
+    defs = np.asarray(defs, dtype=np.float64)
+    if defs.ndim != 2 or defs.shape[1] != r.delta.size:
+        raise ValueError(f"definitions must be float64[n, {r.delta.size}], got shape {defs.shape}")
+    hit = rng.random(defs.shape) < rate
+    d = defs.astype(np.int64)
+    new = d.copy()
+    if encoding == ENC_LANDSCAPE:
+        for k in (0, 1, 4):
+            new[:, k] = (d[:, k] + rng.integers(0, length, size=len(d)) - length // 2) % length
+        for k in (2, 3):
+            new[:, k] = np.clip(d[:, k] + rng.integers(0, WHITE + 1, size=len(d)) - (WHITE + 1) // 2, 0, WHITE)
+        new[:, 5] = np.clip(d[:, 5] + (rng.integers(0, length, size=len(d)) - length // 2) // 2, 0, length - 1)
+    else:
+        new[:, 0] = 1 - d[:, 0]
+        for q in range(portions):
+            b = 1 + 5 * q
+            new[:, b] = 1 - d[:, b]
+            new[:, b + 1] = d[:, b + 1] ^ 1
+            new[:, b + 2] = d[:, b + 2] ^ (1 << rng.integers(0, 7, size=len(d)))
+            new[:, b + 3] = d[:, b + 3] ^ (1 << rng.integers(0, 7, size=len(d)))
+            new[:, b + 4] = (d[:, b + 4] + rng.integers(0, 2 * SIDE, size=len(d))) % (2 * SIDE)
+    return np.where(hit, new.astype(np.float64), defs)
+
+
 def validate(encoding: str | int, params, portions: int = 1, length: int = 225) -> np.ndarray:
     """The definition as float64[P] after checking its size, finiteness, integrality and full ranges.
 

@@ -63,7 +63,8 @@ def fgrn_config(spec: FGRNSpec, n_inputs: int, n_outputs: int, real_outputs: boo
                       ct_check=spec.behavioural_ct_check, output_x=spec.output_x, real_output=real_outputs,
                       genome_mutations=spec.genome_mutations, type_mutations=spec.type_mutations,
                       per_gene=spec.mutation_scheme == "per-gene", affinity_init=spec.affinity_init,
-                      affinity_mutation=spec.affinity_mutation, concentration_mutation=spec.concentration_mutation)
+                      affinity_mutation=spec.affinity_mutation, concentration_mutation=spec.concentration_mutation,
+                      code_protein_mutation=spec.protein_mutation == "ppsn2012")
 
 
 def build_model(spec, n_inputs: int, n_outputs: int, real_outputs: bool) -> Model | FGRNModel:

@@ -139,6 +139,9 @@ class FGRNSpec(_Frozen):
     affinity_init: float = Field(10_000.0, gt=0, description="AT initialised in [-a, a] (Table 3.1)")
     affinity_mutation: float = Field(5_000.0, ge=0, description="AT mutation range [-m, m] (Table 3.1)")
     concentration_mutation: float = Field(100.0, ge=0, description="CT mutation range (Table 3.1)")
+    protein_mutation: Literal["thesis", "ppsn2012"] = Field(
+        "thesis", description="landscape / Mondrian definition mutation: thesis = uniform steps of Tables "
+                              "5.1-5.2, clipped; ppsn2012 = the code's (positions wrap, Mondrian bit flips)")
 
 
 ModelSpec = Annotated[Union[IMROSpec, RNNSpec, FGRNSpec], Field(discriminator="name")]

@@ -307,6 +307,30 @@ def test_mutation_ranges_and_clipping():
         P.mutate_definitions(P.ENC_LANDSCAPE, 1, rng, np.zeros((3, 5)), 0.1)
 
 
+def test_ppsn2012_mutation_wraps_landscape_positions_and_flips_mondrian_bits():
+    rng = np.random.default_rng(5)
+    d = P.random_definitions(P.ENC_LANDSCAPE, 1, rng, 4000)
+    assert np.array_equal(P.mutate_definitions_ppsn2012(P.ENC_LANDSCAPE, 1, rng, d, 0.0), d)
+    m = P.mutate_definitions_ppsn2012(P.ENC_LANDSCAPE, 1, rng, d, 1.0)
+    r = P.rules(P.ENC_LANDSCAPE, 1)
+    assert (m >= r.clip_low).all() and (m <= r.clip_high).all() and (m == np.round(m)).all()
+    edge = np.full((4000, 6), 224.0)
+    w = P.mutate_definitions_ppsn2012(P.ENC_LANDSCAPE, 1, rng, edge, 1.0)
+    assert (w[:, [0, 1, 4]] < 112).mean() > 0.45           # positions wrap past 224 to the start, not clipped
+    assert (w[:, [2, 3]] == 127).mean() > 0.45             # heights clip at 127
+    md = P.random_definitions(P.ENC_MONDRIAN, 2, rng, 4000)
+    mm = P.mutate_definitions_ppsn2012(P.ENC_MONDRIAN, 2, rng, md, 1.0)
+    for b in (1, 6):
+        assert (mm[:, b] == 1 - md[:, b]).all()                                    # d flips
+        assert (np.abs(mm[:, b + 1] - md[:, b + 1]) == 1).all()                    # p: lowest bit
+        diff = mm[:, b + 2].astype(int) ^ md[:, b + 2].astype(int)                 # v1: one bit of seven
+        assert set(np.unique(diff)) == {1, 2, 4, 8, 16, 32, 64}
+        assert ((mm[:, b + 4] >= 0) & (mm[:, b + 4] <= 29)).all()
+    f = np.tile(P.FRACTAL_SEEDS, (10, 1))
+    assert np.array_equal(P.mutate_definitions_ppsn2012(P.ENC_FRACTAL, 1, np.random.default_rng(1), f, 1.0),
+                          P.mutate_definitions(P.ENC_FRACTAL, 1, np.random.default_rng(1), f, 1.0))
+
+
 # ---- §5.5 statistics ----------------------------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
