@@ -53,3 +53,38 @@ def run_experiment(spec: ExperimentSpec, store: Store, jobs: int | None = None,
     store.finish(eid)
     results.sort(key=lambda r: r.run)
     return eid, results
+
+
+def run_experiments(specs: list[ExperimentSpec], store: Store, jobs: int | None = None, resume: bool = False):
+    """Run several experiments through one pool of ``jobs`` processes, so that a long run of one experiment
+    never leaves a core idle while another experiment has runs waiting. Yields ``(i, eid, results)`` for
+    ``specs[i]`` as each experiment completes (in completion order); results are those of run_experiment."""
+    jobs = default_jobs() if jobs is None else jobs
+    if jobs <= 1:
+        for i, spec in enumerate(specs):
+            yield (i, *run_experiment(spec, store, jobs=1, resume=resume))
+        return
+    eids, results, left = [], [], []
+    for spec in specs:
+        eid = store.begin(spec, keep_runs=resume)
+        done = [r for r in store.runs(eid) if r.run < spec.runs] if resume else []
+        eids.append(eid)
+        results.append(done)
+        left.append(sorted(set(range(spec.runs)) - {r.run for r in done}))
+    for i, spec in enumerate(specs):
+        if not left[i]:
+            store.finish(eids[i])
+            yield i, eids[i], sorted(results[i], key=lambda r: r.run)
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        futures = {pool.submit(_run, spec.model_dump_json(), r): i
+                   for i, spec in enumerate(specs) for r in left[i]}
+        remaining = [len(x) for x in left]
+        for fut in as_completed(futures):
+            i = futures[fut]
+            res = fut.result()
+            store.add_run(eids[i], res)
+            results[i].append(res)
+            remaining[i] -= 1
+            if remaining[i] == 0:
+                store.finish(eids[i])
+                yield i, eids[i], sorted(results[i], key=lambda r: r.run)

@@ -6,7 +6,7 @@ import sys
 import time
 from pathlib import Path
 
-from coordinator.local import run_experiment
+from coordinator.local import run_experiments
 from coordinator.report import describe, summarise, welch_p
 from coordinator.store import Store, experiment_id
 from grn.thesis_tables import ROWS, Row
@@ -146,31 +146,37 @@ def main(args) -> int:
         print(f"no rows for tables {args.tables}", file=sys.stderr)
         return 2
     store = Store(args.db)
-    lines = [HEADER]
     print(HEADER, flush=True)
+    specs = []
     for row in rows:
         spec = load_spec(spec_path(row))
         if args.runs:
             spec = type(spec).model_validate({**spec.model_dump(), "runs": args.runs})
-        t0 = time.time()
-        if args.stored:
+        specs.append(spec)
+    done: dict[int, str] = {}
+
+    def emit(i: int, eid: str, runs, took: str) -> None:
+        cells = compare(rows[i], summarise(runs))
+        cells["row"] = f"{rows[i].label} (`{eid}`{took})"
+        done[i] = markdown_row(cells)
+        print(done[i], flush=True)
+        if args.markdown:  # table order, whatever order the rows finish in
+            Path(args.markdown).write_text("\n".join([HEADER] + [done[k] for k in sorted(done)]) + "\n")
+
+    if args.stored:
+        for i, spec in enumerate(specs):
             eid = experiment_id(spec)
             try:
                 runs = store.runs(eid)
             except KeyError:
                 runs = []
             if not runs:
-                print(f"(not stored yet: {row.label})", file=sys.stderr)
+                print(f"(not stored yet: {rows[i].label})", file=sys.stderr)
                 continue
-            took = ""
-        else:
-            eid, runs = run_experiment(spec, store, jobs=args.jobs, resume=args.resume)
-            took = f", {time.time() - t0:.0f} s"
-        cells = compare(row, summarise(runs))
-        cells["row"] = f"{row.label} (`{eid}`{took})"
-        line = markdown_row(cells)
-        lines.append(line)
-        print(line, flush=True)
-        if args.markdown:
-            Path(args.markdown).write_text("\n".join(lines) + "\n")
+            emit(i, eid, runs, "")
+    else:
+        # one pool for every run of every row: a long run never idles a core while other rows wait
+        t0 = time.time()
+        for i, eid, runs in run_experiments(specs, store, jobs=args.jobs, resume=args.resume):
+            emit(i, eid, runs, f", done at {time.time() - t0:.0f} s")
     return 0

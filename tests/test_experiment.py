@@ -287,3 +287,18 @@ def test_resumed_experiment_keeps_stored_runs_and_runs_only_the_missing(tmp_path
     assert [r.summary() for r in resumed] == [r.summary() for r in fresh]
     _, rerun = run_experiment(spec, store, jobs=1, on_run=lambda r: ran.append(r.run))  # no resume: all again
     assert ran == [1, 0, 1, 2] and [r.summary() for r in rerun] == [r.summary() for r in fresh]
+
+
+def test_experiments_sharing_one_pool_give_the_results_each_gives_alone(tmp_path):
+    from coordinator.local import run_experiment, run_experiments
+    from coordinator.store import Store
+    specs = [parse_spec({"plant": {"name": "pattern", "pattern": p}, "model": {"name": "imro"}, "runs": 3,
+                         "seed": 2, "budget": {"evaluations": 200}}) for p in (1, 2)]
+    alone = [run_experiment(s, Store(str(tmp_path / f"a{i}.sqlite")), jobs=1) for i, s in enumerate(specs)]
+    store = Store(str(tmp_path / "pool.sqlite"))
+    pooled = {i: (eid, runs) for i, eid, runs in run_experiments(specs, store, jobs=2)}
+    assert sorted(pooled) == [0, 1]
+    for i, (eid, runs) in enumerate(alone):
+        assert pooled[i][0] == eid
+        assert [r.summary() for r in pooled[i][1]] == [r.summary() for r in runs]
+        assert [r.summary() for r in store.runs(eid)] == [r.summary() for r in runs]
