@@ -18,8 +18,9 @@ def _reproduce(db: Path, *extra: str) -> list[str]:
 def test_reproduce_runs_a_table_and_reprints_it_from_the_store(tmp_path):
     md = tmp_path / "t.md"
     ran = _reproduce(tmp_path / "r.sqlite", "--jobs", "2", "--markdown", str(md))
-    assert len(ran) == 3 and all("| 2 | 100% / 100% |" in line for line in ran)
-    assert md.read_text().splitlines()[2:] == sorted(ran, key=lambda l: l.split("pattern ")[1])  # table order
-    stored = _reproduce(tmp_path / "r.sqlite", "--stored")
+    assert len(ran) == 3 and all("| 2 | 100% / 100% |" in line for line in ran)   # printed as rows finish
+    stored = _reproduce(tmp_path / "r.sqlite", "--stored")                         # printed in table order
     same = lambda line: re.sub(r"\(`([^`]*)`[^)]*\)", r"\1", line)  # noqa: E731 - drop the timing note
-    assert [same(line) for line in ran] == [same(line) for line in stored]
+    assert [l.split(" pattern ")[1][0] for l in stored] == ["1", "2", "3"]
+    assert sorted(same(line) for line in ran) == sorted(same(line) for line in stored)
+    assert [same(line) for line in md.read_text().splitlines()[2:]] == [same(line) for line in stored]
