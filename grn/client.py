@@ -89,10 +89,23 @@ class Client:
             raise
         return msg.data if isinstance(msg, Event) else None
 
-    def watch(self, experiment: str, poll_s: float = 1.0) -> Iterator[Progress | Event]:
+    def watch(self, experiment: str, poll_s: float = 1.0, patience_s: float = 120.0) -> Iterator[Progress | Event]:
         """Yield live Progress and Event messages until the experiment is done (its last Event carries the
-        summary). Also ends correctly when the experiment had already finished."""
+        summary). Also ends correctly when the experiment had already finished, and waits through a
+        coordinator restart: only ``patience_s`` without any answer or message raises ClientError."""
         inbox: queue.Queue = queue.Queue()
+        heard = time.monotonic()
+
+        def poll_summary() -> dict | None:
+            nonlocal heard
+            try:
+                done = self.summary(experiment)
+            except ClientError as exc:
+                if exc.code != "no_reply" or time.monotonic() - heard > patience_s:
+                    raise
+                return None  # no coordinator right now (restarting?): keep listening
+            heard = time.monotonic()
+            return done
 
         def on_sample(sample) -> None:
             try:
@@ -107,14 +120,15 @@ class Client:
                 try:
                     msg = inbox.get(timeout=poll_s)
                 except queue.Empty:
-                    done = self.summary(experiment)  # a missed final event (late watcher, dropped put)
+                    done = poll_summary()  # a missed final event (late watcher, dropped put)
                     if done is not None:
                         yield Event(experiment=experiment, kind="experiment_done", run=None, data=done)
                         return
                     continue
+                heard = time.monotonic()
                 if isinstance(msg, Event) and msg.kind == "experiment_done":
                     # any session may publish on the events key: take the result from the coordinator
-                    done = self.summary(experiment)
+                    done = poll_summary()
                     if done is None:
                         continue
                     msg = Event(experiment=experiment, kind="experiment_done", run=None, data=done)

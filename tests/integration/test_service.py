@@ -99,6 +99,8 @@ def test_killed_and_hung_workers_lose_and_double_count_nothing(bus, reference):
              diagnostics=bus.diagnostics)
     summary = bus.watch(port, eid)
     assert summary["runs"] == reference.runs
+    assert watcher.wait(60) == 0, watcher.tail()
+    assert json.loads(watcher.stdout().splitlines()[-1])["runs"] == reference.runs
     check_store(db, reference, eid)
     st = bus.status(client, eid)
     # every generation's rows were delivered to the runs exactly once
@@ -155,6 +157,10 @@ def test_coordinator_killed_and_restarted_resumes_from_its_store(bus, reference)
     # some generations are checkpointed, the experiment is far from over
     wait_for(lambda: len(checkpoints()) >= 2, 60, "two runs to checkpoint a generation",
              diagnostics=bus.diagnostics)
+    # a watcher started before the crash follows the experiment through the restart to its summary
+    watcher = bus.start("watch-across-restart", "watch", eid, "--json", "--connect", endpoint(port))
+    wait_for(lambda: '"type": "progress"' in watcher.stdout() or '"type":"progress"' in watcher.stdout(), 60,
+             "the watcher to see progress", diagnostics=bus.diagnostics)
     first.send(9)
     first.wait(10)
     assert store_status(db, eid) == "running"
@@ -168,6 +174,8 @@ def test_coordinator_killed_and_restarted_resumes_from_its_store(bus, reference)
              "the restarted coordinator to resume the experiment", diagnostics=bus.diagnostics)
     summary = bus.watch(port, eid)
     assert summary["runs"] == reference.runs
+    assert watcher.wait(60) == 0, watcher.tail()
+    assert json.loads(watcher.stdout().splitlines()[-1])["runs"] == reference.runs
     check_store(db, reference, eid)
     # it went on from the checkpoints: fewer rows simulated since the restart than in a whole experiment
     st = bus.status(bus.client(port), eid)
@@ -193,6 +201,8 @@ def test_a_worker_joining_mid_experiment_is_given_work(bus, reference):
     late_at_join, first_at_join = late.cpu_seconds(), first.cpu_seconds()
     summary = bus.watch(port, eid)
     assert summary["runs"] == reference.runs
+    assert watcher.wait(60) == 0, watcher.tail()
+    assert json.loads(watcher.stdout().splitlines()[-1])["runs"] == reference.runs
     check_store(db, reference, eid)
     # No message or log line says which worker evaluated a batch, so the observable is CPU time from the late
     # worker's announcement to the end of the experiment: an idle worker polling NoWork uses ~0.02 s of CPU
