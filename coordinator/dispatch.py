@@ -63,12 +63,18 @@ class WorkItem:
     indices: np.ndarray
     payload: dict = field(default_factory=dict)
     priority: int = 0
+    runs: np.ndarray | None = None   # int64[B] run of each row, when an item gathers several runs' rows
 
     def __post_init__(self) -> None:
         hash(self.key)  # raises TypeError for an unhashable key
         genomes = _frozen(self.genomes, np.float64)
         starts = _frozen(self.starts, np.float64)
         indices = _frozen(self.indices, np.int64)
+        if self.runs is not None:
+            runs = _frozen(self.runs, np.int64)
+            if runs.shape != (genomes.shape[0],):
+                raise ValueError(f"runs must be int64[{genomes.shape[0]}], got shape {runs.shape}")
+            object.__setattr__(self, "runs", runs)
         if genomes.ndim != 2 or genomes.shape[0] == 0:
             raise ValueError(f"genomes must be float64[B, G] with B >= 1, got shape {genomes.shape}")
         b = genomes.shape[0]
@@ -108,6 +114,7 @@ class Lease:
     priority: int
     deadline: float       # clock seconds; the service converts it to the lease duration it puts on the wire
     reissue: bool         # True if these rows had been handed out before
+    runs: np.ndarray | None = None   # int64[n] the rows' runs, if the item has them
 
     @property
     def size(self) -> int:
@@ -297,7 +304,8 @@ class Dispatcher:
         self.reissued += reissue
         item, rows = state.item, slice(offset, offset + count)
         return Lease(batch_id, worker, item.key, offset, item.genomes[rows], item.starts[rows], item.indices[rows],
-                     item.payload, item.priority, deadline, reissue)
+                     item.payload, item.priority, deadline, reissue,
+                     None if item.runs is None else item.runs[rows])
 
     # ---------------------------------------------------------------- results
     def complete(self, batch_id: str, worker: str, fitness: Any, steps: Any, status: Any,

@@ -54,6 +54,7 @@ class _Experiment:
     requests: int = 0
     evaluations_done: int = 0
     checkpointed: dict[int, float] = field(default_factory=dict)   # run -> monotonic time of its last checkpoint
+    items: dict[tuple, list[tuple[int, int, int]]] = field(default_factory=dict)  # item key -> (run, offset, n)
 
     @property
     def done(self) -> bool:
@@ -78,6 +79,7 @@ class Coordinator:
         self.keys = Keys(opts.namespace)
         self.db_path = db_path
         self.dispatcher = Dispatcher(lease_s=lease_s, max_batch=max_batch)
+        self.max_batch = max_batch
         self.generalise = generalise
         self.experiments: dict[str, _Experiment] = {}
         self._lock = threading.Lock()             # guards self.experiments for status replies
@@ -183,20 +185,23 @@ class Coordinator:
 
     def _on_work(self, payload: bytes, key: str):
         msg = codec.decode(payload, PullRequest)
-        # share the queue fairly among the live workers so a generation is spread over all of them
-        fair = -(-self.dispatcher.queued_rows // max(1, len(self._workers)))
-        limit = min(msg.capacity, fair)
         cost = self._row_cost
-        if cost is not None:
-            limit = min(limit, max(1, int(self.batch_target_s / cost)))
+        if cost is None:
+            # no cost measured yet: share the queue fairly among the live workers
+            limit = min(msg.capacity, -(-self.dispatcher.queued_rows // max(1, len(self._workers))))
+        else:
+            # about batch_target_s of work: slow rollouts go out in small pieces (spread over the workers),
+            # trivial ones in full batches (a short queue is not cut in halves: fewer round trips)
+            limit = min(msg.capacity, max(1, int(self.batch_target_s / cost)))
         lease = self.dispatcher.pull(msg.worker, max(1, limit))
         if lease is None:
             return NoWork(retry_after_s=0.02)
-        eid, run, _ = lease.key
-        return Batch(batch=lease.batch_id, experiment=eid, run=run, generation=int(lease.payload["generation"]),
-                     plant=lease.payload["plant"], model=lease.payload["model"], genomes=np.asarray(lease.genomes),
-                     starts=np.asarray(lease.starts), indices=np.asarray(lease.indices),
-                     lease_s=self.dispatcher.lease_s, seed=int(lease.payload["seed"]))
+        runs = np.asarray(lease.runs)
+        return Batch(batch=lease.batch_id, experiment=lease.key[0], run=int(runs[0]),
+                     generation=int(lease.payload["generation"]), plant=lease.payload["plant"],
+                     model=lease.payload["model"], genomes=np.asarray(lease.genomes), starts=np.asarray(lease.starts),
+                     indices=np.asarray(lease.indices), lease_s=self.dispatcher.lease_s,
+                     seed=int(lease.payload["seed"]), runs=None if (runs == runs[0]).all() else runs)
 
     def _on_result(self, payload: bytes, key: str):
         msg = codec.decode(payload, Result)
@@ -303,8 +308,15 @@ class Coordinator:
             self._close(store, exp)
 
     def _feed(self, store: Store) -> None:
-        """Give every idle run its next request (a whole generation's pending rows)."""
+        """Give every idle run its next request (a whole generation's pending rows). An experiment's requests
+        travel together (per-row run ids) in items of up to one batch of work (``batch_target_s`` at the
+        measured cost, at most ``max_batch`` rows), so that quick generations of many runs make few, full
+        batches, while slow ones stay one run per item (a run then never waits for another's rows)."""
+        cost = self._row_cost
+        pack = self.max_batch if cost is None else max(1, min(self.max_batch, int(self.batch_target_s / cost)))
         for exp in list(self.experiments.values()):
+            wave: list[tuple[int, object, int]] = []
+            rows = 0
             for run, driver in list(exp.drivers.items()):
                 if run in exp.waiting:
                     continue
@@ -312,24 +324,49 @@ class Coordinator:
                 if req is None:
                     self._finish_run(store, exp, run)
                     continue
-                exp.requests += 1
-                payload = {"plant": exp.spec.plant.model_dump(mode="json"),
-                           "model": exp.spec.model.model_dump(mode="json"), "generation": driver.generations,
-                           "seed": exp.spec.seed}
-                self.dispatcher.submit(WorkItem(key=(exp.eid, run, exp.requests), genomes=req.genomes,
-                                                starts=req.starts, indices=req.indices, payload=payload,
-                                                priority=exp.seq))
+                wave.append((run, req, driver.generations))
                 exp.waiting.add(run)
+                rows += len(req.genomes)
+                if rows >= pack:
+                    self._submit(exp, wave)
+                    wave, rows = [], 0
+            if wave:
+                self._submit(exp, wave)
+
+    def _submit(self, exp: _Experiment, wave: list) -> None:
+        """One work item of the requests of ``wave`` [(run, EvalRequest, generation)], rows in wave order."""
+        exp.requests += 1
+        key = (exp.eid, exp.requests)
+        segments, offset = [], 0
+        for run, req, _ in wave:
+            segments.append((run, offset, len(req.genomes)))
+            offset += len(req.genomes)
+        exp.items[key] = segments
+        payload = {"plant": exp.spec.plant.model_dump(mode="json"), "model": exp.spec.model.model_dump(mode="json"),
+                   "generation": wave[0][2], "seed": exp.spec.seed}
+        self.dispatcher.submit(WorkItem(
+            key=key, genomes=np.concatenate([r.genomes for _, r, _ in wave]),
+            starts=np.concatenate([r.starts for _, r, _ in wave]),
+            indices=np.concatenate([r.indices for _, r, _ in wave]),
+            runs=np.concatenate([np.full(len(r.genomes), run, dtype=np.int64) for run, r, _ in wave]),
+            payload=payload, priority=exp.seq))
 
     def _deliver(self, store: Store, fin) -> None:
-        eid, run, _ = fin.key
+        eid = fin.key[0]
         exp = self.experiments.get(eid)
-        if exp is None or run not in exp.drivers:
+        segments = exp.items.pop(fin.key, None) if exp is not None else None
+        if segments is None:
             return
+        for run, offset, n in segments:
+            if run in exp.drivers:
+                self._deliver_run(store, exp, run, fin.fitness[offset:offset + n])
+
+    def _deliver_run(self, store: Store, exp: _Experiment, run: int, fitness: np.ndarray) -> None:
+        eid = exp.eid
         driver = exp.drivers[run]
-        driver.deliver(fin.fitness)
+        driver.deliver(fitness)
         exp.waiting.discard(run)
-        exp.evaluations_done += len(fin.fitness)
+        exp.evaluations_done += len(fitness)
         if driver.at_generation_boundary and not driver.finished:
             now = time.monotonic()
             if now - exp.checkpointed.get(run, -math.inf) >= self.checkpoint_interval_s:

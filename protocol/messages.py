@@ -179,7 +179,8 @@ class Batch(_ArrayMessage):
     answers such a genome with fitness -inf); ``starts`` float64 [B, S], finite start states, S >= 0;
     ``indices`` int64 [B] >= 0, the evaluation indices (which seed each evaluation). ``seed`` is the
     experiment's seed: with ``run`` and ``indices`` it gives every evaluation its random stream
-    (:func:`plants.registry.evaluation_seeds`).
+    (:func:`plants.registry.evaluation_seeds`). ``runs`` int64 [B] >= 0, if given, is the run of each row (a
+    batch may gather several runs' rows of one experiment; ``run`` is then the first row's).
     The batch must be answered within ``lease_s`` seconds, else it is re-issued.
     """
 
@@ -195,6 +196,7 @@ class Batch(_ArrayMessage):
     indices: I64Vector
     lease_s: float = Field(gt=0, allow_inf_nan=False)
     seed: int = Field(0, ge=0, lt=2**63)
+    runs: I64Vector | None = None
 
     @field_validator("genomes")
     @classmethod
@@ -219,10 +221,23 @@ class Batch(_ArrayMessage):
             raise ValueError("indices must be >= 0")
         return v
 
+    @field_validator("runs")
+    @classmethod
+    def _runs(cls, v: np.ndarray | None, info: ValidationInfo) -> np.ndarray | None:
+        if v is not None:
+            _rows("runs", v, info, "genomes")
+            if v.size and v.min() < 0:
+                raise ValueError("runs must be >= 0")
+        return v
+
     @property
     def size(self) -> int:
         """B, the number of genomes."""
         return int(self.genomes.shape[0])
+
+    def row_runs(self) -> np.ndarray:
+        """int64 [B]: the run of every row."""
+        return self.runs if self.runs is not None else np.full(self.size, self.run, dtype=np.int64)
 
     def plant_spec(self) -> PlantSpec:
         """The validated plant part. Raises pydantic.ValidationError naming the field."""

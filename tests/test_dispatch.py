@@ -484,3 +484,16 @@ def test_random_interleavings_finish_every_item_exactly_once(n_workers, max_batc
     assert c["finished_items"] == len(items) - len(cancelled) and c["cancelled_items"] == len(cancelled)
     assert c["rejected_duplicates"] + c["rejected_stale"] + c["rejected_invalid"] == n_rejected
     assert c["reissued"] == sum(l.reissue for l in leases.values())
+
+
+def test_per_row_runs_travel_with_their_rows_and_are_checked(clock):
+    d = Dispatcher(lease_s=LEASE_S, clock=clock, max_batch=4)
+    base = make_item("k", 6)
+    d.submit(WorkItem("k", base.genomes, base.starts, base.indices, base.payload, runs=[3, 3, 5, 5, 5, 8]))
+    first, second = d.pull("w", 4), d.pull("w", 4)
+    assert first.runs.tolist() == [3, 3, 5, 5] and second.runs.tolist() == [5, 8]
+    assert d.pull("w", 4) is None
+    d.submit(make_item("plain", 2))
+    assert d.pull("w", 4).runs is None                        # items without runs lease without them
+    with pytest.raises(ValueError, match="runs"):
+        WorkItem("bad", base.genomes, base.starts, base.indices, runs=[1, 2])

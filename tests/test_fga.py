@@ -228,3 +228,40 @@ def test_invalid_fga_spec_is_refused_naming_the_field():
         parse_spec({"plant": {"name": "single-pole"}, "model": {"name": "rnn"},
                     "search": {"name": "fga", "maximum_age": 0}})
     assert "maximum_age" in str(e.value)
+
+
+def test_a_worker_batch_gathering_several_runs_seeds_each_row_from_its_own_run():
+    """Stochastic FGRN rows of runs 0 and 3 in one Batch score as in two single-run batches (and with
+    RunDriver's seeds), so a coordinator may pack several runs' generations together."""
+    from plants.registry import evaluation_seeds
+    from protocol.messages import Batch
+    from workers.service import _Setups, evaluate_batch
+    spec = parse_spec({"plant": {"name": "single-pole", "success_steps": 2000},
+                       "model": {"name": "fgrn", "input_range": "symmetric"}, "search": {"name": "fga"}, "seed": 11})
+    task, model = setup(spec)
+    # genomes whose score depends on their random stream (most random ones saturate p at 0 or 1)
+    pool = model.random(np.random.default_rng(0), 600)
+    k = np.arange(len(pool))
+    f1 = evaluate(task, model, pool, task.starts(0, 0, k), evaluation_seeds(1, 0, k)).fitness
+    f2 = evaluate(task, model, pool, task.starts(0, 0, k), evaluation_seeds(2, 0, k)).fitness
+    genomes = pool[np.flatnonzero(f1 != f2)]
+    n = len(genomes) // 2
+    assert n >= 2
+    genomes = genomes[:2 * n]
+    runs = np.repeat(np.array([0, 3], dtype=np.int64), n)
+    indices = np.tile(np.arange(n, dtype=np.int64), 2)
+    starts = np.concatenate([task.starts(spec.seed, 0, indices[:n]), task.starts(spec.seed, 3, indices[n:])])
+    seeds = np.concatenate([evaluation_seeds(spec.seed, 0, indices[:n]), evaluation_seeds(spec.seed, 3, indices[n:])])
+    # the test can tell: with run 0's seeds on run 3's rows some fitness changes
+    wrong = np.concatenate([seeds[:n], evaluation_seeds(spec.seed, 0, indices[n:])])
+    direct = evaluate(task, model, genomes, starts, seeds).fitness
+    assert not np.array_equal(direct, evaluate(task, model, genomes, starts, wrong).fitness)
+    part = dict(experiment="e", generation=0, plant=spec.plant.model_dump(mode="json"),
+                model=spec.model.model_dump(mode="json"), lease_s=30.0, seed=spec.seed)
+    setups = _Setups()
+    mixed = evaluate_batch(Batch(batch="b", run=0, genomes=genomes, starts=starts, indices=indices, runs=runs,
+                                 **part), setups, "w").fitness
+    alone = [evaluate_batch(Batch(batch=f"b{r}", run=r, genomes=genomes[rows], starts=starts[rows],
+                                  indices=indices[rows], **part), setups, "w").fitness
+             for r, rows in ((0, slice(0, n)), (3, slice(n, 2 * n)))]
+    assert np.array_equal(mixed, np.concatenate(alone)) and np.array_equal(mixed, direct)

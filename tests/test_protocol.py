@@ -12,6 +12,7 @@ import re
 
 import msgpack
 import numpy as np
+import pydantic
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
@@ -352,6 +353,16 @@ def test_batch_and_result_content_rules():
         PullRequest(worker="w", capacity=4097)
     with pytest.raises(ValidationError):
         ExperimentStatus(experiment="e", state="done", runs=2, runs_done=3)
+
+
+def test_batch_runs_per_row():
+    assert batch().row_runs().tolist() == [2, 2, 2]                      # no runs: every row is `run`
+    b = batch(runs=np.array([2, 2, 7], dtype=np.int64))
+    assert decode(encode(b), Batch).row_runs().tolist() == [2, 2, 7]
+    with pytest.raises(pydantic.ValidationError, match="runs has length 2"):
+        batch(runs=np.array([2, 7], dtype=np.int64))
+    with pytest.raises(pydantic.ValidationError, match="runs must be >= 0"):
+        batch(runs=np.array([2, -1, 7], dtype=np.int64))
 
 
 def test_oversize_is_refused():

@@ -61,7 +61,11 @@ def evaluate_batch(batch: Batch, setups: _Setups, worker: str) -> Result:
     t0 = time.perf_counter()
     try:
         task, model = setups.get(batch.plant, batch.model)
-        seeds = evaluation_seeds(batch.seed, batch.run, batch.indices)
+        runs = batch.row_runs()
+        seeds = np.empty(n, dtype=np.int64)
+        for run in np.unique(runs):
+            rows = runs == run
+            seeds[rows] = evaluation_seeds(batch.seed, int(run), batch.indices[rows])
         ev = evaluate(task, model, batch.genomes, batch.starts, seeds)
         return Result(batch=batch.batch, worker=worker, fitness=ev.fitness, steps=ev.steps.astype(np.int64),
                       status=ev.status.astype(np.int64), reasons=ev.reasons(),
