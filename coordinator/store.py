@@ -72,8 +72,13 @@ def _decode(v):
 
 
 def experiment_id(spec: ExperimentSpec) -> str:
-    """Stable id from the spec (including runs and seed)."""
-    digest = hashlib.sha256(spec.model_dump_json().encode()).hexdigest()[:8]
+    """Stable id from the spec (including runs and seed): the values that differ from their defaults, plus the
+    plant, model and search names, so that a spec option added later (with a default) keeps the ids of the
+    experiments already stored."""
+    identity = spec.model_dump(mode="json", exclude_defaults=True)
+    for part in ("plant", "model", "search"):
+        identity.setdefault(part, {})["name"] = getattr(spec, part).name
+    digest = hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()[:8]
     base = spec.title or f"{spec.model.name}-{spec.plant.name}"
     slug = re.sub(r"[^a-z0-9]+", "-", base.lower()).strip("-")[:40] or "exp"
     return f"{slug}-{digest}"

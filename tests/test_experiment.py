@@ -302,3 +302,14 @@ def test_experiments_sharing_one_pool_give_the_results_each_gives_alone(tmp_path
         assert pooled[i][0] == eid
         assert [r.summary() for r in pooled[i][1]] == [r.summary() for r in runs]
         assert [r.summary() for r in store.runs(eid)] == [r.summary() for r in runs]
+
+
+def test_experiment_id_ignores_options_left_at_their_defaults_and_names_the_parts():
+    from coordinator.store import experiment_id
+    base = {"plant": {"name": "single-pole"}, "model": {"name": "imro"}, "seed": 3}
+    same = {"plant": {"name": "single-pole", "pole_length": 1.0}, "model": {"name": "imro", "state_size": 8},
+            "search": {"name": "alps"}, "seed": 3, "runs": 50}
+    assert experiment_id(parse_spec(base)) == experiment_id(parse_spec(same))
+    assert experiment_id(parse_spec(base)) != experiment_id(parse_spec({**base, "seed": 4}))
+    assert experiment_id(parse_spec(base)) != experiment_id(parse_spec({**base, "model": {"name": "rnn"}}))
+    assert experiment_id(parse_spec(base)) != experiment_id(parse_spec({**base, "search": {"name": "fga"}}))
