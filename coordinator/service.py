@@ -20,7 +20,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import zenoh
-from pydantic import ValidationError
 
 from coordinator.dispatch import Dispatcher, WorkItem
 from coordinator.experiment import RunDriver, RunResult, setup

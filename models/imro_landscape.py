@@ -171,27 +171,36 @@ def _reset(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: 
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
+def _inputs_of_portion(genome: np.ndarray, g0: int, n_in: int, n: int, j: int, obs: np.ndarray, o0: int):
+    """(best level, total value, count) of the input proteins at portion j: the highest level > 0 wins,
+    equal levels join (§6.2), in input order."""
+    in_sz = n + 1
+    best = 0.0
+    total = 0.0
+    count = 0.0
+    for i in range(n_in):
+        lvl = genome[g0 + i * in_sz + j]
+        if lvl > best:
+            best = lvl
+            total = genome[g0 + i * in_sz + n] * obs[o0 + i]
+            count = 1.0
+        elif lvl == best and lvl > 0.0:
+            total += genome[g0 + i * in_sz + n] * obs[o0 + i]
+            count += 1.0
+    return best, total, count
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _merge_by_levels(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, obs: np.ndarray, o0: int,
                      sum0: int, cnt0: int, lv0: int, cell: int) -> None:
     """The §6.2 merge at every position by comparing levels, then the N portion means (§7.1)."""
     n_in, n_reg, n, width = dims[0], dims[1], dims[3], dims[7]
-    in_sz = n + 1
     portion = width // n
     for j in range(n):
         acc = 0.0
+        x_best, x_total, x_count = _inputs_of_portion(genome, g0, n_in, n, j, obs, o0)
         for q in range(j * portion, (j + 1) * portion):
-            best = 0.0
-            total = 0.0
-            count = 0.0
-            for i in range(n_in):
-                lvl = genome[g0 + i * in_sz + j]
-                if lvl > best:
-                    best = lvl
-                    total = genome[g0 + i * in_sz + n] * obs[o0 + i]
-                    count = 1.0
-                elif lvl == best and lvl > 0.0:
-                    total += genome[g0 + i * in_sz + n] * obs[o0 + i]
-                    count += 1.0
+            best, total, count = x_best, x_total, x_count
             for g in range(n_reg):
                 c = work[cnt0 + g]
                 if c == 0.0:
@@ -215,7 +224,6 @@ def _merge_by_table(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndar
     count and mean of every source set once, then the positions' means added in position order (the sums
     run in the same order as _merge_by_levels, so the cell state is bit-identical)."""
     n_in, n_reg, n, width = dims[0], dims[1], dims[3], dims[7]
-    in_sz = n + 1
     portion = width // n
     rows = 1 << n_reg
     codes = 2 << n_reg
@@ -234,18 +242,7 @@ def _merge_by_table(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndar
         work[flag0 + present] = 1.0
     work[mean0] = 0.0
     for j in range(n):
-        best = 0.0
-        x_total = 0.0
-        x_count = 0.0
-        for i in range(n_in):
-            lvl = genome[g0 + i * in_sz + j]
-            if lvl > best:
-                best = lvl
-                x_total = genome[g0 + i * in_sz + n] * obs[o0 + i]
-                x_count = 1.0
-            elif lvl == best and lvl > 0.0:
-                x_total += genome[g0 + i * in_sz + n] * obs[o0 + i]
-                x_count += 1.0
+        _, x_total, x_count = _inputs_of_portion(genome, g0, n_in, n, j, obs, o0)
         for code in range(1, codes):
             high = 0
             while (code >> (high + 1)) != 0:
@@ -271,7 +268,7 @@ def _merge_by_table(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndar
 def _step(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: int, obs: np.ndarray, o0: int,
           outputs: np.ndarray, u0: int) -> None:
     """One IMRO(Landscape) control iteration (Alg. 6.1 with the §7.1 merge); writes ``outputs[u0:]``."""
-    n_in, n_reg, n_out, n, mode, width = dims[0], dims[1], dims[2], dims[3], dims[4], dims[7]
+    n_in, n_reg, n_out, n, mode = dims[0], dims[1], dims[2], dims[3], dims[4]
     boolean_active = dims[5] == BOOLEAN_ACTIVE
     age_first = dims[6] == AGEING_PPSN2012
     in_sz, reg_sz, out_sz = n + 1, 2 * n + 10, 2 * n + 3

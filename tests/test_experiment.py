@@ -244,7 +244,6 @@ def test_after_success_shorter_than_the_batch_ignores_evaluations_past_the_limit
                                    {"name": "acrobot"}])
 def test_result_does_not_depend_on_how_a_generation_is_cut(plant):
     """Whole generations (the distributed coordinator), layer-sized chunks (local) or odd chunks: same run."""
-    from coordinator.experiment import RunDriver
     s = parse_spec({"plant": plant, "model": {"name": "imro"}, "seed": 3,
                     "budget": {"evaluations": 400, "stop_at_success": plant["name"] != "acrobot"}})
     results = [run_one(s, 1, evaluate, chunk=c) for c in (-1, None, 7)]

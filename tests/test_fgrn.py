@@ -99,7 +99,6 @@ def test_compiled_rollout_equals_plain_python_twin(plant, opts):
 
 def test_pi_series_double_double_matches_exact_fractions():
     spec = {"name": "pi", "mode": "series"}
-    errors = []
     nontrivial = 0
     for f, _, r in _twin(spec, {"regulatory_genes": 6}, 40, 5, diverse=40):
         assert f == pytest.approx(r.fitness, rel=1e-24, abs=1e-30)
