@@ -23,16 +23,21 @@ def default_jobs() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
+def _begin(spec: ExperimentSpec, store: Store, resume: bool) -> tuple[str, list[RunResult], list[int]]:
+    """Register ``spec``: its id, the runs kept (when resuming) and the run indices still to run."""
+    eid = store.begin(spec, keep_runs=resume)
+    kept = [r for r in store.runs(eid) if r.run < spec.runs] if resume else []
+    return eid, kept, sorted(set(range(spec.runs)) - {r.run for r in kept})
+
+
 def run_experiment(spec: ExperimentSpec, store: Store, jobs: int | None = None,
                    on_run: Callable[[RunResult], None] | None = None,
                    resume: bool = False) -> tuple[str, list[RunResult]]:
     """Run all ``spec.runs`` runs with ``jobs`` processes (0 or 1 = in this process). With ``resume``, runs
     already stored for this spec are kept and only the missing ones run (a run depends only on spec, seed and
     run index; the stored runs must come from the same code)."""
-    eid = store.begin(spec, keep_runs=resume)
+    eid, results, todo = _begin(spec, store, resume)
     jobs = default_jobs() if jobs is None else jobs
-    results: list[RunResult] = [r for r in store.runs(eid) if r.run < spec.runs] if resume else []
-    todo = sorted(set(range(spec.runs)) - {r.run for r in results})
     payload = spec.model_dump_json()
     if jobs <= 1:
         for r in todo:
@@ -64,13 +69,9 @@ def run_experiments(specs: list[ExperimentSpec], store: Store, jobs: int | None 
         for i, spec in enumerate(specs):
             yield (i, *run_experiment(spec, store, jobs=1, resume=resume))
         return
-    eids, results, left = [], [], []
-    for spec in specs:
-        eid = store.begin(spec, keep_runs=resume)
-        done = [r for r in store.runs(eid) if r.run < spec.runs] if resume else []
-        eids.append(eid)
-        results.append(done)
-        left.append(sorted(set(range(spec.runs)) - {r.run for r in done}))
+    if not specs:
+        return
+    eids, results, left = (list(x) for x in zip(*(_begin(spec, store, resume) for spec in specs)))
     for i, spec in enumerate(specs):
         if not left[i]:
             store.finish(eids[i])

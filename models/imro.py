@@ -212,6 +212,17 @@ def _max_lifespan(genome: np.ndarray, g0: int, dims: np.ndarray) -> int:
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
+def top_input_level(genome: np.ndarray, g0: int, n_in: int, n: int, j: int) -> float:
+    """The highest input-protein level at state position j (0 if none is above 0)."""
+    best = 0.0
+    for i in range(n_in):
+        lvl = genome[g0 + i * (n + 1) + j]
+        if lvl > best:
+            best = lvl
+    return best
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _plan(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: int, write: bool) -> int:
     """Size of the controller's block; with ``write``, writes the header and the plan into ``work[w0:]``."""
     n_in, n_reg, n_out, n = dims[0], dims[1], dims[2], dims[3]
@@ -221,11 +232,7 @@ def _plan(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: i
     t_cap = _max_lifespan(genome, g0, dims)
     p = w0 + HEADER + 2 * n_reg * t_cap + 2 * n_reg
     for j in range(n):
-        best = 0.0
-        for i in range(n_in):
-            lvl = genome[g0 + i * in_sz + j]
-            if lvl > best:
-                best = lvl
+        best = top_input_level(genome, g0, n_in, n, j)
         rec = p
         p += 3
         wins = 0

@@ -26,7 +26,7 @@ from numba import njit
 from models import proteins
 from models.genome import GenomeLayout, LayoutBuilder
 from models.imro import (AGEING_PPSN2012, BOOLEAN_ACTIVE, OUTPUT_BOOLEAN, IMROConfig, _Components, activation,
-                         scalar_output)
+                         scalar_output, top_input_level)
 
 WIDTH = 224      # §7.1: 225 - 1, a multiple of N = 8
 LANDSCAPE_PARAMS = 6
@@ -130,14 +130,9 @@ def _winners(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, lv
     (§6.2), bit 0 for the input genes of the position's portion (tied inputs together), bit 1 + g for
     regulatory gene g if it is in ``present``; 0 = no level above 0 (state 0)."""
     n_in, n_reg, n, width = dims[0], dims[1], dims[3], dims[7]
-    in_sz = n + 1
     portion = width // n
     for j in range(n):
-        top = 0.0
-        for i in range(n_in):
-            lvl = genome[g0 + i * in_sz + j]
-            if lvl > top:
-                top = lvl
+        top = top_input_level(genome, g0, n_in, n, j)
         for q in range(j * portion, (j + 1) * portion):
             best = top
             code = 1 if top > 0.0 else 0

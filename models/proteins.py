@@ -414,15 +414,21 @@ def random_definitions(encoding: int, portions: int, rng: np.random.Generator, n
                         size=(n, r.init_low.size)).astype(np.float64)
 
 
+def _rules_and_definitions(encoding: int, portions: int, defs, length: int) -> tuple[Rules, np.ndarray]:
+    """The encoding's rules and ``defs`` as float64[n, P], checked against them."""
+    r = rules(encoding, portions, length)
+    defs = np.asarray(defs, dtype=np.float64)
+    if defs.ndim != 2 or defs.shape[1] != r.delta.size:
+        raise ValueError(f"definitions must be float64[n, {r.delta.size}], got shape {defs.shape}")
+    return r, defs
+
+
 def mutate_definitions(encoding: int, portions: int, rng: np.random.Generator, defs: np.ndarray, rate: float,
                        length: int = 225) -> np.ndarray:
     """A mutated copy of ``defs`` (float64[n, P]): each parameter independently with probability ``rate`` gets
     + U(-delta, delta) (integer parameters: a uniform integer in [-delta, delta]) and is clipped to the full
     range; binary parameters (Mondrian op and d) flip instead."""
-    r = rules(encoding, portions, length)
-    defs = np.asarray(defs, dtype=np.float64)
-    if defs.ndim != 2 or defs.shape[1] != r.delta.size:
-        raise ValueError(f"definitions must be float64[n, {r.delta.size}], got shape {defs.shape}")
+    r, defs = _rules_and_definitions(encoding, portions, defs, length)
     hit = rng.random(defs.shape) < rate
     real = rng.uniform(-r.delta, r.delta, size=defs.shape)
     whole = rng.integers(-r.delta.astype(np.int64), r.delta.astype(np.int64) + 1, size=defs.shape)
@@ -440,10 +446,7 @@ def mutate_definitions_ppsn2012(encoding: int, portions: int, rng: np.random.Gen
     encoding = encoding_code(encoding)
     if encoding == ENC_FRACTAL:
         return mutate_definitions(encoding, portions, rng, defs, rate, length)
-    r = rules(encoding, portions, length)
-    defs = np.asarray(defs, dtype=np.float64)
-    if defs.ndim != 2 or defs.shape[1] != r.delta.size:
-        raise ValueError(f"definitions must be float64[n, {r.delta.size}], got shape {defs.shape}")
+    r, defs = _rules_and_definitions(encoding, portions, defs, length)
     hit = rng.random(defs.shape) < rate
     d = defs.astype(np.int64)
     new = d.copy()
