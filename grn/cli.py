@@ -314,6 +314,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp = sub.add_parser("reproduce", help="run thesis tables and compare with the thesis's numbers")
     rp.add_argument("tables", nargs="*", help="e.g. 6.2 6.3 (default: all known)")
     rp.add_argument("--runs", type=int)
+    _add_set_flag(rp)
     rp.add_argument("--jobs", type=int)
     rp.add_argument("--markdown", help="write the comparison as markdown to this file")
     rp.add_argument("--list", action="store_true")

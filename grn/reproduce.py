@@ -11,7 +11,7 @@ from coordinator.report import describe, format_p, summarise, welch_p
 from coordinator.store import Store, experiment_id
 from grn.bus_batch import run_specs_on_bus
 from grn.thesis_tables import ROWS, Row
-from protocol.spec import load_spec, parse_spec
+from protocol.spec import parse_spec
 
 SPEC_DIR = Path(__file__).resolve().parents[1] / "examples" / "thesis"
 
@@ -144,7 +144,9 @@ def main(args) -> int:
         return 2
     store = Store(args.db)
     print(HEADER, flush=True)
-    specs = [load_spec(spec_path(row), [f"runs={args.runs}"] if args.runs else []) for row in rows]
+    from grn.cli import _spec_with_overrides
+    # --set applies to every selected row (a variant of the whole table); --only narrows the rows first
+    specs = [_spec_with_overrides(str(spec_path(row)), args.runs, None, args.set) for row in rows]
     done: dict[int, str] = {}
 
     def emit(i: int, eid: str, summary: dict, took: str) -> None:

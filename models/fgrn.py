@@ -60,8 +60,9 @@ C_T, C_S = 0.0, 20.0             # Eq. 3.2
 C_W, C_I = 30.0, 2.0             # Eq. 3.3
 
 # dims
-D_IN, D_REG, D_OUT, D_ENC, D_PORTIONS, D_P, D_F, D_MAX, D_RANGE, D_CT_CHECK, D_OUTPUT_X, D_MODE, D_LEN = range(13)
-N_DIMS = 13
+(D_IN, D_REG, D_OUT, D_ENC, D_PORTIONS, D_P, D_F, D_MAX, D_RANGE, D_CT_CHECK, D_OUTPUT_X, D_MODE, D_LEN,
+ D_ENV_FIRST, D_LONE_KEEPS) = range(15)
+N_DIMS = 15
 
 # gene record offsets
 R_TYPE, R_AT, R_CT, R_PROM = 0, 1, 2, 3
@@ -104,6 +105,8 @@ class FGRNConfig:
     affinity_mutation: float = 5_000.0
     concentration_mutation: float = 100.0
     code_protein_mutation: bool = False  # landscape / Mondrian definitions mutate as the ppsn2012 code did
+    env_first: bool = False  # Alg. 3.2's merge order: the masked environmental protein before the regulatory ones
+    lone_keeps: bool = False  # a lone protein's black pixels keep its concentration (the ppsn2012 code)
     length: int = 225
 
     @property
@@ -133,6 +136,7 @@ class FGRNConfig:
         d[D_ENC], d[D_PORTIONS], d[D_P], d[D_F] = self.encoding, self.portions, self.n_params, self.record
         d[D_MAX], d[D_RANGE], d[D_CT_CHECK] = self.max_genes, self.input_range, int(self.ct_check)
         d[D_OUTPUT_X], d[D_MODE], d[D_LEN] = int(self.output_x), int(self.real_output), self.length
+        d[D_ENV_FIRST], d[D_LONE_KEEPS] = int(self.env_first), int(self.lone_keeps)
         return d
 
     # ---- CT initialisation range: [0, 200], or [-200, 200] with negative inputs (Table 4.7) ----------------
@@ -535,9 +539,10 @@ def _all_env_present(work: np.ndarray, base: int, n_env: int, n_reg: int, bs: in
 
 @njit(cache=True, error_model="numpy", _nrt=False)
 def _merge_pixel(work: np.ndarray, base: int, n_env: int, n_reg: int, bs: int, length: int, cyto: int, i: int,
-                 all_env: bool):
+                 all_env: bool, env_first: bool):
     """(value, winner) of pixel i: the first strictly highest value over the present regulatory output proteins
-    in genome order, then the present environmental proteins (merged among themselves first); (0, -1) if none."""
+    in genome order, then the present environmental proteins (merged among themselves first); (0, -1) if none.
+    ``env_first``: the environmental proteins come first instead (so they win ties with regulatory ones)."""
     rm = cyto + 2 * length
     ev = rm + length * n_reg
     best = 0.0
@@ -559,19 +564,20 @@ def _merge_pixel(work: np.ndarray, base: int, n_env: int, n_reg: int, bs: int, l
             if v > ev_i and _present(work, base, n_env, n_reg, bs, n_reg + e):
                 ev_i = v
                 ew = e
-    if ev_i > best:
+    if ev_i > best or (env_first and ev_i == best and ev_i > 0.0):
         best = ev_i
         win = n_reg + ew
     return best, win
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
-def _merge(work: np.ndarray, base: int, n_env: int, n_reg: int, bs: int, length: int, cyto: int) -> None:
+def _merge(work: np.ndarray, base: int, n_env: int, n_reg: int, bs: int, length: int, cyto: int,
+           env_first: bool = False) -> None:
     """§3.1.4 merge into the cytoplasm (values at ``cyto``, winners at ``cyto + length``), pixel by pixel
     (:func:`_merge_pixel`). Needs the tables of :func:`_tables`; presence is read from the concentrations."""
     all_env = _all_env_present(work, base, n_env, n_reg, bs)
     for i in range(length):
-        best, win = _merge_pixel(work, base, n_env, n_reg, bs, length, cyto, i, all_env)
+        best, win = _merge_pixel(work, base, n_env, n_reg, bs, length, cyto, i, all_env, env_first)
         work[cyto + i] = best
         work[cyto + length + i] = win
 
@@ -628,17 +634,19 @@ def _set_pixel(work: np.ndarray, n_env: int, n_reg: int, n_beh: int, length: int
 
 @njit(cache=True, error_model="numpy", _nrt=False)
 def _update(work: np.ndarray, base: int, n_env: int, n_reg: int, n_beh: int, bs: int, length: int, cyto: int,
-            gone: int, came: int) -> None:
+            gone: int, came: int, env_first: bool = False) -> None:
     """The merge and the matching cache after regulatory proteins vanished (bit r of ``gone``) and appeared
     (``came``), the environmental ones unchanged: the vanished proteins' pixels are merged again (with every
     protein now present), then each appearing protein takes the pixels where it beats the winner (a higher
     value, or an equal one from a protein earlier in the merge order). Equal to :func:`_merge` + :func:`_match`."""
+    # the winners that an equal regulatory protein r displaces: any later protein (regulatory, then the
+    # environmental ones), or with ``env_first`` only later regulatory ones
     rm = cyto + 2 * length
     all_env = _all_env_present(work, base, n_env, n_reg, bs)
     for i in range(length):
         w = int(work[cyto + length + i])
         if 0 <= w < n_reg and (gone >> w) & 1:
-            best, win = _merge_pixel(work, base, n_env, n_reg, bs, length, cyto, i, all_env)
+            best, win = _merge_pixel(work, base, n_env, n_reg, bs, length, cyto, i, all_env, env_first)
             _set_pixel(work, n_env, n_reg, n_beh, length, cyto, i, best, win)
     for r in range(n_reg):
         if not (came >> r) & 1:
@@ -648,7 +656,8 @@ def _update(work: np.ndarray, base: int, n_env: int, n_reg: int, n_beh: int, bs:
             if v <= 0.0:
                 continue
             best = work[cyto + i]
-            if v > best or (v == best and int(work[cyto + length + i]) > r):
+            w = int(work[cyto + length + i])
+            if v > best or (v == best and w > r and (not env_first or w < n_reg)):
                 _set_pixel(work, n_env, n_reg, n_beh, length, cyto, i, v, r)
 
 
@@ -725,6 +734,7 @@ def _step(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: i
     # merge and compare again only if a protein appeared or disappeared: incrementally when only regulatory
     # proteins did (and their set fits a 63-bit mask), else in full (first step, an environmental change)
     full = n_reg > 63
+    env_first = dims[D_ENV_FIRST] != 0
     gone = 0
     came = 0
     for k in range(n_prot):
@@ -739,20 +749,30 @@ def _step(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: i
             else:
                 came |= 1 << k
     if full:
-        _merge(work, base, n_env, n_reg, bs, length, cyto)
+        _merge(work, base, n_env, n_reg, bs, length, cyto, env_first)
         _match(work, base, n_env, n_reg, n_beh, bs, length, cyto)
     elif gone or came:
-        _update(work, base, n_env, n_reg, n_beh, bs, length, cyto, gone, came)
+        _update(work, base, n_env, n_reg, n_beh, bs, length, cyto, gone, came, env_first)
     for r in range(n_reg):
         work[conc + r] = work[base + (n_env + r) * bs + B_CONC]
     for e in range(n_env):
         work[conc + n_reg + e] = work[base + e * bs + B_CONC]
+    # the ppsn2012 code copies a protein that is alone in the cytoplasm instead of merging it, so that its black
+    # pixels keep its concentration: every promoter pixel then reads that concentration
+    lone = -1
+    if dims[D_LONE_KEEPS] != 0:
+        for k in range(n_prot):
+            if work[flags + k] != 0.0:
+                lone = k if lone == -1 else -2
     # activation of regulatory then behavioural genes, one uniform draw each
     state = (np.uint64(work[w0 + 5]) << _S32) | np.uint64(work[w0 + 6])
     check = dims[D_CT_CHECK] != 0
     for g in range(n_act):
         blk = base + (n_env + g) * bs
-        cbar = _mean_concentration(work, cnt + g * n_prot, conc, n_prot, work[blk + B_NPROM])
+        if lone >= 0:
+            cbar = work[conc + lone] if work[blk + B_NPROM] > 0.0 else 0.0
+        else:
+            cbar = _mean_concentration(work, cnt + g * n_prot, conc, n_prot, work[blk + B_NPROM])
         u, state = _uniform(state)
         fire = u < _probability(work[dpa + g], work[blk + B_AT])
         if g < n_reg:

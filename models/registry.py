@@ -64,7 +64,9 @@ def fgrn_config(spec: FGRNSpec, n_inputs: int, n_outputs: int, real_outputs: boo
                       genome_mutations=spec.genome_mutations, type_mutations=spec.type_mutations,
                       per_gene=spec.mutation_scheme == "per-gene", affinity_init=spec.affinity_init,
                       affinity_mutation=spec.affinity_mutation, concentration_mutation=spec.concentration_mutation,
-                      code_protein_mutation=spec.protein_mutation == "ppsn2012")
+                      code_protein_mutation=spec.protein_mutation == "ppsn2012",
+                      env_first=spec.merge_order == "environment-first",
+                      lone_keeps=spec.lone_protein == "keeps-concentration")
 
 
 def build_model(spec, n_inputs: int, n_outputs: int, real_outputs: bool) -> Model | FGRNModel:

@@ -145,6 +145,14 @@ class FGRNSpec(_Frozen):
     protein_mutation: Literal["thesis", "ppsn2012"] = Field(
         "thesis", description="landscape / Mondrian definition mutation: thesis = uniform steps of Tables "
                               "5.1-5.2, clipped; ppsn2012 = the code's (positions wrap, Mondrian bit flips)")
+    merge_order: Literal["regulatory-first", "environment-first"] = Field(
+        "regulatory-first", description="the order of the merge (§3.1.4), which decides ties (the first protein "
+                                        "wins): the ppsn2012 code merges the regulatory proteins first; Alg. 3.2 "
+                                        "puts the masked environmental protein first")
+    lone_protein: Literal["black-zero", "keeps-concentration"] = Field(
+        "black-zero", description="a protein alone in the cytoplasm: its black pixels carry concentration 0, as "
+                                  "in any merge (§3.1.4), or keep its concentration (the ppsn2012 code copies a "
+                                  "lone protein instead of merging it)")
 
 
 ModelSpec = Annotated[Union[IMROSpec, RNNSpec, FGRNSpec], Field(discriminator="name")]

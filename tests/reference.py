@@ -629,13 +629,15 @@ class FGRN:
     """The FGRN controller on the ``models.fgrn`` genome vector, as gene objects and protein lists.
 
     ``dims`` as models.fgrn (n_in, n_reg, n_out, encoding, portions, P, F, max, input range, CT check, output x,
-    real, length); ``bitmap(definition) -> list`` builds a protein (default: fractal proteins)."""
+    real, length, environment first, lone protein keeps its concentration); ``bitmap(definition) -> list`` builds a protein (default: fractal proteins)."""
 
     def __init__(self, genome, dims, seed: int = 0, bitmap=None):
         g = [float(v) for v in genome]
         d = [int(v) for v in dims]
         self.n_in, self.n_out, self.enc, self.p, self.f = d[0], d[2], d[3], d[5], d[6]
         self.range, self.check, self.use_x, self.real, self.length = d[8], bool(d[9]), bool(d[10]), bool(d[11]), d[12]
+        self.env_first = bool(d[13]) if len(d) > 13 else False
+        self.lone_keeps = bool(d[14]) if len(d) > 14 else False
         self.bitmap = bitmap or (lambda q: fractal_bitmap(*q))
         self.records = [g[1 + k * self.f:1 + (k + 1) * self.f] for k in range(int(g[0]))]
         self.seed = seed
@@ -685,11 +687,16 @@ class FGRN:
                                     if abs(e.concentration) > 2e-5])
         present = [(("reg", k), p) for k, (p, r) in enumerate(zip(self.reg_products, self.reg))
                    if r.concentration > 2e-5]
-        cyto, winner = self._merge(present + [("env-merged", env_v)])
+        env = [("env-merged", env_v)]
+        cyto, winner = self._merge(env + present if self.env_first else present + env)
         winner = [env_w[i] if w == "env-merged" else w for i, w in enumerate(winner)]
         order = [("reg", k) for k in range(len(self.reg))] + [("env", k) for k in range(len(self.env))]
         conc_of = {("reg", k): r.concentration for k, r in enumerate(self.reg)}
         conc_of.update({("env", k): e.concentration for k, e in enumerate(self.env)})
+        # the ppsn2012 code copies a lone protein instead of merging it: its black pixels keep its concentration
+        alone = [pid for pid, _ in present] + [("env", k) for k, e in enumerate(self.env)
+                                               if abs(e.concentration) > 2e-5]
+        lone = alone[0] if self.lone_keeps and len(alone) == 1 else None
         for gene, prom in zip(self.reg + self.beh, self.promoters):
             pix = [i for i in range(self.length) if prom[i] != 0]
             dp = float(sum(abs(cyto[i] - prom[i]) for i in pix))
@@ -700,6 +707,8 @@ class FGRN:
                 if count:
                     acc += count * conc_of[pid]
             cbar = acc / len(pix) if pix else 0.0
+            if lone is not None:
+                cbar = conc_of[lone] if pix else 0.0
             if gene.at >= 0:
                 prob = 0.5 + math.tanh((dp - gene.at) / 20.0) / 2.0
             else:

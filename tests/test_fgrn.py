@@ -90,6 +90,11 @@ def _diverse(model, rng, n: int) -> np.ndarray:
     ({"name": "acrobot", "max_steps": 300}, {"input_range": "symmetric", "encoding": "mondrian",
                                              "mondrian_portions": 2}),
     ({"name": "pattern", "pattern": 1}, {"behavioural_ct_check": True}),
+    ({"name": "pattern", "pattern": 2}, {"encoding": "mondrian", "merge_order": "environment-first"}),
+    ({"name": "pattern", "pattern": 2}, {"encoding": "landscape", "lone_protein": "keeps-concentration",
+                                         "input_range": "symmetric", "behavioural_ct_check": True}),
+    ({"name": "single-pole", "velocities": False}, {"lone_protein": "keeps-concentration"}),
+    ({"name": "single-pole"}, {"encoding": "landscape", "merge_order": "environment-first"}),
     ({"name": "pi", "mode": "binary"}, {"behavioural_ct_check": True}),
 ])
 def test_compiled_rollout_equals_plain_python_twin(plant, opts):
@@ -201,6 +206,23 @@ def test_merge_highest_wins_first_wins_ties_and_absent_proteins_take_no_part():
     assert merged() == ([0, 50, 90, 10], [-1, 0, 2, 2])
 
 
+def test_environment_first_merge_gives_ties_to_the_environmental_protein():
+    """Alg. 3.2's order (the masked environmental protein, then the regulatory ones): a regulatory protein must
+    beat the environmental value strictly; among regulatory proteins the first still wins ties."""
+    length = 4
+    work, bs, cyto = _block(length, n_env=1, n_reg=2)
+    base = fgrn.H
+    env0, reg0, reg1 = (base + k * bs for k in range(3))
+    work[env0 + fgrn.B_CONC], work[env0 + fgrn.B_HEAD:env0 + fgrn.B_HEAD + 4] = 200.0, [0, 50, 90, 10]
+    work[reg0 + fgrn.B_CONC], work[reg0 + fgrn.B_HEAD:reg0 + fgrn.B_HEAD + 4] = 20.0, [0, 50, 95, 10]
+    work[reg1 + fgrn.B_CONC], work[reg1 + fgrn.B_HEAD:reg1 + fgrn.B_HEAD + 4] = 30.0, [0, 60, 95, 0]
+    fgrn._tables(work, base, 1, 2, bs, length, cyto)
+    for env_first, winners in ((False, [-1, 1, 0, 0]), (True, [-1, 1, 0, 2])):
+        fgrn._merge(work, base, 1, 2, bs, length, cyto, env_first)
+        assert list(work[cyto:cyto + 4]) == [0, 60, 95, 10]
+        assert list(work[cyto + 4:cyto + 8]) == winners
+
+
 def test_compare_dp_and_mean_concentration_over_the_promoters_non_black_pixels():
     length = 4
     work, bs, cyto = _block(length, n_env=1, n_reg=1)
@@ -257,6 +279,21 @@ def test_regulatory_update_eq_3_3_and_decay_eq_3_1_through_a_rollout():
         c = min(max(c + cbar * math.tanh((cbar - ct) / 30.0) / 2.0, 0.0), 200.0)
         assert work[conc_at] == pytest.approx(c, rel=1e-12)
         assert out[0] == 1.0   # the behavioural copy of the gene activates (no CT check)
+
+
+@pytest.mark.parametrize("lone,cbar", [("black-zero", 200.0 * 112 / 225), ("keeps-concentration", 200.0)])
+def test_a_lone_protein_black_pixels_carry_zero_or_keep_its_concentration(lone, cbar):
+    """The environmental protein alone in the cytoplasm, black on 113 of 225 pixels, read by a flat promoter:
+    c = 200 x 112/225 when black pixels carry 0 (§3.1.4), 200 when the lone protein is copied (ppsn2012)."""
+    spec = _spec({"name": "pi", "mode": "series"}, encoding="landscape", regulatory_genes=0, lone_protein=lone)
+    task, model = setup(spec)
+    land, valley = [0, 224, 100, 100, 0, 0], [0, 224, 100, 100, 112, 113]   # valley: pixels 56 .. 168
+    g = _one_gene_genome(model, [[fgrn.T_ENVIRONMENTAL, 0, 0] + valley + land,
+                                 [fgrn.T_BEHAVIOURAL, -20000.0, 0.0] + land + land])
+    work, out = np.zeros(fgrn._bound(g, 0, model.dims)), np.zeros(64)
+    fgrn._reset(g, 0, model.dims, work, 0, 1)
+    fgrn._step(g, 0, model.dims, work, 0, np.zeros(1), 0, out, 0)
+    assert out[0] == pytest.approx(-cbar, rel=1e-12)     # o = sgn(AT) (c - CT), CT = 0
 
 
 def test_behavioural_output_eq_3_4_and_the_ct_check():
@@ -390,6 +427,7 @@ def test_mutation_ranges_duplication_deletion_and_the_gene_cap():
     ({"name": "single-pole"}, {"input_range": "symmetric"}),
     ({"name": "pattern", "pattern": 2}, {"encoding": "landscape"}),
     ({"name": "acrobot", "max_steps": 200}, {"encoding": "mondrian", "mondrian_portions": 2}),
+    ({"name": "single-pole"}, {"encoding": "mondrian", "merge_order": "environment-first"}),
 ])
 def test_incremental_merge_equals_the_full_merge_after_every_step(plant, opts):
     """When only regulatory proteins come and go, the step updates the cytoplasm, dP and the won-pixel counts
