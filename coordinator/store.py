@@ -71,13 +71,35 @@ def _decode(v):
     return v
 
 
+# Options whose default has changed, with the old default: always part of the id, and a stored spec without them
+# is read with the old default, so that runs stored under the old default are never taken for the new one
+# (model.lone_protein: "black-zero" until session 7, then the ppsn2012 code's rule).
+CHANGED_DEFAULTS = (("model", "lone_protein", "black-zero"),)
+
+
+def stored_spec(text: str) -> ExperimentSpec:
+    """A spec as stored (JSON of every field at the time), read with the old default of any option in
+    :data:`CHANGED_DEFAULTS` that it predates."""
+    data = json.loads(text)
+    for part, key, old in CHANGED_DEFAULTS:
+        section = data.get(part)
+        if isinstance(section, dict) and key not in section:
+            model = type(getattr(parse_spec(data), part))
+            if key in model.model_fields:
+                section[key] = old
+    return parse_spec(data)
+
+
 def experiment_id(spec: ExperimentSpec) -> str:
     """Stable id from the spec (including runs and seed): the values that differ from their defaults, plus the
     plant, model and search names, so that a spec option added later (with a default) keeps the ids of the
-    experiments already stored."""
+    experiments already stored; options in :data:`CHANGED_DEFAULTS` always count."""
     identity = spec.model_dump(mode="json", exclude_defaults=True)
     for part in ("plant", "model", "search"):
         identity.setdefault(part, {})["name"] = getattr(spec, part).name
+    for part, key, _ in CHANGED_DEFAULTS:
+        if hasattr(getattr(spec, part), key):
+            identity[part][key] = getattr(getattr(spec, part), key)
     digest = hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()[:8]
     base = spec.title or f"{spec.model.name}-{spec.plant.name}"
     slug = re.sub(r"[^a-z0-9]+", "-", base.lower()).strip("-")[:40] or "exp"
@@ -142,7 +164,7 @@ class Store:
         row = self.db.execute("SELECT spec FROM experiments WHERE id = ?", (eid,)).fetchone()
         if row is None:
             raise KeyError(f"no experiment {eid!r} in {self.path}")
-        return parse_spec(json.loads(row[0]))
+        return stored_spec(row[0])
 
     def runs(self, eid: str) -> list[RunResult]:
         cur = self.db.execute("SELECT run, solved, evaluations_to_success, evaluations, best_fitness, best_steps, "
@@ -164,7 +186,7 @@ class Store:
             if eid == own:
                 continue
             try:
-                other = parse_spec(json.loads(text))
+                other = stored_spec(text)
             except ValueError:      # a spec stored by older code that no longer parses
                 continue
             if other.model_dump(mode="json", exclude={"runs"}) == same:

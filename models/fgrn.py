@@ -15,8 +15,8 @@ Running system, one control step (Alg. 4.1; Alg. 3.2 when there is no input):
   masked by the receptor's output protein (pixel -> 0 where the mask is black); then, per pixel, the highest
   value wins (strictly: the first protein wins ties) over the present regulatory output proteins, in genome
   order, then the masked environmental protein; the winner's concentration goes with the pixel, a black pixel
-  carries concentration 0 (also when only one protein is present: the ppsn2012 code kept the lone protein's
-  concentration there);
+  carries concentration 0, except when only one protein is present: as in the ppsn2012 code, which copies a
+  lone protein rather than merging it, it wins every pixel (option ``lone_protein``);
 - compare: dP = sum over the promoter's non-black pixels of |cytoplasm - promoter|, c = the mean cytoplasm
   concentration over the same pixels (0 for an all-black promoter);
 - activation (Eq. 3.2, C_t = 0, C_s = 20): p = 0.5 + tanh((dP - AT)/20)/2 for AT >= 0, else
@@ -106,7 +106,7 @@ class FGRNConfig:
     concentration_mutation: float = 100.0
     code_protein_mutation: bool = False  # landscape / Mondrian definitions mutate as the ppsn2012 code did
     env_first: bool = False  # Alg. 3.2's merge order: the masked environmental protein before the regulatory ones
-    lone_keeps: bool = False  # a lone protein's black pixels keep its concentration (the ppsn2012 code)
+    lone_keeps: bool = True  # a lone protein's black pixels keep its concentration (the ppsn2012 code, §3.1.4)
     length: int = 225
 
     @property

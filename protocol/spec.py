@@ -149,10 +149,12 @@ class FGRNSpec(_Frozen):
         "regulatory-first", description="the order of the merge (§3.1.4), which decides ties (the first protein "
                                         "wins): the ppsn2012 code merges the regulatory proteins first; Alg. 3.2 "
                                         "puts the masked environmental protein first")
-    lone_protein: Literal["black-zero", "keeps-concentration"] = Field(
-        "black-zero", description="a protein alone in the cytoplasm: its black pixels carry concentration 0, as "
-                                  "in any merge (§3.1.4), or keep its concentration (the ppsn2012 code copies a "
-                                  "lone protein instead of merging it)")
+    # §3.1.4: "the concentration at each point becomes that of the winner"; a lone protein wins every pixel (the
+    # ppsn2012 code copies it instead of merging). With it every Table 5.3 pattern row agrees (docs/reproduction.md)
+    lone_protein: Literal["keeps-concentration", "black-zero"] = Field(
+        "keeps-concentration", description="a protein alone in the cytoplasm keeps its concentration on its black "
+                                           "pixels (the ppsn2012 code: it is copied, not merged), or they carry 0 "
+                                           "as in a merge of several")
 
 
 ModelSpec = Annotated[Union[IMROSpec, RNNSpec, FGRNSpec], Field(discriminator="name")]

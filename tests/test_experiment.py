@@ -334,3 +334,45 @@ def test_experiment_id_ignores_options_left_at_their_defaults_and_names_the_part
     assert experiment_id(parse_spec(base)) != experiment_id(parse_spec({**base, "seed": 4}))
     assert experiment_id(parse_spec(base)) != experiment_id(parse_spec({**base, "model": {"name": "rnn"}}))
     assert experiment_id(parse_spec(base)) != experiment_id(parse_spec({**base, "search": {"name": "fga"}}))
+
+
+def test_an_option_whose_default_changed_always_counts_in_the_id():
+    """FGRN specs stored before lone_protein's default changed (session 7) have ids without it; a spec with the new
+    default must not take those ids, whether the default is written out or not."""
+    import hashlib
+    import json
+
+    from coordinator.store import experiment_id
+    fgrn = {"plant": {"name": "pattern", "pattern": 2}, "model": {"name": "fgrn"}, "seed": 1}
+    implicit = experiment_id(parse_spec(fgrn))
+    explicit = experiment_id(parse_spec({**fgrn, "model": {"name": "fgrn", "lone_protein": "keeps-concentration"}}))
+    old_rule = experiment_id(parse_spec({**fgrn, "model": {"name": "fgrn", "lone_protein": "black-zero"}}))
+    assert implicit == explicit != old_rule
+    # the id the same spec had before the change: the non-default values and the part names only
+    before = {"seed": 1, "plant": {"name": "pattern", "pattern": 2}, "model": {"name": "fgrn"},
+              "search": {"name": "alps"}}
+    old_digest = hashlib.sha256(json.dumps(before, sort_keys=True).encode()).hexdigest()[:8]
+    assert not implicit.endswith(old_digest) and not old_rule.endswith(old_digest)
+
+
+def test_runs_stored_before_a_default_changed_are_read_with_the_old_default_and_not_reused(tmp_path):
+    """An FGRN experiment stored before lone_protein existed (its spec JSON lacks the key) was run with the old
+    rule: the store reads it as black-zero, and --resume under the new default does not take its runs."""
+    import json
+
+    from coordinator.local import run_experiment
+    from coordinator.store import Store
+    base = {"plant": {"name": "pattern", "pattern": 1}, "model": {"name": "fgrn"}, "seed": 4,
+            "budget": {"evaluations": 200}}
+    store = Store(str(tmp_path / "r.sqlite"))
+    old_id, _ = run_experiment(parse_spec({**base, "runs": 2, "model": {"name": "fgrn",
+                                                                        "lone_protein": "black-zero"}}), store, jobs=1)
+    (text,) = store.db.execute("SELECT spec FROM experiments WHERE id = ?", (old_id,)).fetchone()
+    legacy = json.loads(text)
+    del legacy["model"]["lone_protein"]                       # as an older version stored it
+    store.db.execute("UPDATE experiments SET spec = ? WHERE id = ?", (json.dumps(legacy), old_id))
+    store.db.commit()
+    assert store.spec(old_id).model.lone_protein == "black-zero"
+    ran: list[int] = []
+    run_experiment(parse_spec({**base, "runs": 3}), store, jobs=1, on_run=lambda r: ran.append(r.run), resume=True)
+    assert ran == [0, 1, 2]                                   # nothing reused from the old rule's runs
