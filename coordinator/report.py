@@ -24,6 +24,11 @@ class Stat:
         return {"mean": self.mean, "sd": self.sd, "median": self.median, "best": self.best, "worst": self.worst,
                 "n": self.n}
 
+    @classmethod
+    def from_dict(cls, d: dict) -> "Stat":
+        """The inverse of :meth:`as_dict` (a summary's statistics block)."""
+        return cls(d["mean"], d["sd"], d["median"], d["best"], d["worst"], d["n"])
+
     def mean_sd(self, digits: int = 0) -> str:
         if self.mean is None:
             return "-"

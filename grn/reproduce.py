@@ -7,7 +7,7 @@ import time
 from pathlib import Path
 
 from coordinator.local import run_experiments
-from coordinator.report import describe, format_p, summarise, welch_p
+from coordinator.report import Stat, describe, format_p, summarise, welch_p
 from coordinator.store import Store, experiment_id
 from grn.bus_batch import run_specs_on_bus
 from grn.thesis_tables import ROWS, Row
@@ -61,10 +61,7 @@ def compare(row: Row, summary: dict) -> dict:
     cells = {"table": row.table, "row": row.label, "runs": summary["run_count"]}
     if row.metric in ("evaluations", "generalisation") and "mean" in t or row.metric == "evaluations":
         e = summary["evaluations_to_success"]
-        ours = describe([])
-        if e["n"]:
-            from coordinator.report import Stat
-            ours = Stat(e["mean"], e["sd"], e["median"], e["best"], e["worst"], e["n"])
+        ours = Stat.from_dict(e) if e["n"] else describe([])
         cells["success"] = f"{100 * summary['success_rate']:.0f}% / {_fmt(t.get('success'))}%"
         cells["ours"] = f"{ours.mean_sd()} med {_fmt(ours.median)} [{_fmt(ours.best)}, {_fmt(ours.worst)}]"
         cells["thesis"] = (f"{_fmt(t.get('mean'))}({_fmt(t.get('sd'))})"
@@ -73,9 +70,7 @@ def compare(row: Row, summary: dict) -> dict:
         n_b = round(n_thesis * (t.get("success") or 0) / 100)
         cells["p"] = format_p(welch_p(ours, t["mean"], t["sd"], n_b)) if t.get("mean") is not None else "-"
     if "final_mean" in t:
-        f = summary["final_fitness"]
-        from coordinator.report import Stat
-        ours_f = Stat(f["mean"], f["sd"], f["median"], f["best"], f["worst"], f["n"])
+        ours_f = Stat.from_dict(summary["final_fitness"])
         cells["final"] = (f"{ours_f.mean_sd()} med {_fmt(ours_f.median)} / {t['final_mean']}({t['final_sd']}) "
                           f"med {t['final_median']}, p {format_p(welch_p(ours_f, t['final_mean'], t['final_sd'], n_thesis))}")
     if row.metric == "pi":
@@ -93,9 +88,7 @@ def compare(row: Row, summary: dict) -> dict:
                                f"in double precision ({t['best']}), 23 in extended precision")
         cells["p"] = "-"
     if row.metric == "trajectory":
-        tr = summary["best_trajectory"]
-        from coordinator.report import Stat
-        ours = Stat(tr["mean"], tr["sd"], tr["median"], tr["best"], tr["worst"], tr["n"])
+        ours = Stat.from_dict(summary["best_trajectory"])
         cells["success"] = f"{100 * summary['success_rate']:.0f}% / -"
         cells["ours"] = f"{ours.mean_sd(1)} [{_fmt(ours.best)}, {_fmt(ours.worst)}]"
         cells["thesis"] = f"{t['mean']}({t['sd']}) [{t['best']}, {t['worst']}]"
@@ -104,8 +97,7 @@ def compare(row: Row, summary: dict) -> dict:
         key = "generalisation" if row.metric == "generalisation" else "generalisation_percent"
         g = summary.get(key)
         if g:
-            from coordinator.report import Stat
-            ours = Stat(g["mean"], g["sd"], g["median"], g["best"], g["worst"], g["n"])
+            ours = Stat.from_dict(g)
             cells["gen_ours"] = f"{ours.mean_sd(1)} med {_fmt(ours.median, 1)}"
             cells["gen_thesis"] = f"{t['gen_mean']}({t['gen_sd']}) med {t['gen_median']}"
             cells["gen_p"] = format_p(welch_p(ours, t["gen_mean"], t["gen_sd"], n_thesis))
