@@ -15,8 +15,11 @@ Running system, one control step (Alg. 4.1; Alg. 3.2 when there is no input):
   masked by the receptor's output protein (pixel -> 0 where the mask is black); then, per pixel, the highest
   value wins (strictly: the first protein wins ties) over the present regulatory output proteins, in genome
   order, then the masked environmental protein; the winner's concentration goes with the pixel, a black pixel
-  carries concentration 0, except when only one protein is present: as in the ppsn2012 code, which copies a
-  lone protein rather than merging it, it wins every pixel (option ``lone_protein``);
+  carries concentration 0, except when the cytoplasm holds one item: the ppsn2012 code merges the present
+  regulatory proteins with the merged environmental protein but copies a lone item, so a lone protein's
+  concentration goes with every pixel, and the merged environmental protein alone (merged unmasked, then masked)
+  keeps each pixel's winner's concentration on masked pixels (option ``lone_protein``; §3.1.4: "the
+  concentration at each point becomes that of the winner");
 - compare: dP = sum over the promoter's non-black pixels of |cytoplasm - promoter|, c = the mean cytoplasm
   concentration over the same pixels (0 for an all-black promoter);
 - activation (Eq. 3.2, C_t = 0, C_s = 20): p = 0.5 + tanh((dP - AT)/20)/2 for AT >= 0, else
@@ -106,7 +109,7 @@ class FGRNConfig:
     concentration_mutation: float = 100.0
     code_protein_mutation: bool = False  # landscape / Mondrian definitions mutate as the ppsn2012 code did
     env_first: bool = False  # Alg. 3.2's merge order: the masked environmental protein before the regulatory ones
-    lone_keeps: bool = True  # a lone protein's black pixels keep its concentration (the ppsn2012 code, §3.1.4)
+    lone_keeps: bool = True  # a cytoplasm of one item is that item copied, concentrations and all (ppsn2012)
     length: int = 225
 
     @property
@@ -241,8 +244,9 @@ def gene_counts(genome: np.ndarray, record: int) -> dict[str, int]:
 #   header[H]: n_env, n_reg, n_beh, n_fed (inputs fed), first-step flag, rng state (two 32-bit halves), length;
 #   one block of size 8 + 3L per running environmental, regulatory, then behavioural gene:
 #     [conc, AT, CT, x, output, activated, n_promoter_pixels, -] + bitmap[L] + promoter index[L] + value[L]
-#   (environmental genes keep their masked promoter protein as the bitmap; regulatory genes their output
-#   protein and their promoter's non-black pixels; behavioural genes only the promoter's pixels);
+#   (environmental genes keep their masked promoter protein as the bitmap and the unmasked one in the index
+#   area; regulatory genes their output protein and their promoter's non-black pixels; behavioural genes only
+#   the promoter's pixels);
 #   the cytoplasm: value[L] and winner[L] (the protein whose value won the pixel: regulatory gene r -> r,
 #   environmental gene e -> n_reg + e, none -> -1);
 #   merge tables (built at reset, :func:`_tables`): the regulatory proteins pixel-major [L x n_reg], the
@@ -251,7 +255,9 @@ def gene_counts(genome: np.ndarray, record: int) -> dict[str, int]:
 #   k the number of g's promoter pixels won by k [(n_reg + n_beh) x (n_reg + n_env)], dP per gene, and the
 #   proteins' concentrations as merged this step [n_reg + n_env] (genes updated in the step do not see updates);
 #   the promoters by pixel (built at reset, :func:`_pixel_index`): start[L + 1], then (activable gene, promoter
-#   value) pairs, so that a pixel whose winner changes updates dP and the counts of just the genes that read it.
+#   value) pairs, so that a pixel whose winner changes updates dP and the counts of just the genes that read it;
+#   per activable gene g and environmental protein e the number of g's promoter pixels that e wins in the merge
+#   of all the unmasked environmental proteins [(n_reg + n_beh) x n_env] (:func:`_lone_env_counts`).
 # Which protein wins a pixel depends only on which proteins are present, so the merge and dP (an integer sum) are
 # updated only when a protein appears or disappears; every step then needs only the mean concentration
 # c = sum_k count_k c_k / n (the mean over the promoter's pixels, grouped by the protein that won them). When
@@ -307,13 +313,14 @@ def _counts(genome: np.ndarray, g0: int, dims: np.ndarray):
 def _sizes(n_env: int, n_reg: int, n_beh: int, length: int):
     """Offsets after the gene blocks: (cytoplasm, total size)."""
     cyto = H + (n_env + n_reg + n_beh) * (B_HEAD + 3 * length)
-    return cyto, _cache(n_env, n_reg, n_beh, length, cyto)[7]
+    return cyto, _cache(n_env, n_reg, n_beh, length, cyto)[8]
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
 def _cache(n_env: int, n_reg: int, n_beh: int, length: int, cyto: int):
     """Offsets of the arrays after the cytoplasm and its merge tables (see the layout above): (presence flags,
-    won-pixel counts, dP, concentrations, pixel index starts, its genes, its promoter values, end)."""
+    won-pixel counts, dP, concentrations, pixel index starts, its genes, its promoter values, the unmasked
+    environmental winners' counts, end)."""
     n_prot, n_act = n_reg + n_env, n_reg + n_beh
     flags = cyto + 4 * length + length * n_reg
     cnt = flags + n_prot
@@ -322,7 +329,8 @@ def _cache(n_env: int, n_reg: int, n_beh: int, length: int, cyto: int):
     start = conc + n_prot
     genes = start + length + 1
     vals = genes + n_act * length
-    return flags, cnt, dpa, conc, start, genes, vals, vals + n_act * length
+    pre = vals + n_act * length
+    return flags, cnt, dpa, conc, start, genes, vals, pre, pre + n_act * n_env
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -463,6 +471,8 @@ def _reset_from(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray,
             blk = w0 + H + e * bs
             work[blk + B_CONC] = SATURATION
             _protein(enc, genome, rec + R_PROM, portions, length, work, blk + B_HEAD, table, slots, s0 + 2 * g)
+            for i in range(length):   # unmasked: the code merges environmental proteins before masking them
+                work[blk + B_HEAD + length + i] = work[blk + B_HEAD + i]
             if receptor >= 0:
                 for i in range(length):
                     if work[cyto + i] == 0.0:
@@ -495,6 +505,7 @@ def _reset_from(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray,
             b += 1
     _tables(work, w0 + H, n_env, n_reg, bs, length, cyto)
     _pixel_index(work, w0 + H, n_env, n_reg, n_beh, bs, length, cyto)
+    _lone_env_counts(work, w0 + H, n_env, n_reg, n_beh, bs, length, cyto)
     flags = _cache(n_env, n_reg, n_beh, length, cyto)[0]
     for k in range(n_reg + n_env):
         work[flags + k] = -1.0   # no cache yet
@@ -588,7 +599,7 @@ def _pixel_index(work: np.ndarray, base: int, n_env: int, n_reg: int, n_beh: int
     """Per pixel, the activable genes whose promoter has it (with the promoter's value there), in gene order.
     Uses the cytoplasm values as scratch (they are computed afresh at the first step)."""
     n_act = n_reg + n_beh
-    _, _, _, _, start, genes, vals, _ = _cache(n_env, n_reg, n_beh, length, cyto)
+    _, _, _, _, start, genes, vals, _, _ = _cache(n_env, n_reg, n_beh, length, cyto)
     for i in range(length + 1):
         work[start + i] = 0.0
     for g in range(n_act):
@@ -620,7 +631,7 @@ def _set_pixel(work: np.ndarray, n_env: int, n_reg: int, n_beh: int, length: int
     work[cyto + i] = value
     work[cyto + length + i] = winner
     n_prot = n_reg + n_env
-    _, cnt, dpa, _, start, genes, vals, _ = _cache(n_env, n_reg, n_beh, length, cyto)
+    _, cnt, dpa, _, start, genes, vals, _, _ = _cache(n_env, n_reg, n_beh, length, cyto)
     for k in range(int(work[start + i]), int(work[start + i + 1])):
         g = int(work[genes + k])
         p = work[vals + k]
@@ -667,7 +678,7 @@ def _match(work: np.ndarray, base: int, n_env: int, n_reg: int, n_beh: int, bs: 
     """Compare (§3.1.4) every activable gene's promoter with the merged cytoplasm: dP = sum over the promoter's
     non-black pixels of |cytoplasm - promoter| (exact: integers), and how many of those pixels each protein won."""
     n_prot, n_act = n_reg + n_env, n_reg + n_beh
-    _, cnt, dpa, _, _, _, _, _ = _cache(n_env, n_reg, n_beh, length, cyto)
+    _, cnt, dpa, _, _, _, _, _, _ = _cache(n_env, n_reg, n_beh, length, cyto)
     for g in range(n_act):
         blk = base + (n_env + g) * bs
         row = cnt + g * n_prot
@@ -700,6 +711,61 @@ def _mean_concentration(work: np.ndarray, row: int, conc: int, n_prot: int, n_pi
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
+def _lone_env_counts(work: np.ndarray, base: int, n_env: int, n_reg: int, n_beh: int, bs: int, length: int,
+                     cyto: int) -> None:
+    """Per activable gene, how many of its promoter pixels each environmental protein wins in the merge of all of
+    them unmasked (first strictly highest, none if all black): the concentrations the code's lone merged
+    environmental protein carries (it is masked after the merge, and masking keeps the concentrations)."""
+    pre = _cache(n_env, n_reg, n_beh, length, cyto)[7]
+    for g in range(n_reg + n_beh):
+        blk = base + (n_env + g) * bs
+        for e in range(n_env):
+            work[pre + g * n_env + e] = 0.0
+        for q in range(int(work[blk + B_NPROM])):
+            i = int(work[blk + B_HEAD + length + q])
+            best = 0.0
+            win = -1
+            for e in range(n_env):
+                v = work[base + e * bs + B_HEAD + length + i]
+                if v > best:
+                    best = v
+                    win = e
+            if win >= 0:
+                work[pre + g * n_env + win] += 1.0
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _lone_mean(work: np.ndarray, base: int, n_env: int, n_reg: int, bs: int, length: int, conc: int, pre: int,
+               g: int, lone: int, n_prot: int) -> float:
+    """Mean concentration over activable gene g's promoter pixels when the cytoplasm is one item copied (the
+    ppsn2012 code): a lone protein k < n_prot gives its concentration to every pixel; the merged environmental
+    protein (``lone == n_prot``) the concentration of each pixel's winner among the unmasked present ones."""
+    blk = base + (n_env + g) * bs
+    n = work[blk + B_NPROM]
+    if n == 0.0:
+        return 0.0
+    if lone < n_prot:
+        return work[conc + lone]
+    acc = 0.0
+    if _all_env_present(work, base, n_env, n_reg, bs):
+        for e in range(n_env):
+            acc += work[pre + g * n_env + e] * work[conc + n_reg + e]
+        return acc / n
+    for q in range(int(n)):
+        i = int(work[blk + B_HEAD + length + q])
+        best = 0.0
+        win = -1
+        for e in range(n_env):
+            v = work[base + e * bs + B_HEAD + length + i]
+            if v > best and _present(work, base, n_env, n_reg, bs, n_reg + e):
+                best = v
+                win = e
+        if win >= 0:
+            acc += work[conc + n_reg + win]
+    return acc / n
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _probability(dp: float, at: float) -> float:
     """Eq. 3.2 with C_t = 0, C_s = 20."""
     if at >= 0.0:
@@ -718,7 +784,7 @@ def _step(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: i
     base = w0 + H
     cyto = w0 + _sizes(n_env, n_reg, n_beh, length)[0]
     n_prot, n_act = n_reg + n_env, n_reg + n_beh
-    flags, cnt, dpa, conc, _, _, _, _ = _cache(n_env, n_reg, n_beh, length, cyto)
+    flags, cnt, dpa, conc, _, _, _, pre, _ = _cache(n_env, n_reg, n_beh, length, cyto)
     # decay (Eq. 3.1), every step but the first
     if work[w0 + 4] != 0.0:
         work[w0 + 4] = 0.0
@@ -757,20 +823,32 @@ def _step(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: i
         work[conc + r] = work[base + (n_env + r) * bs + B_CONC]
     for e in range(n_env):
         work[conc + n_reg + e] = work[base + e * bs + B_CONC]
-    # the ppsn2012 code copies a protein that is alone in the cytoplasm instead of merging it, so that its black
-    # pixels keep its concentration: every promoter pixel then reads that concentration
+    # the ppsn2012 code merges the present regulatory proteins and the merged environmental protein, but copies
+    # the one item when there is only one, black pixels and all (:func:`_lone_mean`)
     lone = -1
     if dims[D_LONE_KEEPS] != 0:
+        n_env_on = 0
         for k in range(n_prot):
             if work[flags + k] != 0.0:
-                lone = k if lone == -1 else -2
+                if k < n_reg:
+                    lone = k if lone == -1 else -2
+                else:
+                    n_env_on += 1
+        if n_env_on > 0:
+            lone = n_reg if lone == -1 else -2
+        if lone == n_reg and n_env_on == 1:
+            for e in range(n_env):
+                if work[flags + n_reg + e] != 0.0:
+                    lone = n_reg + e
+        elif lone == n_reg:
+            lone = n_prot     # several environmental proteins, merged among themselves, alone
     # activation of regulatory then behavioural genes, one uniform draw each
     state = (np.uint64(work[w0 + 5]) << _S32) | np.uint64(work[w0 + 6])
     check = dims[D_CT_CHECK] != 0
     for g in range(n_act):
         blk = base + (n_env + g) * bs
         if lone >= 0:
-            cbar = work[conc + lone] if work[blk + B_NPROM] > 0.0 else 0.0
+            cbar = _lone_mean(work, base, n_env, n_reg, bs, length, conc, pre, g, lone, n_prot)
         else:
             cbar = _mean_concentration(work, cnt + g * n_prot, conc, n_prot, work[blk + B_NPROM])
         u, state = _uniform(state)

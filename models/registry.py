@@ -66,7 +66,7 @@ def fgrn_config(spec: FGRNSpec, n_inputs: int, n_outputs: int, real_outputs: boo
                       affinity_mutation=spec.affinity_mutation, concentration_mutation=spec.concentration_mutation,
                       code_protein_mutation=spec.protein_mutation == "ppsn2012",
                       env_first=spec.merge_order == "environment-first",
-                      lone_keeps=spec.lone_protein == "keeps-concentration")
+                      lone_keeps=spec.lone_protein == "ppsn2012")
 
 
 def build_model(spec, n_inputs: int, n_outputs: int, real_outputs: bool) -> Model | FGRNModel:

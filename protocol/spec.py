@@ -149,12 +149,13 @@ class FGRNSpec(_Frozen):
         "regulatory-first", description="the order of the merge (§3.1.4), which decides ties (the first protein "
                                         "wins): the ppsn2012 code merges the regulatory proteins first; Alg. 3.2 "
                                         "puts the masked environmental protein first")
-    # §3.1.4: "the concentration at each point becomes that of the winner"; a lone protein wins every pixel (the
-    # ppsn2012 code copies it instead of merging). With it every Table 5.3 pattern row agrees (docs/reproduction.md)
-    lone_protein: Literal["keeps-concentration", "black-zero"] = Field(
-        "keeps-concentration", description="a protein alone in the cytoplasm keeps its concentration on its black "
-                                           "pixels (the ppsn2012 code: it is copied, not merged), or they carry 0 "
-                                           "as in a merge of several")
+    # §3.1.4: "the concentration at each point becomes that of the winner"; the ppsn2012 code merges the present
+    # regulatory proteins with the merged environmental protein, but copies the one item when there is only one,
+    # so that its black (or masked) pixels keep their concentrations. With it every Table 5.3 pattern row agrees
+    lone_protein: Literal["ppsn2012", "black-zero"] = Field(
+        "ppsn2012", description="ppsn2012: a cytoplasm of one item (a protein, or the merged environmental protein) "
+                                "is that item copied, concentrations on black and masked pixels included; "
+                                "black-zero: every black pixel carries concentration 0 (sessions 2-6)")
 
 
 ModelSpec = Annotated[Union[IMROSpec, RNNSpec, FGRNSpec], Field(discriminator="name")]

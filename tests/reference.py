@@ -650,6 +650,7 @@ class FGRN:
         self.beh = [mk(r) for r in self.records if int(r[0]) & 1]
         mask = receptors[0].product() if receptors else None
         self.env_proteins = []
+        self.env_raw = [e.promoter() for e in self.env]      # unmasked (the code masks the merged protein)
         for e in self.env:
             prot = e.promoter()
             if mask is not None:
@@ -693,10 +694,20 @@ class FGRN:
         order = [("reg", k) for k in range(len(self.reg))] + [("env", k) for k in range(len(self.env))]
         conc_of = {("reg", k): r.concentration for k, r in enumerate(self.reg)}
         conc_of.update({("env", k): e.concentration for k, e in enumerate(self.env)})
-        # the ppsn2012 code copies a lone protein instead of merging it: its black pixels keep its concentration
-        alone = [pid for pid, _ in present] + [("env", k) for k, e in enumerate(self.env)
-                                               if abs(e.concentration) > 2e-5]
-        lone = alone[0] if self.lone_keeps and len(alone) == 1 else None
+        # the ppsn2012 code merges the present regulatory proteins and the merged environmental protein, but
+        # copies the one item when there is only one: a protein keeps its concentration on its black pixels; the
+        # merged environmental protein (merged unmasked, then masked) keeps each pixel's winner's concentration
+        env_on = [k for k, e in enumerate(self.env) if abs(e.concentration) > 2e-5]
+        items = [pid for pid, _ in present] + (["env-merged"] if env_on else [])
+        lone_conc = None
+        if self.lone_keeps and len(items) == 1:
+            if items[0] != "env-merged":
+                lone_conc = [conc_of[items[0]]] * self.length
+            elif len(env_on) == 1:
+                lone_conc = [self.env[env_on[0]].concentration] * self.length
+            else:
+                _, raw_w = self._merge([(k, self.env_raw[k]) for k in env_on])
+                lone_conc = [0.0 if w is None else self.env[w].concentration for w in raw_w]
         for gene, prom in zip(self.reg + self.beh, self.promoters):
             pix = [i for i in range(self.length) if prom[i] != 0]
             dp = float(sum(abs(cyto[i] - prom[i]) for i in pix))
@@ -707,8 +718,8 @@ class FGRN:
                 if count:
                     acc += count * conc_of[pid]
             cbar = acc / len(pix) if pix else 0.0
-            if lone is not None:
-                cbar = conc_of[lone] if pix else 0.0
+            if lone_conc is not None:
+                cbar = sum(lone_conc[i] for i in pix) / len(pix) if pix else 0.0
             if gene.at >= 0:
                 prob = 0.5 + math.tanh((dp - gene.at) / 20.0) / 2.0
             else:

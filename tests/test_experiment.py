@@ -345,7 +345,7 @@ def test_an_option_whose_default_changed_always_counts_in_the_id():
     from coordinator.store import experiment_id
     fgrn = {"plant": {"name": "pattern", "pattern": 2}, "model": {"name": "fgrn"}, "seed": 1}
     implicit = experiment_id(parse_spec(fgrn))
-    explicit = experiment_id(parse_spec({**fgrn, "model": {"name": "fgrn", "lone_protein": "keeps-concentration"}}))
+    explicit = experiment_id(parse_spec({**fgrn, "model": {"name": "fgrn", "lone_protein": "ppsn2012"}}))
     old_rule = experiment_id(parse_spec({**fgrn, "model": {"name": "fgrn", "lone_protein": "black-zero"}}))
     assert implicit == explicit != old_rule
     # the id the same spec had before the change: the non-default values and the part names only

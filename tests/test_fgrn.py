@@ -91,9 +91,9 @@ def _diverse(model, rng, n: int) -> np.ndarray:
                                              "mondrian_portions": 2}),
     ({"name": "pattern", "pattern": 1}, {"behavioural_ct_check": True}),
     ({"name": "pattern", "pattern": 2}, {"encoding": "mondrian", "merge_order": "environment-first"}),
-    ({"name": "pattern", "pattern": 2}, {"encoding": "landscape", "lone_protein": "keeps-concentration",
+    ({"name": "pattern", "pattern": 2}, {"encoding": "landscape", "lone_protein": "ppsn2012",
                                          "input_range": "symmetric", "behavioural_ct_check": True}),
-    ({"name": "single-pole", "velocities": False}, {"lone_protein": "keeps-concentration"}),
+    ({"name": "single-pole", "velocities": False}, {"lone_protein": "ppsn2012"}),
     ({"name": "single-pole"}, {"encoding": "landscape", "merge_order": "environment-first"}),
     ({"name": "pi", "mode": "binary"}, {"behavioural_ct_check": True}),
 ])
@@ -281,10 +281,10 @@ def test_regulatory_update_eq_3_3_and_decay_eq_3_1_through_a_rollout():
         assert out[0] == 1.0   # the behavioural copy of the gene activates (no CT check)
 
 
-@pytest.mark.parametrize("lone,cbar", [("black-zero", 200.0 * 112 / 225), ("keeps-concentration", 200.0)])
+@pytest.mark.parametrize("lone,cbar", [("black-zero", 200.0 * 112 / 225), ("ppsn2012", 200.0)])
 def test_a_lone_protein_black_pixels_carry_zero_or_keep_its_concentration(lone, cbar):
     """The environmental protein alone in the cytoplasm, black on 113 of 225 pixels, read by a flat promoter:
-    c = 200 x 112/225 when black pixels carry 0 (§3.1.4), 200 when the lone protein is copied (ppsn2012)."""
+    c = 200 x 112/225 when black pixels carry 0, 200 when the lone protein is copied (ppsn2012)."""
     spec = _spec({"name": "pi", "mode": "series"}, encoding="landscape", regulatory_genes=0, lone_protein=lone)
     task, model = setup(spec)
     land, valley = [0, 224, 100, 100, 0, 0], [0, 224, 100, 100, 112, 113]   # valley: pixels 56 .. 168
@@ -294,6 +294,25 @@ def test_a_lone_protein_black_pixels_carry_zero_or_keep_its_concentration(lone, 
     fgrn._reset(g, 0, model.dims, work, 0, 1)
     fgrn._step(g, 0, model.dims, work, 0, np.zeros(1), 0, out, 0)
     assert out[0] == pytest.approx(-cbar, rel=1e-12)     # o = sgn(AT) (c - CT), CT = 0
+
+
+@pytest.mark.parametrize("lone,cbar", [("black-zero", 100.0 * 112 / 225), ("ppsn2012", 100.0)])
+def test_the_merged_environmental_protein_alone_keeps_its_winners_concentrations_under_the_mask(lone, cbar):
+    """Two environmental proteins (100 and 50 everywhere, at concentrations 100 and 200) and no regulatory one;
+    the receptor masks pixels 56 .. 168. The code merges them (the first wins every pixel), masks the result and,
+    as it is alone, copies it: its masked pixels keep concentration 100."""
+    spec = _spec({"name": "single-pole"}, encoding="landscape", regulatory_genes=0, lone_protein=lone)
+    task, model = setup(spec)
+    flat100, flat50, valley = [0, 224, 100, 100, 0, 0], [0, 224, 50, 50, 0, 0], [0, 224, 100, 100, 112, 113]
+    g = _one_gene_genome(model, [[fgrn.T_ENVIRONMENTAL, 0, 0] + flat100 + flat100,
+                                 [fgrn.T_ENVIRONMENTAL, 0, 0] + flat50 + flat50,
+                                 [fgrn.T_RECEPTOR, 0, 0] + flat100 + valley,
+                                 [fgrn.T_BEHAVIOURAL, -20000.0, 0.0] + flat100 + flat100])
+    work, out = np.zeros(fgrn._bound(g, 0, model.dims)), np.zeros(64)
+    fgrn._reset(g, 0, model.dims, work, 0, 1)
+    fgrn._step(g, 0, model.dims, work, 0, np.array([0.0, 1.0, 0.0, 0.0]), 0, out, 0)   # [0, 1] inputs: 100, 200
+    beh = fgrn.H + 2 * (fgrn.B_HEAD + 3 * 225)
+    assert out[0] == 1.0 and work[beh + fgrn.B_OUT] == pytest.approx(-cbar, rel=1e-12)
 
 
 def test_behavioural_output_eq_3_4_and_the_ct_check():
