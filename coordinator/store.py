@@ -81,13 +81,12 @@ def stored_spec(text: str) -> ExperimentSpec:
     """A spec as stored (JSON of every field at the time), read with the old default of any option in
     :data:`CHANGED_DEFAULTS` that it predates."""
     data = json.loads(text)
+    spec = parse_spec(data)
     for part, key, old in CHANGED_DEFAULTS:
         section = data.get(part)
-        if isinstance(section, dict) and key not in section:
-            model = type(getattr(parse_spec(data), part))
-            if key in model.model_fields:
-                section[key] = old
-    return parse_spec(data)
+        if isinstance(section, dict) and key not in section and key in type(getattr(spec, part)).model_fields:
+            spec = spec.model_copy(update={part: getattr(spec, part).model_copy(update={key: old})})
+    return spec
 
 
 def experiment_id(spec: ExperimentSpec) -> str:

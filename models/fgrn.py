@@ -711,6 +711,21 @@ def _mean_concentration(work: np.ndarray, row: int, conc: int, n_prot: int, n_pi
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
+def _unmasked_env_winner(work: np.ndarray, base: int, n_env: int, n_reg: int, bs: int, length: int, i: int,
+                         present_only: bool) -> int:
+    """The environmental protein whose unmasked value wins pixel i (first strictly highest; -1 if all black),
+    over all of them or over the present ones only."""
+    best = 0.0
+    win = -1
+    for e in range(n_env):
+        v = work[base + e * bs + B_HEAD + length + i]
+        if v > best and (not present_only or _present(work, base, n_env, n_reg, bs, n_reg + e)):
+            best = v
+            win = e
+    return win
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _lone_env_counts(work: np.ndarray, base: int, n_env: int, n_reg: int, n_beh: int, bs: int, length: int,
                      cyto: int) -> None:
     """Per activable gene, how many of its promoter pixels each environmental protein wins in the merge of all of
@@ -722,14 +737,8 @@ def _lone_env_counts(work: np.ndarray, base: int, n_env: int, n_reg: int, n_beh:
         for e in range(n_env):
             work[pre + g * n_env + e] = 0.0
         for q in range(int(work[blk + B_NPROM])):
-            i = int(work[blk + B_HEAD + length + q])
-            best = 0.0
-            win = -1
-            for e in range(n_env):
-                v = work[base + e * bs + B_HEAD + length + i]
-                if v > best:
-                    best = v
-                    win = e
+            win = _unmasked_env_winner(work, base, n_env, n_reg, bs, length,
+                                       int(work[blk + B_HEAD + length + q]), False)
             if win >= 0:
                 work[pre + g * n_env + win] += 1.0
 
@@ -752,14 +761,7 @@ def _lone_mean(work: np.ndarray, base: int, n_env: int, n_reg: int, bs: int, len
             acc += work[pre + g * n_env + e] * work[conc + n_reg + e]
         return acc / n
     for q in range(int(n)):
-        i = int(work[blk + B_HEAD + length + q])
-        best = 0.0
-        win = -1
-        for e in range(n_env):
-            v = work[base + e * bs + B_HEAD + length + i]
-            if v > best and _present(work, base, n_env, n_reg, bs, n_reg + e):
-                best = v
-                win = e
+        win = _unmasked_env_winner(work, base, n_env, n_reg, bs, length, int(work[blk + B_HEAD + length + q]), True)
         if win >= 0:
             acc += work[conc + n_reg + win]
     return acc / n
@@ -827,20 +829,18 @@ def _step(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: i
     # the one item when there is only one, black pixels and all (:func:`_lone_mean`)
     lone = -1
     if dims[D_LONE_KEEPS] != 0:
-        n_env_on = 0
+        n_reg_on = n_env_on = 0
+        last = -1
         for k in range(n_prot):
             if work[flags + k] != 0.0:
+                last = k
                 if k < n_reg:
-                    lone = k if lone == -1 else -2
+                    n_reg_on += 1
                 else:
                     n_env_on += 1
-        if n_env_on > 0:
-            lone = n_reg if lone == -1 else -2
-        if lone == n_reg and n_env_on == 1:
-            for e in range(n_env):
-                if work[flags + n_reg + e] != 0.0:
-                    lone = n_reg + e
-        elif lone == n_reg:
+        if n_reg_on + n_env_on == 1:
+            lone = last       # one protein
+        elif n_reg_on == 0 and n_env_on > 1:
             lone = n_prot     # several environmental proteins, merged among themselves, alone
     # activation of regulatory then behavioural genes, one uniform draw each
     state = (np.uint64(work[w0 + 5]) << _S32) | np.uint64(work[w0 + 6])
