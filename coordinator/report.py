@@ -57,6 +57,25 @@ def welch_p(a: Stat, mean_b: float, sd_b: float, n_b: int) -> float | None:
     return None if math.isnan(p) else p
 
 
+def pooled(groups: list[Stat]) -> Stat:
+    """Mean and sample SD (ddof = 1) of the union of groups known only by their n, mean and SD (empty groups
+    skipped); median, best and worst are not recoverable and stay None."""
+    groups = [g for g in groups if g.n > 0 and g.mean is not None]
+    n = sum(g.n for g in groups)
+    if n == 0:
+        return Stat(None, None, None, None, None, 0)
+    mean = sum(g.n * g.mean for g in groups) / n
+    squares = sum((g.n - 1) * (g.sd or 0.0) ** 2 + g.n * (g.mean - mean) ** 2 for g in groups)
+    return Stat(mean, math.sqrt(squares / (n - 1)) if n > 1 else 0.0, None, None, None, n)
+
+
+def fisher_p(solved_a: int, n_a: int, solved_b: int, n_b: int) -> float | None:
+    """Two-sided Fisher's exact test of two success counts (None when either sample is empty)."""
+    if n_a == 0 or n_b == 0:
+        return None
+    return float(stats.fisher_exact([[solved_a, n_a - solved_a], [solved_b, n_b - solved_b]])[1])
+
+
 def summarise(runs: list[RunResult]) -> dict:
     """The numbers of a thesis table row, as a plain dict."""
     solved = [r for r in runs if r.solved]
@@ -149,9 +168,7 @@ def compare(baseline: tuple[str, ExperimentSpec, list[RunResult]],
     t and Mann-Whitney U), trajectory lengths and generalisation scores where both have them."""
     (ea, sa, ra), (eb, sb, rb) = baseline, variant
     solved_a, solved_b = sum(r.solved for r in ra), sum(r.solved for r in rb)
-    fisher = None
-    if ra and rb:
-        fisher = float(stats.fisher_exact([[solved_a, len(ra) - solved_a], [solved_b, len(rb) - solved_b]])[1])
+    fisher = fisher_p(solved_a, len(ra), solved_b, len(rb))
     out = {
         "baseline": ea, "variant": eb,
         "differences": [{"key": k, "baseline": x, "variant": y} for k, x, y in spec_differences(sa, sb)],

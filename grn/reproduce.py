@@ -7,10 +7,10 @@ import time
 from pathlib import Path
 
 from coordinator.local import run_experiments
-from coordinator.report import Stat, describe, format_p, summarise, welch_p
+from coordinator.report import Stat, describe, fisher_p, format_p, pooled, summarise, welch_p
 from coordinator.store import Store, experiment_id
 from grn.bus_batch import run_specs_on_bus
-from grn.thesis_tables import ROWS, Row
+from grn.thesis_tables import ROWS, Row, pole_length_siblings
 from protocol.spec import parse_spec
 
 SPEC_DIR = Path(__file__).resolve().parents[1] / "examples" / "thesis"
@@ -123,6 +123,33 @@ def markdown_row(c: dict) -> str:
             f"{c.get('gen_p', '-')} |")
 
 
+POOLED_HEADER = ("| Table | Our 1.0 m row | Runs | Success ours / thesis's 0.5, 1.0, 2.0 m rows pooled | Fisher p "
+                 "| Evaluations to success ours / pooled | Welch p | Final fitness ours / pooled | Welch p |\n"
+                 "|---|---|---|---|---|---|---|---|---|")
+
+
+def compare_pooled(row: Row, siblings: list[Row], summary: dict) -> str:
+    """Our 1.0 m row against the thesis's three pole-length rows of its table taken as one sample of 150 runs
+    (its code ran the 1.0 m pole in all three): success by Fisher's exact test, the rest by Welch's t-test."""
+    n_row = 50
+    solved = [round(n_row * r.thesis["success"] / 100) for r in siblings]
+    n_thesis, solved_thesis = n_row * len(siblings), sum(solved)
+    runs = summary["run_count"]
+    solved_ours = round(summary["success_rate"] * runs)
+    e = summary["evaluations_to_success"]
+    ours_e = Stat.from_dict(e) if e["n"] else describe([])
+    thesis_e = pooled([Stat(r.thesis["mean"], r.thesis["sd"], None, None, None, k)
+                       for r, k in zip(siblings, solved) if r.thesis.get("mean") is not None])
+    ours_f = Stat.from_dict(summary["final_fitness"])
+    thesis_f = pooled([Stat(r.thesis["final_mean"], r.thesis["final_sd"], None, None, None, n_row) for r in siblings])
+    p_e = welch_p(ours_e, thesis_e.mean, thesis_e.sd, thesis_e.n) if thesis_e.n else None
+    return (f"| {row.table} | {row.label} | {runs} | {100 * solved_ours / max(runs, 1):.0f}% / "
+            f"{100 * solved_thesis / n_thesis:.0f}% ({solved_thesis}/{n_thesis}) | "
+            f"{format_p(fisher_p(solved_ours, runs, solved_thesis, n_thesis))} | "
+            f"{ours_e.mean_sd()} / {thesis_e.mean_sd()} | {format_p(p_e)} | {ours_f.mean_sd()} / {thesis_f.mean_sd()} | "
+            f"{format_p(welch_p(ours_f, thesis_f.mean, thesis_f.sd, thesis_f.n))} |")
+
+
 def main(args) -> int:
     write_specs()
     rows = [r for r in ROWS if (not args.tables or r.table in args.tables)
@@ -140,14 +167,28 @@ def main(args) -> int:
     # --set applies to every selected row (a variant of the whole table); --only narrows the rows first
     specs = [_spec_with_overrides(str(spec_path(row)), args.runs, None, args.set) for row in rows]
     done: dict[int, str] = {}
+    pooled_lines: dict[int, str] = {}
+
+    def write_markdown() -> None:  # table order, whatever order the rows finish in
+        if args.markdown:
+            text = "\n".join([HEADER] + [done[k] for k in sorted(done)]) + "\n"
+            if pooled_lines:
+                text += "\n" + "\n".join([POOLED_HEADER] + [pooled_lines[k] for k in sorted(pooled_lines)]) + "\n"
+            Path(args.markdown).write_text(text)
 
     def emit(i: int, eid: str, summary: dict, took: str) -> None:
         cells = compare(rows[i], summary)
         cells["row"] = f"{rows[i].label} (`{eid}`{took})"
         done[i] = markdown_row(cells)
         print(done[i], flush=True)
-        if args.markdown:  # table order, whatever order the rows finish in
-            Path(args.markdown).write_text("\n".join([HEADER] + [done[k] for k in sorted(done)]) + "\n")
+        siblings = pole_length_siblings(rows[i])
+        if siblings:
+            pooled_lines[i] = compare_pooled(rows[i], siblings, summary)
+        write_markdown()
+
+    def print_pooled() -> None:
+        if pooled_lines:
+            print("\n" + "\n".join([POOLED_HEADER] + [pooled_lines[k] for k in sorted(pooled_lines)]), flush=True)
 
     if args.stored:
         for i, spec in enumerate(specs):
@@ -161,10 +202,13 @@ def main(args) -> int:
                 continue
             emit(i, eid, summarise(runs), "")
     elif args.connect or args.workers:
-        return run_specs_on_bus(args, specs, [r.label for r in rows], emit)
+        rc = run_specs_on_bus(args, specs, [r.label for r in rows], emit)
+        print_pooled()
+        return rc
     else:
         # one pool for every run of every row: a long run never idles a core while other rows wait
         t0 = time.time()
         for i, eid, runs in run_experiments(specs, store, jobs=args.jobs, resume=args.resume):
             emit(i, eid, summarise(runs), f", done at {time.time() - t0:.0f} s")
+    print_pooled()
     return 0

@@ -264,3 +264,17 @@ def _fgrn_rows() -> list[Row]:
 
 
 ROWS: list[Row] = _t411() + _imro_rows() + _fgrn_rows()
+
+# The thesis's code never passed the pole length on (REFERENCE-FACTS), so in these tables its SPB(0.5m),
+# SPB(1.0m) and SPB(2.0m) rows are three samples of one experiment, the 1.0 m pole: our 1.0 m row is also
+# compared with the three pooled (150 runs).
+POLE_LENGTH_TABLES = ("4.5", "4.6", "4.8", "4.9", "4.10", "4.11")
+
+
+def pole_length_siblings(row: Row, rows: list[Row] = ROWS) -> list[Row]:
+    """For an SPB(1.0m) row of a chapter-4 table: the thesis's 0.5 / 1.0 / 2.0 m rows of the same table and
+    inputs (the same experiment in its code); otherwise []."""
+    if row.table not in POLE_LENGTH_TABLES or "SPB(1.0m)" not in row.label:
+        return []
+    labels = [row.label.replace("1.0m", length) for length in ("0.5m", "1.0m", "2.0m")]
+    return [r for label in labels for r in rows if r.table == row.table and r.label == label]

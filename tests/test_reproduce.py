@@ -33,3 +33,36 @@ def test_reproduce_on_local_workers_over_zenoh_gives_the_pool_numbers(tmp_path):
     assert len(bus) == 3 and bus == pool
     # the runs landed in --db: the table reprints from it
     assert sorted(same(l) for l in _reproduce(tmp_path / "b.sqlite", "--stored")) == pool
+
+
+def test_pooled_statistics_equal_those_of_the_union_of_the_groups():
+    import numpy as np
+    from coordinator.report import describe, pooled
+
+    values = np.random.default_rng(3).gamma(2.0, 900.0, size=137)
+    groups = [values[:20], values[20:21], values[21:90], values[90:]]
+    union, pool = describe(values), pooled([describe(g) for g in groups] + [describe([])])
+    assert pool.n == 137 and abs(pool.mean - union.mean) < 1e-9 and abs(pool.sd - union.sd) < 1e-9
+    assert pooled([]).mean is None
+
+
+def test_a_one_metre_row_is_compared_with_the_thesis_three_pole_rows_pooled():
+    from scipy import stats
+    from grn.reproduce import compare_pooled
+    from grn.thesis_tables import ROWS, pole_length_siblings
+
+    row = next(r for r in ROWS if r.table == "4.6" and r.label == "FGRN SPB(1.0m) NV")
+    siblings = pole_length_siblings(row)
+    assert [r.label for r in siblings] == ["FGRN SPB(0.5m) NV", "FGRN SPB(1.0m) NV", "FGRN SPB(2.0m) NV"]
+    assert pole_length_siblings(siblings[0]) == [] and pole_length_siblings(ROWS[-1]) == []
+    summary = {"run_count": 50, "success_rate": 0.38,
+               "evaluations_to_success": {"mean": 7300.0, "sd": 1908.0, "median": 7839.0, "best": 4036.0,
+                                          "worst": 9909.0, "n": 19},
+               "final_fitness": {"mean": 41399.0, "sd": 48227.0, "median": 3286.0, "best": 100000.0,
+                                 "worst": 40.0, "n": 50}}
+    cells = [c.strip() for c in compare_pooled(row, siblings, summary).split("|")[1:-1]]
+    # the thesis's 28%, 14% and 34% of 50 runs each: 14 + 7 + 17 = 38 of 150
+    assert cells[3] == "38% / 25% (38/150)"
+    assert cells[4] == f"{stats.fisher_exact([[19, 31], [38, 112]])[1]:.3f}"
+    # solved runs' evaluations pooled with weights 14, 7, 17: (14 x 6145 + 7 x 7973 + 17 x 5551) / 38 = 6216
+    assert cells[5].startswith("7300(1908) / 6216(")
