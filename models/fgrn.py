@@ -98,6 +98,7 @@ class FGRNConfig:
     portions: int = 1
     max_genes: int = 32
     input_range: int = INPUT_UNIT
+    ct_follows_inputs: bool = False  # CT initialised over the input concentrations' span ([0, 400] when doubled)
     ct_check: bool = False
     output_x: bool = True
     real_output: bool = False
@@ -147,6 +148,11 @@ class FGRNConfig:
     def ct_low(self) -> float:
         return -SATURATION if self.input_range == INPUT_SYMMETRIC else 0.0
 
+    @property
+    def ct_high(self) -> float:
+        """200; 400 for the doubled range when CT follows the inputs (§4.4 is silent: an option)."""
+        return 2 * SATURATION if self.ct_follows_inputs and self.input_range == INPUT_DOUBLE else SATURATION
+
 
 # ---- variation operators (plain numpy; a generation has at most a few hundred children) ----------------------
 class FGRNGenetics:
@@ -173,7 +179,7 @@ class FGRNGenetics:
         rec[R_TYPE] = gtype
         a = int(cfg.affinity_init)
         rec[R_AT] = float(rng.integers(-a, a + 1))           # AT is an integer (ppsn2012 code)
-        rec[R_CT] = rng.uniform(cfg.ct_low, SATURATION)
+        rec[R_CT] = rng.uniform(cfg.ct_low, cfg.ct_high)
         defs = proteins.random_definitions(cfg.encoding, cfg.portions, rng, 2, cfg.length)
         rec[R_PROM:R_PROM + p] = defs[0]
         rec[R_PROM + p:R_PROM + 2 * p] = defs[1]

@@ -60,6 +60,7 @@ def fgrn_config(spec: FGRNSpec, n_inputs: int, n_outputs: int, real_outputs: boo
     return FGRNConfig(n_inputs=n_inputs, n_outputs=n_outputs, n_regulatory=spec.regulatory_genes,
                       encoding=proteins.ENCODINGS[spec.encoding], portions=spec.mondrian_portions,
                       max_genes=spec.max_genes, input_range=INPUT_RANGES[spec.input_range],
+                      ct_follows_inputs=spec.ct_init_range == "input-range",
                       ct_check=spec.behavioural_ct_check, output_x=spec.output_x, real_output=real_outputs,
                       genome_mutations=spec.genome_mutations, type_mutations=spec.type_mutations,
                       per_gene=spec.mutation_scheme == "per-gene", affinity_init=spec.affinity_init,

@@ -131,6 +131,10 @@ class FGRNSpec(_Frozen):
     input_range: Literal["unit", "symmetric", "double"] = Field(
         "unit", description="observations in [-1, 1] become concentrations in [0, 1] (§4.1), [-1, 1] (§4.4, "
                             "Table 4.7) or [0, 2] (§4.4, doubled range), times saturation 200")
+    ct_init_range: Literal["table-4.7", "input-range"] = Field(
+        "table-4.7", description="CT initialisation range: table-4.7 = [0, 200], or [-200, 200] with negative inputs; "
+                                 "input-range = the input concentrations' span, which differs only for the doubled "
+                                 "range ([0, 400]; §4.4 does not say, Table 4.7 widened CT with the inputs)")
     behavioural_ct_check: bool = Field(False, description="§4.5: a behavioural gene also needs c >= CT")
     output_x: bool = Field(True, description="Eq. 3.4 multiplies a real output by the output protein's x")
     genome_mutations: bool = Field(True, description="gene duplication and deletion (§3.1.1; off in §6.4)")

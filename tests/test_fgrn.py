@@ -394,6 +394,18 @@ def test_initial_genome_composition_and_ranges():
     assert unit[:, 1:].reshape(50, -1, f)[:, :12, fgrn.R_CT].min() >= 0.0   # [0, 200] with unit inputs
 
 
+@pytest.mark.parametrize("ct_init_range, input_range, low, high", [
+    ("table-4.7", "double", 0, 200), ("input-range", "double", 0, 400), ("input-range", "unit", 0, 200),
+    ("input-range", "symmetric", -200, 200)])
+def test_the_ct_initialisation_range(ct_init_range, input_range, low, high):
+    model = setup(_spec({"name": "double-pole"}, input_range=input_range, ct_init_range=ct_init_range))[1]
+    g = model.random(np.random.default_rng(1), 100)
+    f = int(model.dims[fgrn.D_F])
+    ct = g[:, 1:1 + 12 * f].reshape(100, 12, f)[:, :, fgrn.R_CT]
+    assert ct.min() >= low and ct.max() <= high
+    assert ct.min() < low + 0.05 * (high - low) and ct.max() > high - 0.05 * (high - low)
+
+
 def test_crossover_takes_each_field_from_a_parent_and_a_parents_length():
     spec = _spec({"name": "single-pole"})
     task, model = setup(spec)
