@@ -181,17 +181,19 @@ def _slug(text: str) -> str:
 
 
 def _fgrn_rows() -> list[Row]:
+    # Table 3.3: FGA, 100 runs of 1,000 generations (100 evaluations each); all mutations at 0.01 (§3.3.2).
+    # The pi runs predate the ppsn2012 code (its experiments.rb lists pi as TODO; the §6.4 footnote gives it for
+    # chapters 4-6), so they take §3.1.4's merge as written (black pixels carry 0), not the code's copy rule.
+    pi_model = {**FGRN_ORIGINAL, "behavioural_ct_check": True, "mutation_scheme": "per-field", "mutation_rate": 0.01,
+                "lone_protein": "black-zero"}
     rows = [
-        # Table 3.3: FGA, 100 runs of 1,000 generations (100 evaluations each); all mutations at 0.01 (§3.3.2)
         Row("3.3", "FGRN pi experiment 1 (binary)", "t3.3-fgrn-pi-binary",
-            _spec("Table 3.3 FGRN pi binary", {"name": "pi", "mode": "binary"},
-                  {**FGRN_ORIGINAL, "behavioural_ct_check": True, "mutation_scheme": "per-field",
-                   "mutation_rate": 0.01}, FGA, 100_000, runs=100, stop_at_success=False),
+            _spec("Table 3.3 FGRN pi binary", {"name": "pi", "mode": "binary"}, pi_model, FGA, 100_000, runs=100,
+                  stop_at_success=False),
             "pi", {"median": 3.1411, "best": 3.1415926}),
         Row("3.3", "FGRN pi experiment 2 (series)", "t3.3-fgrn-pi-series",
-            _spec("Table 3.3 FGRN pi series", {"name": "pi", "mode": "series"},
-                  {**FGRN_ORIGINAL, "behavioural_ct_check": True, "mutation_scheme": "per-field",
-                   "mutation_rate": 0.01}, FGA, 100_000, runs=100, stop_at_success=False),
+            _spec("Table 3.3 FGRN pi series", {"name": "pi", "mode": "series"}, pi_model, FGA, 100_000, runs=100,
+                  stop_at_success=False),
             "pi", {"median": 3.141592658, "best": 3.141592653589793, "median_decimals": 8, "best_decimals": 15}),
     ]
     for table, (tag, model, search, data) in CH4_TABLES.items():
