@@ -169,12 +169,13 @@ def main(args) -> int:
     done: dict[int, str] = {}
     pooled_lines: dict[int, str] = {}
 
+    def pooled_table() -> str:  # "" for tables without pole-length rows
+        return "\n".join([POOLED_HEADER] + [pooled_lines[k] for k in sorted(pooled_lines)]) if pooled_lines else ""
+
     def write_markdown() -> None:  # table order, whatever order the rows finish in
         if args.markdown:
             text = "\n".join([HEADER] + [done[k] for k in sorted(done)]) + "\n"
-            if pooled_lines:
-                text += "\n" + "\n".join([POOLED_HEADER] + [pooled_lines[k] for k in sorted(pooled_lines)]) + "\n"
-            Path(args.markdown).write_text(text)
+            Path(args.markdown).write_text(text + (f"\n{pooled_table()}\n" if pooled_lines else ""))
 
     def emit(i: int, eid: str, summary: dict, took: str) -> None:
         cells = compare(rows[i], summary)
@@ -188,7 +189,7 @@ def main(args) -> int:
 
     def print_pooled() -> None:
         if pooled_lines:
-            print("\n" + "\n".join([POOLED_HEADER] + [pooled_lines[k] for k in sorted(pooled_lines)]), flush=True)
+            print("\n" + pooled_table(), flush=True)
 
     if args.stored:
         for i, spec in enumerate(specs):

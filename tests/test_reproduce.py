@@ -66,3 +66,15 @@ def test_a_one_metre_row_is_compared_with_the_thesis_three_pole_rows_pooled():
     assert cells[4] == f"{stats.fisher_exact([[19, 31], [38, 112]])[1]:.3f}"
     # solved runs' evaluations pooled with weights 14, 7, 17: (14 x 6145 + 7 x 7973 + 17 x 5551) / 38 = 6216
     assert cells[5].startswith("7300(1908) / 6216(")
+
+
+def test_a_chapter_4_table_ends_with_its_pooled_pole_length_rows(tmp_path):
+    md = tmp_path / "t.md"
+    out = subprocess.run([sys.executable, "-m", "grn.cli", "--db", str(tmp_path / "r.sqlite"), "reproduce", "4.11",
+                          "--only", "rnn-spb10m", "--runs", "2", "--jobs", "2", "--markdown", str(md)],
+                         capture_output=True, text=True, cwd=REPO, timeout=600, check=True).stdout
+    is_pooled = re.compile(r"^\| 4\.11 \| RNN SPB\(1\.0m\)( NV)? \|").match   # the main rows carry an id
+    pooled = [line for line in out.splitlines() if is_pooled(line)]
+    assert pooled == [line for line in md.read_text().splitlines() if is_pooled(line)]
+    assert len(pooled) == 2 and all("| 2 | 100% / 100% (150/150) | 1.000 |" in line for line in pooled)
+    assert "thesis's 0.5, 1.0, 2.0 m rows pooled" in md.read_text()
