@@ -134,7 +134,9 @@ FGA = {"name": "fga"}
 # §4.2: the original FGRN (inputs in [0, 1]); §4.4: negative inputs; §4.4 doubled range; §4.5: + CT check.
 FGRN_ORIGINAL = {"name": "fgrn"}
 FGRN_NEGATIVE = {"name": "fgrn", "input_range": "symmetric"}
-FGRN_DOUBLE = {"name": "fgrn", "input_range": "double"}
+# The published ppsn2012 code cannot run the doubled range (its controller rejects inputs above 1), so Table 4.9
+# came from another version of it: §3.1.4's merge as written, not the code's copy rule (as for Table 3.3)
+FGRN_DOUBLE = {"name": "fgrn", "input_range": "double", "lone_protein": "black-zero"}
 FGRN_CHECK = {"name": "fgrn", "input_range": "symmetric", "behavioural_ct_check": True}
 # §6.4: the §4.5 system without genome-level mutations
 FGRN_CH6 = {**FGRN_CHECK, "genome_mutations": False}
