@@ -54,14 +54,19 @@ def _fmt(x, d=0) -> str:
     return "-" if x is None else f"{x:.{d}f}"
 
 
+def _solved_evaluations(summary: dict) -> Stat:
+    """Evaluations to success over a summary's solved runs (all None when none was solved)."""
+    e = summary["evaluations_to_success"]
+    return Stat.from_dict(e) if e["n"] else describe([])
+
+
 def compare(row: Row, summary: dict) -> dict:
     """Ours vs the thesis for one row: cells for the markdown table."""
     t = row.thesis
     n_thesis = 100 if row.table == "7.7" else 50
     cells = {"table": row.table, "row": row.label, "runs": summary["run_count"]}
     if row.metric in ("evaluations", "generalisation") and "mean" in t or row.metric == "evaluations":
-        e = summary["evaluations_to_success"]
-        ours = Stat.from_dict(e) if e["n"] else describe([])
+        ours = _solved_evaluations(summary)
         cells["success"] = f"{100 * summary['success_rate']:.0f}% / {_fmt(t.get('success'))}%"
         cells["ours"] = f"{ours.mean_sd()} med {_fmt(ours.median)} [{_fmt(ours.best)}, {_fmt(ours.worst)}]"
         cells["thesis"] = (f"{_fmt(t.get('mean'))}({_fmt(t.get('sd'))})"
@@ -136,13 +141,12 @@ def compare_pooled(row: Row, siblings: list[Row], summary: dict) -> str:
     n_thesis, solved_thesis = n_row * len(siblings), sum(solved)
     runs = summary["run_count"]
     solved_ours = round(summary["success_rate"] * runs)
-    e = summary["evaluations_to_success"]
-    ours_e = Stat.from_dict(e) if e["n"] else describe([])
+    ours_e = _solved_evaluations(summary)
     thesis_e = pooled([Stat(r.thesis["mean"], r.thesis["sd"], None, None, None, k)
                        for r, k in zip(siblings, solved) if r.thesis.get("mean") is not None])
     ours_f = Stat.from_dict(summary["final_fitness"])
     thesis_f = pooled([Stat(r.thesis["final_mean"], r.thesis["final_sd"], None, None, None, n_row) for r in siblings])
-    p_e = welch_p(ours_e, thesis_e.mean, thesis_e.sd, thesis_e.n) if thesis_e.n else None
+    p_e = welch_p(ours_e, thesis_e.mean, thesis_e.sd, thesis_e.n)   # None when either side has < 2 solved runs
     return (f"| {row.table} | {row.label} | {runs} | {100 * solved_ours / max(runs, 1):.0f}% / "
             f"{100 * solved_thesis / n_thesis:.0f}% ({solved_thesis}/{n_thesis}) | "
             f"{format_p(fisher_p(solved_ours, runs, solved_thesis, n_thesis))} | "
