@@ -27,6 +27,7 @@ from coordinator.report import summary_object
 from coordinator.store import Store, experiment_id
 from protocol import codec
 from protocol.bus import BusOptions
+from protocol.session import open_session
 from protocol.keys import Keys
 from protocol.messages import (Ack, Batch, ErrorReply, Event, ExperimentStatus, NoWork, Progress, PullRequest,
                                Result, StatusReply, StatusRequest, SubmitReply, SubmitRequest)
@@ -34,12 +35,6 @@ from protocol.spec import ExperimentSpec
 
 log = logging.getLogger("grn.coordinator")
 
-
-def open_session(opts: BusOptions) -> "zenoh.Session":
-    conf = zenoh.Config.from_file(opts.config_file) if opts.config_file else zenoh.Config()
-    for key, value in opts.overrides().items():
-        conf.insert_json5(key, value)
-    return zenoh.open(conf)
 
 
 @dataclass

@@ -10,7 +10,7 @@ import sys
 import time
 import uuid
 
-DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+from protocol.bus import DEFAULT_ENDPOINT
 
 
 def add_bus_flags(p, *, serves: bool) -> None:
@@ -29,8 +29,8 @@ def add_bus_flags(p, *, serves: bool) -> None:
 def bus_options(args, *, serves: bool, mode: str = "peer"):
     from protocol.bus import BusOptions
     connect, listen = tuple(args.connect), tuple(args.listen)
-    if serves and not connect and not listen:
-        listen = (DEFAULT_ENDPOINT,)
+    if serves and not listen and (mode == "router" or not connect):
+        listen = (DEFAULT_ENDPOINT,)   # a router always serves; a coordinator that connects listens on loopback only
     if not serves and not connect and not listen:
         connect = (DEFAULT_ENDPOINT,)
     if args.mode is None and not serves:
@@ -50,15 +50,12 @@ def cmd_router(args) -> int:
     import signal
     import threading
 
-    import zenoh
+    from protocol.session import open_session
     opts = bus_options(args, serves=True, mode="router")
-    conf = zenoh.Config.from_file(opts.config_file) if opts.config_file else zenoh.Config()
-    for key, value in opts.overrides().items():
-        conf.insert_json5(key, value)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
-    with zenoh.open(conf):
+    with open_session(opts):
         print(f"router listening on {', '.join(opts.listen)}", file=sys.stderr, flush=True)
         stop.wait()
     return 0

@@ -16,6 +16,7 @@ import zenoh
 
 from protocol import codec
 from protocol.bus import BusOptions
+from protocol.session import open_session
 from protocol.keys import Keys
 from protocol.messages import ErrorReply, Event, Progress, StatusReply, StatusRequest, SubmitReply, SubmitRequest
 from protocol.spec import ExperimentSpec
@@ -35,11 +36,8 @@ class Client:
         self.opts = opts
         self.keys = Keys(opts.namespace)
         self.timeout_s = timeout_s
-        conf = zenoh.Config.from_file(opts.config_file) if opts.config_file else zenoh.Config()
-        for key, value in opts.overrides().items():
-            conf.insert_json5(key, value)
         try:
-            self.session = zenoh.open(conf)
+            self.session = open_session(opts)
         except zenoh.ZError as exc:
             raise ClientError(f"cannot open a Zenoh session ({', '.join(opts.connect) or 'no endpoint'}): {exc}",
                               "no_session") from None

@@ -1,8 +1,8 @@
-"""Zenoh session settings shared by every command (pure: the services turn them into a zenoh.Config).
+"""Zenoh session settings shared by every command (pure: :mod:`protocol.session` turns them into a zenoh.Config).
 
-Facts measured on this kind of machine (REFERENCE-FACTS): peers do not find each other by multicast here, so
-endpoints are explicit and multicast scouting is off; shared memory is off (it leaves files in /dev/shm); a
-hung peer's liveliness token goes only after the link lease, so the lease is shortened to 2 s.
+Multicast scouting is off (peers do not find each other by multicast on many cluster and container networks,
+so endpoints are explicit); shared memory is off (it leaves files in /dev/shm); a hung peer's liveliness token
+goes only after the link lease, so the lease is shortened to 2 s.
 """
 from __future__ import annotations
 

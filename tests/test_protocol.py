@@ -473,9 +473,9 @@ def test_check_id():
 # ----------------------------------------------------------------------------------------- architecture
 
 
-def test_protocol_imports_only_itself_pydantic_numpy_and_msgpack_in_codec():
+def test_protocol_imports_only_itself_pydantic_numpy_and_msgpack_in_codec_and_zenoh_in_session():
     root = pathlib.Path(__file__).resolve().parents[1] / "protocol"
-    ours = {"coordinator", "workers", "grn", "models", "plants", "zenoh"}
+    ours = {"coordinator", "workers", "grn", "models", "plants"}
     for path in root.glob("*.py"):
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.Import):
@@ -487,4 +487,5 @@ def test_protocol_imports_only_itself_pydantic_numpy_and_msgpack_in_codec():
             for name in names:
                 top = name.split(".")[0]
                 assert top not in ours, f"{path.name} imports {name}"
+                assert top != "zenoh" or path.name == "session.py", f"{path.name} imports zenoh"
                 assert top != "msgpack" or path.name == "codec.py", f"{path.name} imports msgpack"

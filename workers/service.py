@@ -21,18 +21,13 @@ import zenoh
 
 from protocol import codec
 from protocol.bus import BusOptions
+from protocol.session import open_session
 from protocol.keys import Keys
 from protocol.messages import Ack, Batch, NoWork, PullRequest, Result
 
 log = logging.getLogger("grn.worker")
 VERSION = "1"
 
-
-def open_session(opts: BusOptions) -> "zenoh.Session":
-    conf = zenoh.Config.from_file(opts.config_file) if opts.config_file else zenoh.Config()
-    for key, value in opts.overrides().items():
-        conf.insert_json5(key, value)
-    return zenoh.open(conf)
 
 
 class _Setups:
