@@ -4,7 +4,7 @@
 
 Both run the spec's plant and model with the original code's ALPS settings (layer 25, elitism 4, tournament of
 4 over the whole layer and the one below, age gap 10, polynomial ageing, 10 layers); ours through its spec
-options, the port in place of the search. Prints both rows and Fisher's / Mann-Whitney's p-values. Session 6,
+options, the port in place of the search. Prints both rows and Fisher's / Mann-Whitney's p-values. Measured on
 IMRO double pole, 100 runs each: port 42% in 5396(2661), ours 36% in 5835(2987), p = 0.47 / 0.56.
 """
 from __future__ import annotations

@@ -6,7 +6,7 @@
 Runs each run as `grn run` does; at every generation whose best-so-far fitness is ``--fitness`` (default: one
 activation short of the pattern), the best genome is replayed under ``--draws`` random streams and each
 mismatching (behavioural gene, step) cell is counted, once per distinct best genome. This located the Table 5.3
-pattern 2 stall (B2 still active at step 5) that the lone-protein rule removes (docs/reproduction.md, session 7).
+pattern 2 stall (B2 still active at step 5) that the lone-protein copy rule removes (docs/reproduction.md).
 """
 from __future__ import annotations
 

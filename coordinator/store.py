@@ -73,7 +73,7 @@ def _decode(v):
 
 # Options whose default has changed, with the old default: always part of the id, and a stored spec without them
 # is read with the old default, so that runs stored under the old default are never taken for the new one
-# (model.lone_protein: "black-zero" until session 7, then "ppsn2012", the code's rule).
+# (model.lone_protein: the old default "black-zero", §3.1.4 as written; now "ppsn2012", the code's copy rule).
 CHANGED_DEFAULTS = (("model", "lone_protein", "black-zero"),)
 
 

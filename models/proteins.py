@@ -67,7 +67,7 @@ MAX_ITER = 127           # fractal iteration cap = the white value
 WHITE = 127              # largest pixel value
 LANDSCAPE_BLACK_INIT = 157   # Table 5.2: wb initialised in [0, 157] (~70% of 225, §5.5.2)
 
-# The ten pre-evolved proteins (x, y, z) of Fig. 3.5 (values from the ppsn2012 code, REFERENCE-FACTS.md).
+# The ten pre-evolved proteins (x, y, z) of Fig. 3.5 (values from the thesis's published ppsn2012 code).
 FRACTAL_SEEDS = np.array([
     [-0.738639485, 0.263344218, 0.950590533],
     [0.446195868, 0.075411237, 0.556855983],
