@@ -15,9 +15,10 @@ import numpy as np
 
 from coordinator.alps import ALPS
 from coordinator.fga import FGA
-from models.registry import Model, build_model
-from plants.registry import Task, build_task, evaluation_seeds
+from models.registry import Model
+from plants.registry import Task, evaluation_seeds
 from protocol.spec import ExperimentSpec
+from workers.setup import setup
 
 
 class Evaluator(Protocol):
@@ -48,12 +49,6 @@ class RunResult:
         if d["generalisation"]:
             d["generalisation"] = {k: v for k, v in d["generalisation"].items() if k not in ("solved", "steps")}
         return d
-
-
-def setup(spec: ExperimentSpec) -> tuple[Task, Model]:
-    task = build_task(spec.plant)
-    model = build_model(spec.model, task.n_inputs, task.n_outputs, task.real_outputs)
-    return task, model
 
 
 def make_search(spec: ExperimentSpec, task: Task, model: Model, run: int) -> ALPS | FGA:

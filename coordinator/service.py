@@ -27,10 +27,10 @@ from coordinator.report import summary_object
 from coordinator.store import Store, experiment_id
 from protocol import codec
 from protocol.bus import BusOptions
-from protocol.session import open_session
 from protocol.keys import Keys
 from protocol.messages import (Ack, Batch, ErrorReply, Event, ExperimentStatus, NoWork, Progress, PullRequest,
                                Result, StatusReply, StatusRequest, SubmitReply, SubmitRequest)
+from protocol.session import open_session
 from protocol.spec import ExperimentSpec
 
 log = logging.getLogger("grn.coordinator")

@@ -86,9 +86,9 @@ def _client(args):
 
 
 def cmd_submit(args) -> int:
-    from grn.cli import _spec_with_overrides
+    from grn.specfile import spec_from_file
     from grn.client import ClientError
-    spec = _spec_with_overrides(args.spec, args.runs, args.seed, args.set)
+    spec = spec_from_file(args.spec, args.runs, args.seed, args.set)
     try:
         with _client(args) as c:
             print(c.submit(spec))

@@ -7,28 +7,10 @@ import os
 import sys
 from pathlib import Path
 
+from grn import bus_commands as bus
+from grn.specfile import fail, spec_from_file
+
 DEFAULT_DB = os.environ.get("GRN_DB", "results/grn.sqlite")
-
-
-def _spec_with_overrides(path: str, runs: int | None, seed: int | None, assignments: list[str] | None = None):
-    """The spec file with ``--set KEY=VALUE`` assignments, then ``--runs`` / ``--seed``; exits naming the error."""
-    from pydantic import ValidationError
-
-    from protocol.spec import load_spec
-    sets = list(assignments or [])
-    sets += [f"runs={runs}"] if runs is not None else []
-    sets += [f"seed={seed}"] if seed is not None else []
-    try:
-        return load_spec(path, sets)
-    except ValidationError as exc:
-        raise SystemExit(_fail(f"invalid spec {path}{' with ' + ' '.join(sets) if sets else ''}:\n{exc}"))
-    except (OSError, ValueError) as exc:
-        raise SystemExit(_fail(f"cannot read spec {path}: {exc}"))
-
-
-def _fail(msg: str) -> int:
-    print(msg, file=sys.stderr)
-    return 2
 
 
 def cmd_run(args) -> int:
@@ -40,7 +22,7 @@ def cmd_run(args) -> int:
     from coordinator.store import Store
     from coordinator.report import summary_object
 
-    spec = _spec_with_overrides(args.spec, args.runs, args.seed, args.set)
+    spec = spec_from_file(args.spec, args.runs, args.seed, args.set)
     workers = (os.cpu_count() or 1) if args.workers is None else args.workers
     if workers > 0:
         from grn.bus_commands import run_on_bus
@@ -80,7 +62,7 @@ def cmd_report(args) -> int:
         eid = args.experiment or store.latest()
         spec, runs = store.spec(eid), store.runs(eid)
     except KeyError as exc:
-        return _fail(str(exc.args[0]))
+        return fail(str(exc.args[0]))
     if args.json:
         print(json.dumps(summary_object(eid, spec, runs)))
     else:
@@ -90,7 +72,7 @@ def cmd_report(args) -> int:
 
 def cmd_sweep(args) -> int:
     from grn import sweep
-    return sweep.main(lambda sets: _spec_with_overrides(args.spec, args.runs, args.seed, args.set + sets), args)
+    return sweep.main(lambda sets: spec_from_file(args.spec, args.runs, args.seed, args.set + sets), args)
 
 
 def cmd_compare(args) -> int:
@@ -100,7 +82,7 @@ def cmd_compare(args) -> int:
     try:
         sides = [(eid, store.spec(eid), store.runs(eid)) for eid in (args.baseline, args.variant)]
     except KeyError as exc:
-        return _fail(str(exc.args[0]))
+        return fail(str(exc.args[0]))
     result = compare(*sides)
     print(json.dumps(result) if args.json else format_comparison(result))
     return 0
@@ -124,11 +106,11 @@ def cmd_genome(args) -> int:
     try:
         spec, runs = store.spec(args.experiment), store.runs(args.experiment)
     except KeyError as exc:
-        return _fail(str(exc.args[0]))
+        return fail(str(exc.args[0]))
     pick = [r for r in runs if r.run == args.run] if args.run is not None else sorted(
         runs, key=lambda r: (-r.best_fitness, r.run))[:1]
     if not pick:
-        return _fail(f"no run {args.run} in {args.experiment}")
+        return fail(f"no run {args.run} in {args.experiment}")
     r = pick[0]
     print(json.dumps({"experiment": args.experiment, "run": r.run, "model": spec.model.model_dump(mode="json"),
                       "plant": spec.plant.model_dump(mode="json"), "genome": r.final_genome}))
@@ -143,7 +125,7 @@ def cmd_simulate(args) -> int:
     try:
         options = dict(o.split("=", 1) for o in args.option)
     except ValueError:
-        return _fail("--option takes KEY=VALUE")
+        return fail("--option takes KEY=VALUE")
     try:
         spec, start = plant_spec(args.plant, options)
         task = task_for(spec)
@@ -155,9 +137,9 @@ def cmd_simulate(args) -> int:
         for row in steps:
             print(json.dumps(row))
     except ValidationError as exc:
-        return _fail(f"invalid plant options:\n{exc}")
+        return fail(f"invalid plant options:\n{exc}")
     except (ValueError, OSError, KeyError) as exc:
-        return _fail(str(exc))
+        return fail(str(exc))
     del np
     return 0
 
@@ -170,9 +152,9 @@ def cmd_plot(args) -> int:
         eid = args.experiment or store.latest()
         files = plots.plot_experiment(store, eid, Path(args.out))
     except KeyError as exc:
-        return _fail(str(exc.args[0]))
+        return fail(str(exc.args[0]))
     except ImportError:
-        return _fail("plotting needs matplotlib: pip install 'grn-control[plot]'")
+        return fail("plotting needs matplotlib: pip install 'grn-control[plot]'")
     for f in files:
         print(f)
     return 0
@@ -186,8 +168,8 @@ def cmd_reproduce(args) -> int:
 def cmd_trace(args) -> int:
     from grn.trace import main as trace_main
     if args.every < 1:
-        return _fail("--every must be at least 1")
-    return trace_main(_spec_with_overrides(args.spec, None, args.seed, args.set), args.run, args.every, args.json)
+        return fail("--every must be at least 1")
+    return trace_main(spec_from_file(args.spec, None, args.seed, args.set), args.run, args.every, args.json)
 
 
 def _add_set_flag(parser) -> None:
@@ -229,7 +211,6 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--json", action="store_true")
     rep.set_defaults(func=cmd_report)
 
-    from grn import bus_commands as bus
     sw = sub.add_parser("sweep", help="one experiment per combination of spec values, each beside the first")
     sw.add_argument("spec")
     sw.add_argument("--vary", action="append", required=True, metavar="KEY=V1,V2,...",

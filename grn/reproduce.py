@@ -1,53 +1,29 @@
-"""``grn reproduce``: run thesis table rows (examples/thesis/*.toml) and print ours beside the thesis's,
-with Welch's t-test p-values computed from the summary statistics (n = 50 unless the table says otherwise)."""
+"""``grn reproduce``: run thesis table rows (the specs of :mod:`grn.thesis_tables`, built in memory) and print
+ours beside the thesis's, with Welch's t-test p-values computed from the summary statistics (n = 50 unless the
+table says otherwise). Nothing is written but the results database and the ``--markdown`` file."""
 from __future__ import annotations
 
 import sys
 import time
 from pathlib import Path
 
+from pydantic import ValidationError
+
 from coordinator.local import run_experiments
 from coordinator.report import Stat, describe, fisher_p, format_p, pooled, summarise, welch_p
 from coordinator.store import Store, experiment_id
 from grn.bus_batch import run_specs_on_bus
 from grn.thesis_tables import ROWS, Row, pole_length_siblings
-from protocol.spec import parse_spec
-
-SPEC_DIR = Path(__file__).resolve().parents[1] / "examples" / "thesis"
+from protocol.spec import ExperimentSpec, parse_spec, with_assignments
 
 
-def to_toml(data: dict, prefix: str = "") -> str:
-    """A small TOML writer for specs (nested tables of scalars)."""
-    scalars = {k: v for k, v in data.items() if not isinstance(v, dict)}
-    tables = {k: v for k, v in data.items() if isinstance(v, dict)}
-    lines = [f"[{prefix}]"] if prefix and scalars else []
-    for k, v in scalars.items():
-        lines.append(f"{k} = {_toml_value(v)}")
-    out = "\n".join(lines)
-    for k, v in tables.items():
-        sub = to_toml(v, f"{prefix}.{k}" if prefix else k)
-        out += ("\n\n" if out else "") + sub
-    return out
+def row_spec(row: Row, runs: int | None = None, assignments: list[str] | None = None) -> ExperimentSpec:
+    """The row's spec with ``--set KEY=VALUE`` assignments, then ``--runs``.
 
-
-def _toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    return repr(v)
-
-
-def spec_path(row: Row) -> Path:
-    return SPEC_DIR / f"{row.slug}.toml"
-
-
-def write_specs() -> None:
-    SPEC_DIR.mkdir(parents=True, exist_ok=True)
-    for row in ROWS:
-        parse_spec(row.spec)
-        text = f"# Thesis Table {row.table}: {row.label}\n" + to_toml(row.spec) + "\n"
-        spec_path(row).write_text(text)
+    Raises:
+        ValueError: a malformed assignment, or (pydantic.ValidationError) a value the spec refuses."""
+    sets = list(assignments or []) + ([f"runs={runs}"] if runs is not None else [])
+    return parse_spec(with_assignments(row.spec, sets))
 
 
 def _fmt(x, d=0) -> str:
@@ -154,22 +130,44 @@ def compare_pooled(row: Row, siblings: list[Row], summary: dict) -> str:
             f"{format_p(welch_p(ours_f, thesis_f.mean, thesis_f.sd, thesis_f.n))} |")
 
 
+def _selection(args) -> str:
+    tables = f"tables {' '.join(args.tables)}" if args.tables else "any table"
+    return tables + (f" with --only {' '.join(args.only)}" if args.only else "")
+
+
+def _specs(rows: list[Row], args) -> list[ExperimentSpec]:
+    """Every row's spec under ``--set`` / ``--runs``; exits (status 2) naming the first row refused."""
+    specs = []
+    for row in rows:
+        try:
+            specs.append(row_spec(row, args.runs, args.set))
+        except ValidationError as exc:
+            sets = " ".join(args.set + ([f"runs={args.runs}"] if args.runs is not None else []))
+            errors = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in exc.errors())
+            raise SystemExit(_fail(f"invalid spec for row {row.slug} with {sets}: {errors}"))
+        except ValueError as exc:
+            raise SystemExit(_fail(str(exc)))
+    return specs
+
+
+def _fail(msg: str) -> int:
+    print(msg, file=sys.stderr)
+    return 2
+
+
 def main(args) -> int:
-    write_specs()
     rows = [r for r in ROWS if (not args.tables or r.table in args.tables)
             and (not args.only or any(o in r.slug for o in args.only))]
-    if args.list:
-        for r in rows:
-            print(f"{r.table}\t{r.label}\t{spec_path(r)}")
-        return 0
     if not rows:
-        print(f"no rows for tables {args.tables}", file=sys.stderr)
-        return 2
+        return _fail(f"no thesis rows in {_selection(args)} (`grn reproduce --list` names them)")
+    # --set applies to every selected row (a variant of the whole table); --only narrows the rows first
+    specs = _specs(rows, args)
+    if args.list:
+        for row, spec in zip(rows, specs):
+            print(f"{row.table}\t{row.label}\t{row.slug}\t{experiment_id(spec)}")
+        return 0
     store = Store(args.db)
     print(HEADER, flush=True)
-    from grn.cli import _spec_with_overrides
-    # --set applies to every selected row (a variant of the whole table); --only narrows the rows first
-    specs = [_spec_with_overrides(str(spec_path(row)), args.runs, None, args.set) for row in rows]
     done: dict[int, str] = {}
     pooled_lines: dict[int, str] = {}
 

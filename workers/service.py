@@ -9,6 +9,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import multiprocessing as mp
 import os
 import signal
 import socket
@@ -19,14 +20,17 @@ import uuid
 import numpy as np
 import zenoh
 
+from plants.registry import evaluation_seeds
 from protocol import codec
 from protocol.bus import BusOptions
-from protocol.session import open_session
 from protocol.keys import Keys
+from protocol.session import open_session
 from protocol.messages import Ack, Batch, NoWork, PullRequest, Result
+from protocol.spec import ExperimentSpec
+from workers.evaluate import evaluate
+from workers.setup import setup
 
 log = logging.getLogger("grn.worker")
-VERSION = "1"
 
 
 
@@ -39,8 +43,6 @@ class _Setups:
     def get(self, plant: dict, model: dict):
         key = hashlib.sha256(json.dumps([plant, model], sort_keys=True).encode()).hexdigest()
         if key not in self._cache:
-            from coordinator.experiment import setup
-            from protocol.spec import ExperimentSpec
             spec = ExperimentSpec.model_validate({"plant": plant, "model": model})
             self._cache[key] = setup(spec)
             if len(self._cache) > 64:
@@ -50,8 +52,6 @@ class _Setups:
 
 def evaluate_batch(batch: Batch, setups: _Setups, worker: str) -> Result:
     """Evaluate every row; a bad batch gets -inf rows with the reason instead of an exception."""
-    from plants.registry import evaluation_seeds
-    from workers.evaluate import evaluate
     n = batch.genomes.shape[0]
     t0 = time.perf_counter()
     try:
@@ -75,9 +75,6 @@ def evaluate_batch(batch: Batch, setups: _Setups, worker: str) -> Result:
 def warm_up() -> float:
     """Compile (or load from cache) the rollout before announcing; returns seconds taken."""
     t0 = time.perf_counter()
-    from coordinator.experiment import setup
-    from protocol.spec import ExperimentSpec
-    from workers.evaluate import evaluate
     task, model = setup(ExperimentSpec.model_validate({"plant": {"name": "pattern"}, "model": {"name": "imro"}}))
     g = model.random(np.random.default_rng(0), 1)
     evaluate(task, model, g, task.starts(0, 0, np.arange(1)))
@@ -193,7 +190,6 @@ def serve(opts: BusOptions, worker_id: str | None = None) -> None:
 
 def serve_many(opts: BusOptions, jobs: int) -> None:
     """``jobs`` worker processes (one per core by default); SIGTERM is passed on to each."""
-    import multiprocessing as mp
     ctx = mp.get_context("spawn")
     procs = [ctx.Process(target=serve, args=(opts,), daemon=False) for _ in range(jobs)]
     for p in procs:

@@ -1,0 +1,28 @@
+"""Reading a spec file for a command: ``--set`` assignments, ``--runs`` / ``--seed``, one-line errors."""
+from __future__ import annotations
+
+import sys
+
+from pydantic import ValidationError
+
+from protocol.spec import ExperimentSpec, load_spec
+
+
+def fail(msg: str) -> int:
+    """Print ``msg`` on stderr; returns the exit code of a refused invocation (2)."""
+    print(msg, file=sys.stderr)
+    return 2
+
+
+def spec_from_file(path: str, runs: int | None = None, seed: int | None = None,
+                   assignments: list[str] | None = None) -> ExperimentSpec:
+    """The spec file with ``--set KEY=VALUE`` assignments, then ``--runs`` / ``--seed``; exits naming the error."""
+    sets = list(assignments or [])
+    sets += [f"runs={runs}"] if runs is not None else []
+    sets += [f"seed={seed}"] if seed is not None else []
+    try:
+        return load_spec(path, sets)
+    except ValidationError as exc:
+        raise SystemExit(fail(f"invalid spec {path}{' with ' + ' '.join(sets) if sets else ''}:\n{exc}"))
+    except (OSError, ValueError) as exc:
+        raise SystemExit(fail(f"cannot read spec {path}: {exc}"))
