@@ -105,14 +105,52 @@ def experiment_id(spec: ExperimentSpec) -> str:
     return f"{slug}-{digest}"
 
 
-class Store:
-    """Thin wrapper over one SQLite file."""
+SQLITE_HEADER = b"SQLite format 3\0"
+NO_DATABASE_HINT = "run an experiment first, or pass --db / set GRN_DB"
 
-    def __init__(self, path: str | Path) -> None:
+
+class StoreError(Exception):
+    """A results database that cannot be used: missing (when reading), not SQLite, unreadable. One line."""
+
+
+class Store:
+    """Thin wrapper over one SQLite file.
+
+    ``Store(path)`` creates the database (and its directory) when there is none; ``create=False`` (readers:
+    ``grn list``, ``report`` ...) opens an existing one read-only and creates nothing. Either way an existing
+    file that is not an SQLite database (an empty one included) is refused, never overwritten."""
+
+    def __init__(self, path: str | Path, *, create: bool = True) -> None:
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.db = sqlite3.connect(self.path, timeout=30)
-        self.db.executescript(SCHEMA)
+        exists = self.path.exists()
+        if exists:
+            _check_header(self.path)
+        elif not create:
+            raise StoreError(f"no results database at {self.path} ({NO_DATABASE_HINT})")
+        try:
+            if create:
+                parent = next((d for d in self.path.absolute().parents if d.exists()), None)
+                if parent is not None and not parent.is_dir():
+                    raise StoreError(f"cannot create the results database {self.path}: {parent} is a file")
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+                self.db = sqlite3.connect(self.path, timeout=30)
+                self.db.executescript(SCHEMA)
+            else:
+                self.db = sqlite3.connect(f"{self.path.absolute().as_uri()}?mode=ro", uri=True, timeout=30)
+                tables = {r[0] for r in self.db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+                if not {"experiments", "runs"} <= tables:
+                    self.db.close()
+                    raise StoreError(f"{self.path} is an SQLite database but not a grn results database "
+                                     f"(no experiments table)")
+        except sqlite3.DatabaseError as exc:
+            raise StoreError(f"{self.path}: cannot use it as the results database ({exc})") from None
+        except OSError as exc:
+            raise StoreError(f"{self.path}: cannot create the results database ({exc.strerror or exc})") from None
+
+    @classmethod
+    def open_existing(cls, path: str | Path) -> "Store":
+        """An existing results database, read-only; :class:`StoreError` if there is none."""
+        return cls(path, create=False)
 
     def close(self) -> None:
         self.db.close()
@@ -140,6 +178,11 @@ class Store:
         with self.db:
             self.db.execute("UPDATE experiments SET status = ?, finished = ? WHERE id = ?", (status, time.time(), eid))
             self.db.execute("DELETE FROM checkpoints WHERE experiment = ?", (eid,))
+
+    def set_status(self, eid: str, status: str) -> None:
+        """Change the experiment's status only (``interrupted`` keeps its runs and checkpoints for a resume)."""
+        with self.db:
+            self.db.execute("UPDATE experiments SET status = ? WHERE id = ?", (status, eid))
 
     def save_checkpoint(self, eid: str, run: int, state: dict) -> None:
         """Replace a run's checkpoint (a RunDriver state between generations)."""
@@ -211,3 +254,16 @@ class Store:
             raise KeyError(f"no experiments in {self.path}")
         return row[0]
 
+
+def _check_header(path: Path) -> None:
+    """Refuse a path that is not an SQLite file (a directory, an empty or any other file)."""
+    if path.is_dir():
+        raise StoreError(f"{path} is a directory, not a results database")
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(len(SQLITE_HEADER))
+    except OSError as exc:
+        raise StoreError(f"{path}: cannot read it ({exc.strerror or exc})") from None
+    if head != SQLITE_HEADER:
+        what = "an empty file" if not head else "not an SQLite database"
+        raise StoreError(f"{path} is {what}; refusing to use it as the results database (pass another --db)")

@@ -3,9 +3,8 @@ from __future__ import annotations
 
 import sys
 
-from pydantic import ValidationError
-
 from protocol.spec import ExperimentSpec, load_spec
+from protocol.spec_errors import format_errors
 
 
 def fail(msg: str) -> int:
@@ -16,13 +15,12 @@ def fail(msg: str) -> int:
 
 def spec_from_file(path: str, runs: int | None = None, seed: int | None = None,
                    assignments: list[str] | None = None) -> ExperimentSpec:
-    """The spec file with ``--set KEY=VALUE`` assignments, then ``--runs`` / ``--seed``; exits naming the error."""
+    """The spec file with ``--set KEY=VALUE`` assignments, then ``--runs`` / ``--seed``; exits (code 2) with
+    one line per problem, each naming the file and the field."""
     sets = list(assignments or [])
     sets += [f"runs={runs}"] if runs is not None else []
     sets += [f"seed={seed}"] if seed is not None else []
     try:
         return load_spec(path, sets)
-    except ValidationError as exc:
-        raise SystemExit(fail(f"invalid spec {path}{' with ' + ' '.join(sets) if sets else ''}:\n{exc}"))
-    except (OSError, ValueError) as exc:
-        raise SystemExit(fail(f"cannot read spec {path}: {exc}"))
+    except (OSError, ValueError) as exc:   # pydantic's ValidationError and TOMLDecodeError are ValueErrors
+        raise SystemExit(fail("\n".join(format_errors(exc, path, sets))))
