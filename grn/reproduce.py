@@ -136,7 +136,10 @@ def _selection(args) -> str:
 
 
 def _specs(rows: list[Row], args) -> list[ExperimentSpec]:
-    """Every row's spec under ``--set`` / ``--runs``; exits (status 2) naming the first row refused."""
+    """Every row's spec under ``--set`` / ``--runs``.
+
+    Raises:
+        ValueError: a malformed assignment, or one line naming the first row refused and why."""
     specs = []
     for row in rows:
         try:
@@ -144,9 +147,7 @@ def _specs(rows: list[Row], args) -> list[ExperimentSpec]:
         except ValidationError as exc:
             sets = " ".join(args.set + ([f"runs={args.runs}"] if args.runs is not None else []))
             errors = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in exc.errors())
-            raise SystemExit(_fail(f"invalid spec for row {row.slug} with {sets}: {errors}"))
-        except ValueError as exc:
-            raise SystemExit(_fail(str(exc)))
+            raise ValueError(f"invalid spec for row {row.slug} with {sets}: {errors}") from None
     return specs
 
 
@@ -161,7 +162,10 @@ def main(args) -> int:
     if not rows:
         return _fail(f"no thesis rows in {_selection(args)} (`grn reproduce --list` names them)")
     # --set applies to every selected row (a variant of the whole table); --only narrows the rows first
-    specs = _specs(rows, args)
+    try:
+        specs = _specs(rows, args)
+    except ValueError as exc:
+        return _fail(str(exc))
     if args.list:
         for row, spec in zip(rows, specs):
             print(f"{row.table}\t{row.label}\t{row.slug}\t{experiment_id(spec)}")

@@ -3,10 +3,21 @@
 Each row: table, label, spec (ExperimentSpec data), metric and the thesis values. Metrics:
 ``evaluations`` (success %, evaluations to success), ``trajectory`` (shortest acrobot trajectory, Table 6.3),
 ``generalisation`` (Tables 7.5-7.6) and ``mountain`` (Table 7.7).
+
+This module is the one source of the rows' specs: ``grn reproduce`` builds them from :data:`ROWS` in memory
+and writes no spec file. ``examples/thesis/<slug>.toml`` are copies for ``grn run`` / ``grn sweep`` (a test
+holds them equal to :data:`ROWS`); after changing a row, regenerate them with
+
+    python -m grn.thesis_tables --write examples/thesis
+
+(``--check DIR`` lists the files that differ and exits 1).
 """
 from __future__ import annotations
 
+import argparse
+import sys
 from dataclasses import dataclass, field
+from pathlib import Path
 
 # ALPS as in §4.3 (used for the RNN of Table 4.11): elitism 4, tournament over the whole pool.
 ALPS_CH4 = {"name": "alps", "elitism": 4, "parent_pool_fraction": 1.0, "random_parent_probability": 0.0}
@@ -129,7 +140,7 @@ def _imro_rows() -> list[Row]:
     return rows
 
 
-# ---- the FGRN family (issue 3) -------------------------------------------------------------------------------
+# ---- the FGRN family (chapters 3-7) ---------------------------------------------------------------------------
 FGA = {"name": "fga"}
 # §4.2: the original FGRN (inputs in [0, 1]); §4.4: negative inputs; §4.4 doubled range; §4.5: + CT check.
 FGRN_ORIGINAL = {"name": "fgrn"}
@@ -269,9 +280,9 @@ def _fgrn_rows() -> list[Row]:
 
 ROWS: list[Row] = _t411() + _imro_rows() + _fgrn_rows()
 
-# The thesis's code never passed the pole length on (REFERENCE-FACTS), so in these tables its SPB(0.5m),
-# SPB(1.0m) and SPB(2.0m) rows are three samples of one experiment, the 1.0 m pole: our 1.0 m row is also
-# compared with the three pooled (150 runs).
+# The thesis's published code never passed the pole length on to the plant (every single-pole run used the
+# 1.0 m pole), so in these tables its SPB(0.5m), SPB(1.0m) and SPB(2.0m) rows are three samples of one
+# experiment: our 1.0 m row is also compared with the three pooled (150 runs).
 POLE_LENGTH_TABLES = ("4.5", "4.6", "4.8", "4.9", "4.10", "4.11")
 
 
@@ -282,3 +293,80 @@ def pole_length_siblings(row: Row, rows: list[Row] = ROWS) -> list[Row]:
         return []
     labels = [row.label.replace("1.0m", length) for length in ("0.5m", "1.0m", "2.0m")]
     return [r for label in labels for r in rows if r.table == row.table and r.label == label]
+
+
+def to_toml(data: dict, prefix: str = "") -> str:
+    """A small TOML writer for specs (nested tables of scalars)."""
+    scalars = {k: v for k, v in data.items() if not isinstance(v, dict)}
+    tables = {k: v for k, v in data.items() if isinstance(v, dict)}
+    lines = [f"[{prefix}]"] if prefix and scalars else []
+    lines += [f"{k} = {_toml_value(v)}" for k, v in scalars.items()]
+    out = "\n".join(lines)
+    for k, v in tables.items():
+        out += ("\n\n" if out else "") + to_toml(v, f"{prefix}.{k}" if prefix else k)
+    return out
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    return repr(v)
+
+
+GENERATED = "written by `python -m grn.thesis_tables --write`; grn reproduce reads grn/thesis_tables.py, not this file"
+
+
+def spec_file_text(row: Row) -> str:
+    """The example file of ``row``: comments naming the row and the file's source, then its spec as TOML."""
+    return f"# Thesis Table {row.table}: {row.label}\n# {GENERATED}\n" + to_toml(row.spec) + "\n"
+
+
+def spec_file_differences(directory: Path, rows: list[Row] = ROWS) -> list[str]:
+    """What keeps ``directory``'s ``*.toml`` files from being exactly :func:`spec_file_text` of ``rows``."""
+    directory = Path(directory)
+    wanted = {f"{row.slug}.toml": spec_file_text(row) for row in rows}
+    present = {p.name for p in directory.glob("*.toml")}
+    out = [f"missing {directory / name}" for name in sorted(wanted.keys() - present)]
+    out += [f"not a row of grn/thesis_tables.py: {directory / name}" for name in sorted(present - wanted.keys())]
+    out += [f"differs from its row: {directory / name}" for name in sorted(wanted.keys() & present)
+            if (directory / name).read_text() != wanted[name]]
+    return out
+
+
+def write_spec_files(directory: Path, rows: list[Row] = ROWS) -> list[Path]:
+    """Write every row's example file into ``directory`` (created if needed); returns the files written."""
+    from protocol.spec import parse_spec
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    files = []
+    for row in rows:
+        parse_spec(row.spec)  # a row that is not a valid spec fails here, before its file is written
+        files.append(directory / f"{row.slug}.toml")
+        files[-1].write_text(spec_file_text(row))
+    return files
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Maintainer command: ``python -m grn.thesis_tables --write DIR`` or ``--check DIR``."""
+    p = argparse.ArgumentParser(prog="python -m grn.thesis_tables", description="the thesis rows' spec files")
+    how = p.add_mutually_exclusive_group(required=True)
+    how.add_argument("--write", metavar="DIR", help="write one TOML spec per row into DIR (examples/thesis)")
+    how.add_argument("--check", metavar="DIR", help="list the files of DIR that differ from the rows; exit 1 if any")
+    args = p.parse_args(argv)
+    if args.write:
+        files = write_spec_files(Path(args.write))
+        print(f"wrote {len(files)} spec files into {args.write}")
+        stale = [d for d in spec_file_differences(Path(args.write)) if d.startswith("not a row")]
+        for line in stale:
+            print(line, file=sys.stderr)
+        return 0
+    problems = spec_file_differences(Path(args.check))
+    for line in problems:
+        print(line)
+    return 1 if problems else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

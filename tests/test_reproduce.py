@@ -78,3 +78,121 @@ def test_a_chapter_4_table_ends_with_its_pooled_pole_length_rows(tmp_path):
     assert pooled == [line for line in md.read_text().splitlines() if is_pooled(line)]
     assert len(pooled) == 2 and all("| 2 | 100% / 100% (150/150) | 1.000 |" in line for line in pooled)
     assert "thesis's 0.5, 1.0, 2.0 m rows pooled" in md.read_text()
+
+
+def test_the_example_spec_files_are_the_rows_of_thesis_tables():
+    """examples/thesis holds exactly what `python -m grn.thesis_tables --write` builds, with the same ids."""
+    from coordinator.store import experiment_id
+    from grn.reproduce import row_spec
+    from grn.thesis_tables import ROWS, spec_file_differences
+    from protocol.spec import load_spec
+
+    directory = REPO / "examples" / "thesis"
+    assert spec_file_differences(directory) == []
+    for row in ROWS:
+        assert experiment_id(load_spec(directory / f"{row.slug}.toml")) == experiment_id(row_spec(row)), row.slug
+
+
+def test_the_maintainer_command_writes_and_checks_the_spec_files(tmp_path, capsys):
+    from grn.thesis_tables import ROWS, main
+
+    assert main(["--write", str(tmp_path)]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(f"{r.slug}.toml" for r in ROWS)
+    assert main(["--check", str(tmp_path)]) == 0
+    edited = tmp_path / f"{ROWS[0].slug}.toml"
+    edited.write_text(edited.read_text().replace("runs = 50", "runs = 7"))
+    (tmp_path / f"{ROWS[1].slug}.toml").unlink()
+    capsys.readouterr()
+    assert main(["--check", str(tmp_path)]) == 1
+    assert capsys.readouterr().out.splitlines() == [f"missing {tmp_path / ROWS[1].slug}.toml",
+                                                    f"differs from its row: {edited}"]
+
+
+def _snapshot(tree: Path) -> dict[str, tuple[int, bytes]]:
+    """Every file of ``tree`` but git's, caches and results: (mtime, content), so a rewrite with the same text
+    counts as a change too."""
+    skip = {".git", "__pycache__", ".pytest_cache", "results"}
+    return {str(p.relative_to(tree)): (p.stat().st_mtime_ns, p.read_bytes()) for p in sorted(tree.rglob("*"))
+            if p.is_file() and not skip & set(p.relative_to(tree).parts) and ".egg-info" not in str(p)}
+
+
+# Runs `grn ARGS...` in this process with an audit hook that records every path opened for writing, created,
+# renamed, removed or connected to as a database (Python's own bytecode caches aside); prints them as JSON.
+AUDITED_CLI = """
+import json, os, sys
+WRITE = os.O_WRONLY | os.O_RDWR | os.O_CREAT | os.O_TRUNC | os.O_APPEND
+PATHS = {"os.rename": (0, 1), "os.replace": (0, 1), "os.remove": (0,), "os.mkdir": (0,), "os.rmdir": (0,),
+         "os.truncate": (0,), "os.utime": (0,), "os.symlink": (0, 1), "os.link": (0, 1), "os.chmod": (0,),
+         "shutil.copyfile": (0, 1), "shutil.rmtree": (0,), "sqlite3.connect": (0,)}
+written = []
+def hook(event, args):
+    if event == "open":
+        paths = [args[0]] if (args[2] or 0) & WRITE or any(c in (args[1] or "") for c in "wax+") else []
+    else:
+        paths = [args[i] for i in PATHS.get(event, ())]
+    for path in paths:
+        if isinstance(path, (str, bytes, os.PathLike)) and "__pycache__" not in os.fsdecode(path):
+            written.append(os.path.realpath(os.fsdecode(path)))
+sys.addaudithook(hook)
+from grn.cli import main
+for argv in json.loads(sys.argv[1]):
+    assert main(argv) == 0, argv
+print(json.dumps(sorted(set(written))))
+"""
+
+
+def test_reproduce_writes_nothing_into_the_source_tree(tmp_path):
+    """`grn reproduce --list` and a one-run row write the database and the markdown file, nothing else: no
+    file of the source tree is opened for writing, created, renamed or removed (a rewrite with the same text
+    would count)."""
+    import json
+
+    db, md = str(tmp_path / "r.sqlite"), str(tmp_path / "t.md")
+    calls = [["--db", db, "reproduce", "--list"],
+             ["--db", db, "reproduce", "7.1", "--only", "imrol-pattern-1", "--runs", "1", "--jobs", "1",
+              "--markdown", md]]
+    out = subprocess.run([sys.executable, "-c", AUDITED_CLI, json.dumps(calls)], capture_output=True, text=True,
+                         cwd=REPO, timeout=300, env={**__import__("os").environ, "PYTHONDONTWRITEBYTECODE": "1"})
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.splitlines()
+    assert "| 7.1 | IMRO(Landscape) pattern 1 (`table-7-1-imro-landscape-pattern-1-" in out.stdout
+    written = json.loads(lines[-1])
+    assert [p for p in written if p.startswith(str(REPO.resolve()))] == []
+    assert {str(Path(db).resolve()), str(Path(md).resolve())} <= set(written)   # the hook sees writes
+
+
+def test_reproduce_keeps_a_users_edit_of_an_example_file(tmp_path):
+    """From a copy of the source tree (a git repository) with one example file edited: after `grn reproduce
+    --list` git sees that edit and nothing else, and no file was rewritten."""
+    import os
+    import shutil
+
+    tree = tmp_path / "src"
+    shutil.copytree(REPO, tree, ignore=shutil.ignore_patterns(".git", "results", "__pycache__", "*.egg-info",
+                                                              ".pytest_cache", "*.sqlite*"))
+    git = ["git", "-c", "user.name=t", "-c", "user.email=t@t", "-c", "core.hooksPath=/dev/null"]
+    for step in (["init", "-q"], ["add", "-A"], ["commit", "-q", "-m", "copy"]):
+        subprocess.run(git + step, cwd=tree, check=True)
+    edited = tree / "examples" / "thesis" / "t7.1-imrol-pattern-1.toml"
+    edited.write_text(edited.read_text().replace("evaluations = 10000", "evaluations = 500  # my edit"))
+    before = _snapshot(tree)
+    env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")
+    listed = subprocess.run([sys.executable, "-m", "grn.cli", "--db", str(tmp_path / "r.sqlite"), "reproduce",
+                             "--list"], capture_output=True, text=True, cwd=tree, env=env, timeout=120, check=True)
+    assert "t7.1-imrol-pattern-1" in listed.stdout
+    assert _snapshot(tree) == before and "# my edit" in edited.read_text()
+    status = subprocess.run(["git", "status", "--porcelain"], cwd=tree, capture_output=True, text=True, check=True)
+    assert status.stdout == " M examples/thesis/t7.1-imrol-pattern-1.toml\n"
+
+
+def test_a_refused_set_names_the_row_and_the_field(tmp_path, capsys):
+    from grn.cli import main
+
+    assert main(["--db", str(tmp_path / "r.sqlite"), "reproduce", "6.2", "--set", "model.bogus=1", "--list"]) == 2
+    out = capsys.readouterr()
+    assert out.out == "" and out.err == ("invalid spec for row t6.2-imro-spb with model.bogus=1: "
+                                         "model.imro.bogus: Extra inputs are not permitted\n")
+    assert main(["--db", str(tmp_path / "r.sqlite"), "reproduce", "6.2", "--only", "nothing", "--list"]) == 2
+    assert capsys.readouterr().err == ("no thesis rows in tables 6.2 with --only nothing "
+                                       "(`grn reproduce --list` names them)\n")
+    assert not (tmp_path / "r.sqlite").exists()
