@@ -18,7 +18,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from coordinator.local import run_experiment  # noqa: E402
 from coordinator.store import Store  # noqa: E402
-from grn.bus_commands import LocalBus  # noqa: E402
+from grn.local_bus import LocalBus  # noqa: E402
 from protocol.spec import parse_spec  # noqa: E402
 
 

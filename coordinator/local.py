@@ -5,18 +5,44 @@ Runs are independent pure functions of (spec, run), so the table does not depend
 from __future__ import annotations
 
 import os
+import signal
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from typing import Callable
+from contextlib import contextmanager
+from typing import Callable, Iterator
 
 from coordinator.experiment import RunResult, run_one
 from coordinator.store import Store
 from protocol.spec import ExperimentSpec
+from workers.evaluate import evaluate, generalisation
+from workers.lifetime import die_with_parent
 
 
 def _run(spec_json: str, run: int) -> RunResult:
-    from protocol.spec import ExperimentSpec
-    from workers.evaluate import evaluate, generalisation
     return run_one(ExperimentSpec.model_validate_json(spec_json), run, evaluate, generalisation)
+
+
+def _child_start(parent: int) -> None:
+    """A pool process leaves SIGINT to its parent (which stops the pool) and dies with it."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    die_with_parent(parent)
+
+
+@contextmanager
+def _pool(jobs: int) -> Iterator[ProcessPoolExecutor]:
+    """A process pool whose processes are terminated at once when the block ends by an exception (an interrupt:
+    a run in hand may take minutes, and its result would be lost anyway)."""
+    pool = ProcessPoolExecutor(max_workers=jobs, initializer=_child_start, initargs=(os.getpid(),))
+    try:
+        yield pool
+    except BaseException:
+        procs = list((pool._processes or {}).values())  # the executor has no public way to stop running tasks
+        pool.shutdown(wait=False, cancel_futures=True)
+        for proc in procs:
+            proc.terminate()
+        for proc in procs:
+            proc.join(timeout=3)
+        raise
+    pool.shutdown(wait=True)
 
 
 def default_jobs() -> int:
@@ -54,7 +80,7 @@ def run_experiment(spec: ExperimentSpec, store: Store, jobs: int | None = None,
             if on_run:
                 on_run(res)
     else:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
+        with _pool(jobs) as pool:
             futures = [pool.submit(_run, payload, r) for r in todo]
             for fut in as_completed(futures):
                 res = fut.result()
@@ -83,7 +109,7 @@ def run_experiments(specs: list[ExperimentSpec], store: Store, jobs: int | None 
         if not left[i]:
             store.finish(eids[i])
             yield i, eids[i], sorted(results[i], key=lambda r: r.run)
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
+    with _pool(jobs) as pool:
         futures = {pool.submit(_run, spec.model_dump_json(), r): i
                    for i, spec in enumerate(specs) for r in left[i]}
         remaining = [len(x) for x in left]

@@ -14,6 +14,8 @@ from __future__ import annotations
 import logging
 import math
 import queue
+import signal
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -32,6 +34,7 @@ from protocol.messages import (Ack, Batch, ErrorReply, Event, ExperimentStatus, 
                                Result, StatusReply, StatusRequest, SubmitReply, SubmitRequest)
 from protocol.session import open_session
 from protocol.spec import ExperimentSpec
+from workers.evaluate import generalisation
 
 log = logging.getLogger("grn.coordinator")
 
@@ -46,7 +49,6 @@ class _Experiment:
     waiting: set[int] = field(default_factory=set)                 # runs with work on the bus
     results: dict[int, RunResult] = field(default_factory=dict)
     requests: int = 0
-    evaluations_done: int = 0
     checkpointed: dict[int, float] = field(default_factory=dict)   # run -> monotonic time of its last checkpoint
     items: dict[tuple, list[tuple[int, int, int]]] = field(default_factory=dict)  # item key -> (run, offset, n)
 
@@ -59,8 +61,12 @@ class Coordinator:
     """Serves experiments to workers over Zenoh. ``start()`` returns at once; ``stop()`` ends it."""
 
     def __init__(self, opts: BusOptions, db_path: str, *, lease_s: float = 30.0, max_batch: int = 256,
-                 generalise=None, checkpoint_interval_s: float = 1.0, batch_target_s: float = 0.05) -> None:
+                 generalise=None, checkpoint_interval_s: float = 1.0, batch_target_s: float = 0.05,
+                 resume_unfinished: bool = True) -> None:
         self.opts = opts
+        # a site's coordinator resumes what its database left running; a private one (``grn run``) only what
+        # it is given
+        self.resume_unfinished = resume_unfinished
         # batches are sized to take about batch_target_s on a worker (from its reported compute seconds per row), so a
         # generation of slow evaluations is spread in small pieces (no worker idles behind a long half of the
         # queue) while trivial ones still travel in large batches (few round trips)
@@ -160,7 +166,7 @@ class Coordinator:
         eid = experiment_id(msg.spec)
         with self._lock:
             self._accepted.add(eid)
-        self._submitted.put((eid, msg.spec))
+        self._submitted.put((eid, msg.spec, msg.resume))
         self._wake.set()
         return SubmitReply(experiment=eid)
 
@@ -168,14 +174,23 @@ class Coordinator:
         msg = codec.decode(payload, StatusRequest) if payload else StatusRequest()
         with self._lock:
             exps = [e for e in self.experiments.values() if msg.experiment in (None, e.eid)]
-            rows = [ExperimentStatus(
-                experiment=e.eid, title=e.spec.title, state="done" if e.done else "running", runs=e.spec.runs,
-                runs_done=len(e.results), solved=sum(r.solved for r in e.results.values()),
-                evaluations=e.evaluations_done, workers=len(self._workers)) for e in exps]
+            rows = [self._status_row(e) for e in exps]
         if msg.experiment is not None and not rows:
             return ErrorReply(code="unknown_experiment", message=f"no experiment {msg.experiment!r}",
                               field="experiment")
         return StatusReply(experiments=rows)
+
+    def _status_row(self, e: _Experiment) -> ExperimentStatus:
+        """Counters from the runs themselves (stored and in progress), so they survive a restart and agree with
+        what a watcher sees: a run counts as solved as soon as it reaches success."""
+        drivers = list(e.drivers.values())   # the loop thread may change the dict; a copy is consistent enough
+        return ExperimentStatus(
+            experiment=e.eid, title=e.spec.title, state="done" if e.done else "running", runs=e.spec.runs,
+            runs_done=len(e.results),
+            solved=sum(r.solved for r in e.results.values()) + sum(d.solved_at is not None for d in drivers),
+            evaluations=sum(r.evaluations for r in e.results.values()) + sum(d.used for d in drivers),
+            evaluations_left=sum(max(0, d.limit - d.used) for d in drivers), budget=e.spec.budget.evaluations,
+            workers=len(self._workers))
 
     def _on_work(self, payload: bytes, key: str):
         msg = codec.decode(payload, PullRequest)
@@ -239,10 +254,11 @@ class Coordinator:
             if sample.kind == zenoh.SampleKind.DELETE:
                 self._workers.discard(worker)
                 lost = self.dispatcher.worker_lost(worker)
-                if lost:
-                    log.info("worker %s lost; %d batches re-queued", worker, len(lost))
+                log.info("worker %s left%s", worker, f"; {len(lost)} batches re-queued" if lost else "")
                 self._wake.set()
             else:
+                if worker not in self._workers:
+                    log.info("worker %s joined (%d workers)", worker, len(self._workers) + 1)
                 self._workers.add(worker)
         except Exception:  # noqa: BLE001
             log.exception("liveliness callback")
@@ -251,18 +267,21 @@ class Coordinator:
     def _loop(self) -> None:
         store = Store(self.db_path)
         try:
-            for eid in store.unfinished():
+            for eid in store.unfinished() if self.resume_unfinished else ():
                 self._admit(store, eid, store.spec(eid), resume=True)
             while not self._stop.is_set():
                 self._wake.wait(0.05)
                 self._wake.clear()
                 while True:
                     try:
-                        eid, spec = self._submitted.get_nowait()
+                        eid, spec, resume = self._submitted.get_nowait()
                     except queue.Empty:
                         break
                     if eid not in self.experiments or self.experiments[eid].done:
-                        self._admit(store, eid, spec, resume=store.status_of(eid) == "running")
+                        # a running experiment (its coordinator died) always resumes; an interrupted or finished one
+                        # only when asked, otherwise it starts afresh
+                        state = store.status_of(eid)
+                        self._admit(store, eid, spec, resume=state == "running" or (resume and state is not None))
                     with self._lock:
                         self._accepted.discard(eid)
                 while True:
@@ -271,7 +290,9 @@ class Coordinator:
                     except queue.Empty:
                         break
                     self._deliver(store, fin)
-                self.dispatcher.expire()
+                late = self.dispatcher.expire()
+                if late:
+                    log.info("%d batches re-queued: their leases expired (%s)", len(late), ", ".join(late[:3]))
                 self._feed(store)
         except Exception:  # noqa: BLE001
             log.exception("coordinator loop crashed")
@@ -283,6 +304,8 @@ class Coordinator:
         """Start (or resume from checkpoints and stored run results) an experiment."""
         if not resume:
             store.begin(spec)
+        elif store.status_of(eid) != "running":
+            store.set_status(eid, "running")
         done = {r.run: r for r in store.runs(eid)} if resume else {}
         ckpt = store.checkpoints(eid) if resume else {}
         self._seq += 1
@@ -300,7 +323,9 @@ class Coordinator:
             return
         with self._lock:
             self.experiments[eid] = exp
-        log.info("experiment %s %s: %d runs to go", eid, "resumed" if resume else "started", len(exp.drivers))
+        restored = sum(run in ckpt for run in exp.drivers)
+        log.info("experiment %s %s: %d runs stored, %d to go (%d from checkpoints)", eid,
+                 "resumed" if resume else "started", len(done), len(exp.drivers), restored)
         if exp.done:
             self._close(store, exp)
 
@@ -363,7 +388,6 @@ class Coordinator:
         driver = exp.drivers[run]
         driver.deliver(fitness)
         exp.waiting.discard(run)
-        exp.evaluations_done += len(fitness)
         if driver.at_generation_boundary and not driver.finished:
             now = time.monotonic()
             if now - exp.checkpointed.get(run, -math.inf) >= self.checkpoint_interval_s:
@@ -401,12 +425,21 @@ class Coordinator:
             log.exception("publish on %s", key)
 
 
+def describe_endpoints(opts: BusOptions) -> str:
+    """``listening on A, connecting to B`` for a start-up line (what the user passed, or the loopback default)."""
+    parts = [f"listening on {', '.join(opts.listen)}" if opts.listen else "listening on loopback only"]
+    if opts.connect:
+        parts.append(f"connecting to {', '.join(opts.connect)}")
+    if opts.config_file:
+        parts.append(f"Zenoh config {opts.config_file}")
+    return ", ".join(parts)
+
+
 def serve(opts: BusOptions, db_path: str, lease_s: float = 30.0) -> None:
     """Run a coordinator until SIGTERM/SIGINT."""
-    import signal
-
-    from workers.evaluate import generalisation
     coord = Coordinator(opts, db_path, lease_s=lease_s, generalise=generalisation).start()
+    print(f"coordinator: {describe_endpoints(opts)}; namespace {opts.namespace}; database {db_path}; "
+          f"lease {lease_s:g} s", file=sys.stderr, flush=True)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())

@@ -16,7 +16,8 @@ def run_specs_on_bus(args, specs: list[ExperimentSpec], labels: list[str], emit,
     summary (:func:`coordinator.report.summary_object`) as it finishes. With ``--resume`` an experiment the
     coordinator has finished before is taken from its store; an unfinished one is resumed there in any case.
     A coordinator that stops answering (restarting) is waited for ``patience_s``. Returns the exit code."""
-    from grn.bus_commands import LocalBus, bus_options
+    from grn.bus_commands import bus_options
+    from grn.local_bus import LocalBus
     from grn.client import Client, ClientError
 
     def serve(client) -> int:

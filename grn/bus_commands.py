@@ -1,33 +1,55 @@
-"""``grn router | coordinator | worker | submit | watch | status`` and ``grn run --workers N`` over Zenoh."""
+"""``grn router | coordinator | worker | submit | watch | status``: the commands that talk over Zenoh.
+
+The coordinator, worker and report modules load numba and scipy (seconds): they are imported inside the
+commands that need them, so that ``grn --help`` and the client commands start at once.
+"""
 from __future__ import annotations
 
+import argparse
 import json
 import logging
 import os
-import socket
-import subprocess
+import signal
 import sys
-import time
-import uuid
+import threading
 
-from protocol.bus import DEFAULT_ENDPOINT
+from rich.console import Console
+
+from grn.client import Client, ClientError
+from grn.live_view import follow
+from grn.specfile import spec_from_file
+from protocol.bus import DEFAULT_ENDPOINT, BusOptions
+from protocol.session import open_session
+
+DEFAULT_TIMEOUT_S = 30.0
 
 
-def add_bus_flags(p, *, serves: bool) -> None:
-    """The shared --connect/--listen/--mode/--namespace/--zenoh-config flags."""
-    g = p.add_argument_group("bus")
+def add_bus_flags(p: argparse.ArgumentParser, *, serves: bool, waits: bool = True) -> None:
+    """The shared bus flags. ``serves``: the command listens by default (router, coordinator); ``waits``: it
+    waits ``--timeout`` seconds for a coordinator."""
+    g = p.add_argument_group("bus (every process listens only where told: loopback unless --listen)")
     g.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
-                   help=f"endpoint to connect to (default {DEFAULT_ENDPOINT} unless this command listens)")
+                   help=f"Zenoh endpoint to connect to, repeatable (default: {DEFAULT_ENDPOINT}"
+                        f"{', unless this command listens' if serves else ''})")
     g.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
-                   help=f"endpoint to listen on (default {DEFAULT_ENDPOINT} for router and coordinator)"
-                   if serves else "endpoint to listen on")
-    g.add_argument("--mode", choices=("peer", "client", "router"), default=None)
-    g.add_argument("--namespace", default=os.environ.get("GRN_NAMESPACE", "default"))
-    g.add_argument("--zenoh-config", metavar="FILE", help="Zenoh JSON5 config (TLS, auth, access control)")
+                   help=(f"endpoint to listen on, repeatable, e.g. tcp/0.0.0.0:7447 for other hosts (default: "
+                         f"{DEFAULT_ENDPOINT}, or a free loopback port when --connect is given)") if serves else
+                   "endpoint to listen on (default: none)")
+    g.add_argument("--mode", choices=("peer", "client", "router"), default=None,
+                   help="Zenoh session mode (default: router for `grn router`, peer for the coordinator, client "
+                        "for the others)")
+    g.add_argument("--namespace", default=os.environ.get("GRN_NAMESPACE", "default"),
+                   help="key namespace: coordinators and workers meet only within one (default: %(default)s, "
+                        "env GRN_NAMESPACE)")
+    g.add_argument("--zenoh-config", metavar="FILE",
+                   help="Zenoh JSON5 config file for TLS, user/password, access control (default: none)")
+    if waits and not serves:
+        g.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S, metavar="SECONDS",
+                       help="wait this long for a coordinator to answer (default: %(default)g)")
 
 
-def bus_options(args, *, serves: bool, mode: str = "peer"):
-    from protocol.bus import BusOptions
+def bus_options(args: argparse.Namespace, *, serves: bool, mode: str = "peer") -> BusOptions:
+    """The command's :class:`BusOptions` from its flags."""
     connect, listen = tuple(args.connect), tuple(args.listen)
     if serves and not listen and (mode == "router" or not connect):
         listen = (DEFAULT_ENDPOINT,)   # a router always serves; a coordinator that connects listens on loopback only
@@ -46,48 +68,47 @@ def _logging(verbose: bool) -> None:
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")
 
 
-def cmd_router(args) -> int:
-    import signal
-    import threading
-
-    from protocol.session import open_session
-    opts = bus_options(args, serves=True, mode="router")
+def _wait_for_signal() -> None:
+    """Block until SIGINT or SIGTERM."""
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
+    stop.wait()
+
+
+def cmd_router(args: argparse.Namespace) -> int:
+    opts = bus_options(args, serves=True, mode="router")
     with open_session(opts):
-        print(f"router listening on {', '.join(opts.listen)}", file=sys.stderr, flush=True)
-        stop.wait()
+        print(f"router: listening on {', '.join(opts.listen)}"
+              f"{'; connecting to ' + ', '.join(opts.connect) if opts.connect else ''}", file=sys.stderr, flush=True)
+        _wait_for_signal()
     return 0
 
 
-def cmd_coordinator(args) -> int:
+def cmd_coordinator(args: argparse.Namespace) -> int:
     _logging(True)
     from coordinator.service import serve
     serve(bus_options(args, serves=True), args.db, lease_s=args.lease)
     return 0
 
 
-def cmd_worker(args) -> int:
+def cmd_worker(args: argparse.Namespace) -> int:
     _logging(args.verbose)
     from workers.service import serve, serve_many
     opts = bus_options(args, serves=False)
     jobs = args.jobs or os.cpu_count() or 1
     if jobs == 1:
-        serve(opts)
+        serve(opts, announce=not args.quiet)
     else:
         serve_many(opts, jobs)
     return 0
 
 
-def _client(args):
-    from grn.client import Client
-    return Client(bus_options(args, serves=False))
+def _client(args: argparse.Namespace) -> Client:
+    return Client(bus_options(args, serves=False), wait_s=args.timeout)
 
 
-def cmd_submit(args) -> int:
-    from grn.specfile import spec_from_file
-    from grn.client import ClientError
+def cmd_submit(args: argparse.Namespace) -> int:
     spec = spec_from_file(args.spec, args.runs, args.seed, args.set)
     try:
         with _client(args) as c:
@@ -98,8 +119,7 @@ def cmd_submit(args) -> int:
     return 0
 
 
-def cmd_status(args) -> int:
-    from grn.client import ClientError
+def cmd_status(args: argparse.Namespace) -> int:
     try:
         with _client(args) as c:
             reply = c.status(args.experiment)
@@ -112,140 +132,33 @@ def cmd_status(args) -> int:
     return 0
 
 
-def watch(client, eid: str, *, as_json: bool, total_runs: int | None = None) -> dict | None:
-    """Follow an experiment; JSON lines or a rich live view. Returns the final summary."""
-    from rich.console import Console
-    from rich.live import Live
-    from rich.table import Table
-
-    from protocol.messages import Event, Progress
+def watch(client: Client, eid: str, *, as_json: bool) -> dict | None:
+    """Follow an experiment: JSON lines on stdout, or progress on stderr (a live view on a terminal, plain lines
+    otherwise). Returns the final summary (None if the experiment failed)."""
+    if as_json:
+        return follow(client, eid, console=Console(stderr=True, quiet=True), live=False,
+                      on_message=lambda msg: print(json.dumps(msg.model_dump(mode="json")), flush=True))
     console = Console(stderr=True)
-    runs: dict[int, Progress] = {}
-    started = time.monotonic()
-    summary = None
-
-    def view() -> Table:
-        evals = sum(p.evaluations for p in runs.values())
-        rate = evals / max(time.monotonic() - started, 1e-9)
-        solved = sum(p.solved for p in runs.values())
-        t = Table(title=f"{eid}  solved {solved}/{total_runs or '?'}  {rate:,.0f} evaluations/s")
-        for col in ("run", "generation", "evaluations", "best fitness", "solved"):
-            t.add_column(col, justify="right")
-        for r in sorted(runs)[-20:]:
-            p = runs[r]
-            t.add_row(str(r), str(p.generation), str(p.evaluations), f"{p.best_fitness:g}", "yes" if p.solved else "")
-        return t
-
-    live = None if as_json or not console.is_terminal else Live(view(), console=console, refresh_per_second=4)
-    if live:
-        live.start()
-    try:
-        for msg in client.watch(eid):
-            if as_json:
-                print(json.dumps(msg.model_dump(mode="json")), flush=True)
-            if isinstance(msg, Progress):
-                runs[msg.run] = msg
-            elif isinstance(msg, Event) and msg.kind == "experiment_done":
-                summary = msg.data
-            if live:
-                live.update(view())
-    finally:
-        if live:
-            live.stop()
-    return summary
+    return follow(client, eid, console=console, live=console.is_terminal)
 
 
-def cmd_watch(args) -> int:
-    from grn.client import ClientError
+def cmd_watch(args: argparse.Namespace) -> int:
     try:
         with _client(args) as c:
             summary = watch(c, args.experiment, as_json=args.json)
     except ClientError as exc:
         print(str(exc), file=sys.stderr)
         return 2
+    if summary is None:
+        print(f"experiment {args.experiment} failed (see the coordinator's log)", file=sys.stderr)
+        return 1
     _print_summary(summary, args.json)
     return 0
 
 
-def _print_summary(summary: dict | None, as_json: bool) -> None:
+def _print_summary(summary: dict, as_json: bool) -> None:
     from coordinator.report import format_table
-    if summary is None:
-        return
     if as_json:
         print(json.dumps(summary))
     else:
         print(format_table(f"{summary['experiment']}  ({summary['spec'].get('title', '')})", summary))
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class LocalBus:
-    """A coordinator in this process and ``workers`` worker processes on loopback (``with LocalBus(...)``)."""
-
-    def __init__(self, workers: int, db: str) -> None:
-        from coordinator.service import Coordinator
-        from protocol.bus import BusOptions
-        from workers.evaluate import generalisation
-        self.endpoint = f"tcp/127.0.0.1:{_free_port()}"
-        self.namespace = f"run-{uuid.uuid4().hex[:8]}"
-        self.coordinator = Coordinator(BusOptions(listen=(self.endpoint,), namespace=self.namespace), db,
-                                       generalise=generalisation)
-        self.n_workers = workers
-        self.procs: list[subprocess.Popen] = []
-
-    def __enter__(self) -> "LocalBus":
-        from grn.client import Client
-        from protocol.bus import BusOptions
-        self.coordinator.start()
-        cmd = [sys.executable, "-m", "grn.cli", "worker", "--connect", self.endpoint, "--namespace",
-               self.namespace, "--jobs", "1"]
-        self.procs = [subprocess.Popen(cmd, stdin=subprocess.DEVNULL) for _ in range(self.n_workers)]
-        self.client = Client(BusOptions(connect=(self.endpoint,), namespace=self.namespace))
-        return self
-
-    def wait_for_workers(self, timeout_s: float = 120.0) -> None:
-        """Block until every worker has announced itself (warmed up, token declared)."""
-        deadline = time.monotonic() + timeout_s
-        while len(self.coordinator.workers) < self.n_workers:
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"{len(self.coordinator.workers)} of {self.n_workers} workers came up")
-            time.sleep(0.05)
-
-    def run(self, spec, *, live_view: bool = False) -> dict:
-        eid = self.client.submit(spec, retries=20)
-        summary = watch(self.client, eid, as_json=False, total_runs=spec.runs) if live_view else None
-        while summary is None:
-            summary = self.client.summary(eid)
-            if summary is None:
-                time.sleep(0.05)
-        return summary
-
-    def __exit__(self, *exc) -> None:
-        self.client.close()
-        for p in self.procs:
-            p.terminate()
-        for p in self.procs:
-            try:
-                p.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                p.kill()
-        self.coordinator.stop()
-
-
-def evaluate_on_bus(spec, workers: int, db: str, *, live_view: bool = False) -> dict:
-    """Run one experiment on a fresh :class:`LocalBus`; returns the summary."""
-    with LocalBus(workers, db) as bus:
-        return bus.run(spec, live_view=live_view)
-
-
-def run_on_bus(spec, args) -> int:
-    """``grn run --workers N``: a coordinator in this process and N worker processes on loopback."""
-    summary = evaluate_on_bus(spec, args.workers, args.db, live_view=not args.json)
-    _print_summary(summary, args.json)
-    if not args.json:
-        print(f"\nstored in {args.db}; `grn report {summary['experiment']}` prints it again")
-    return 0

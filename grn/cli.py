@@ -4,52 +4,38 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
+import shlex
 import sys
 from pathlib import Path
+
+from importlib.metadata import PackageNotFoundError, version
 
 from grn import bus_commands as bus
 from grn.specfile import fail, spec_from_file
 
 DEFAULT_DB = os.environ.get("GRN_DB", "results/grn.sqlite")
+DB_HELP = (f"results database, an SQLite file (default: {DEFAULT_DB}"
+           + (", from GRN_DB)" if "GRN_DB" in os.environ else "; set GRN_DB to change it)"))
 
 
 def cmd_run(args) -> int:
-    from rich.console import Console
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-    from coordinator.local import run_experiment
-    from coordinator.report import format_table, summarise
-    from coordinator.store import Store
-    from coordinator.report import summary_object
-
+    from grn import run_command   # imports the coordinator and numba: not for `grn --help`
     spec = spec_from_file(args.spec, args.runs, args.seed, args.set)
     workers = (os.cpu_count() or 1) if args.workers is None else args.workers
-    if workers > 0:
-        from grn.bus_commands import run_on_bus
-        args.workers = workers
-        return run_on_bus(spec, args)
-    store = Store(args.db)
-    console = Console(stderr=True)
-    solved = 0
-    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} runs"),
-                  TextColumn("{task.fields[solved]} solved"), TimeElapsedColumn(), console=console,
-                  disable=args.json or not console.is_terminal) as progress:
-        bar = progress.add_task(spec.title or args.spec, total=spec.runs, solved=0)
+    again = shlex.join(["grn", *args.argv, *([] if "--resume" in args.argv else ["--resume"])])
+    return run_command.run(spec, run_command.RunOptions(
+        spec_path=args.spec, db=args.db, workers=workers, jobs=args.jobs, resume=args.resume, as_json=args.json,
+        resume_command=again))
 
-        def on_run(res) -> None:
-            nonlocal solved
-            solved += int(res.solved)
-            progress.update(bar, advance=1, solved=solved)
-            if not console.is_terminal and not args.json:
-                print(f"run {res.run}: solved={res.solved} evaluations={res.evaluations} "
-                      f"best={res.best_fitness:g}", file=sys.stderr)
 
-        eid, runs = run_experiment(spec, store, jobs=args.jobs, on_run=on_run)
-    if args.json:
-        print(json.dumps(summary_object(eid, spec, runs)))
-    else:
-        print(format_table(f"{eid}  ({spec.title or args.spec})", summarise(runs)))
-        print(f"\nstored in {args.db}; `grn report {eid}` prints it again")
+def cmd_warmup(args) -> int:
+    from rich.console import Console
+
+    from grn.local_bus import warm_kernels
+    seconds = warm_kernels(Console(stderr=True))
+    print("rollout kernels already compiled" if seconds is None else f"rollout kernels compiled in {seconds:.0f} s",
+          file=sys.stderr)
     return 0
 
 
@@ -57,7 +43,7 @@ def cmd_report(args) -> int:
     from coordinator.report import format_table, summarise
     from coordinator.store import Store
     from coordinator.report import summary_object
-    store = Store(args.db)
+    store = Store(args.db, create=False)
     try:
         eid = args.experiment or store.latest()
         spec, runs = store.spec(eid), store.runs(eid)
@@ -78,7 +64,7 @@ def cmd_sweep(args) -> int:
 def cmd_compare(args) -> int:
     from coordinator.report import compare, format_comparison
     from coordinator.store import Store
-    store = Store(args.db)
+    store = Store(args.db, create=False)
     try:
         sides = [(eid, store.spec(eid), store.runs(eid)) for eid in (args.baseline, args.variant)]
     except KeyError as exc:
@@ -90,7 +76,7 @@ def cmd_compare(args) -> int:
 
 def cmd_list(args) -> int:
     from coordinator.store import Store
-    rows = Store(args.db).overview()
+    rows = Store(args.db, create=False).overview()
     if args.json:
         print(json.dumps(rows))
         return 0
@@ -102,7 +88,7 @@ def cmd_list(args) -> int:
 
 def cmd_genome(args) -> int:
     from coordinator.store import Store
-    store = Store(args.db)
+    store = Store(args.db, create=False)
     try:
         spec, runs = store.spec(args.experiment), store.runs(args.experiment)
     except KeyError as exc:
@@ -118,36 +104,35 @@ def cmd_genome(args) -> int:
 
 
 def cmd_simulate(args) -> int:
-    import numpy as np
-
-    from grn.simulate import plant_spec, replay_actions, replay_controller, task_for
     from pydantic import ValidationError
-    try:
-        options = dict(o.split("=", 1) for o in args.option)
-    except ValueError:
-        return fail("--option takes KEY=VALUE")
+
+    from grn.simulate import numbers, plant_spec, replay_actions, replay_controller, task_for
+    from protocol.spec_errors import format_errors
+    options = dict(o.split("=", 1) for o in args.option)   # --option's type checked KEY=VALUE
     try:
         spec, start = plant_spec(args.plant, options)
         task = task_for(spec)
         if args.actions is not None:
-            actions = [float(a) for a in args.actions.split(",") if a.strip()]
-            steps = replay_actions(task, actions, start)
+            steps = replay_actions(task, numbers(args.actions, "--actions"), start)
         else:
             steps = replay_controller(task, args.controller, start, args.max_steps)
         for row in steps:
             print(json.dumps(row))
     except ValidationError as exc:
-        return fail(f"invalid plant options:\n{exc}")
-    except (ValueError, OSError, KeyError) as exc:
+        return fail("; ".join(line.replace("--option: plant.", "--option ", 1)
+                              for line in format_errors(exc, "--option")))
+    except (ValueError, OSError) as exc:
         return fail(str(exc))
-    del np
     return 0
 
 
 def cmd_plot(args) -> int:
-    from coordinator.store import Store
+    from coordinator.store import Store, StoreError
     from grn import plots
-    store = Store(args.db)
+    try:
+        store = Store.open_existing(args.db)
+    except StoreError as exc:
+        return fail(str(exc))
     try:
         eid = args.experiment or store.latest()
         files = plots.plot_experiment(store, eid, Path(args.out))
@@ -165,95 +150,246 @@ def cmd_reproduce(args) -> int:
     return reproduce_main(args)
 
 
+def cmd_export(args) -> int:
+    from grn import export
+    return export.main(args.db, args.experiment, args.curves, args.out)
+
+
 def cmd_trace(args) -> int:
     from grn.trace import main as trace_main
-    if args.every < 1:
-        return fail("--every must be at least 1")
     return trace_main(spec_from_file(args.spec, None, args.seed, args.set), args.run, args.every, args.json)
 
 
 def _add_set_flag(parser) -> None:
-    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                        help="change a spec value, e.g. --set model.mutation_rate=0.05 (repeatable)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", type=_assignment,
+                        help="change a spec value, e.g. --set model.mutation_rate=0.05 (repeatable; VALUE is read "
+                             "as TOML, else as text)")
+
+
+def _int_at_least(minimum: int):
+    """An argparse ``type``: an integer >= ``minimum``, else a one-line error naming the option."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {value}")
+        return value
+    parse.__name__ = f"integer >= {minimum}"
+    return parse
+
+
+COUNT, NATURAL = _int_at_least(1), _int_at_least(0)
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
+    return value
+
+
+def _assignment(text: str) -> str:
+    """``--set``'s type: ``dotted.key=VALUE``."""
+    key, sep, _ = text.partition("=")
+    if not sep or not all(part.strip() for part in key.split(".")):
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE with a dotted KEY such as model.mutation_rate=0.05, "
+                                         f"got {text!r}")
+    return text
+
+
+def _key_value(text: str) -> str:
+    """``--option``'s type: ``KEY=VALUE``."""
+    if not text.partition("=")[0].strip() or "=" not in text:
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE such as pole_length=2, got {text!r}")
+    return text
+
+
+class _Parser(argparse.ArgumentParser):
+    """Errors in one line, without the usage: ``grn run: error: --workers must be >= 0, got -1``."""
+
+    def error(self, message: str):
+        m = re.match(r"argument (\S+): (must be .*)", message)
+        text = f"{m[1]} {m[2]}" if m else message.removeprefix("argument ")
+        if "required" in text or "unrecognized" in text:
+            text += f" (`{self.prog} --help` lists them)"
+        self.exit(2, f"{self.prog}: error: {text}\n")
+
+
+class _Help(argparse.RawDescriptionHelpFormatter):
+    """Keeps the examples epilogs as written; an option's help shows its default unless it states one."""
+
+    def _get_help_string(self, action) -> str:
+        text = action.help or ""
+        default = action.default
+        if ("default" in text or default is None or default is False or default is argparse.SUPPRESS
+                or default == [] or (not action.option_strings and action.nargs not in ("?", "*"))):
+            return text
+        return f"{text} (default: {str(default).replace('%', '%%')})"
+
+
+def _version() -> str:
+    try:
+        return version("grn-control")
+    except PackageNotFoundError:
+        return "unknown (not installed)"
+
+
+EXAMPLES = {
+    "grn": "grn run examples/imro-single-pole.toml --runs 5\ngrn report",
+    "grn run": "grn run examples/imro-single-pole.toml --runs 5      # one worker per core on a local bus\n"
+               "grn run spec.toml --workers 0 --jobs 4 --set model.mutation_rate=0.05",
+    "grn warmup": "grn warmup",
+    "grn trace": "grn trace examples/imro-single-pole.toml --run 3 --every 10",
+    "grn report": "grn report                          # the newest stored experiment\n"
+                  "grn --db results/other.sqlite report EXPERIMENT --json",
+    "grn sweep": "grn sweep examples/imro-single-pole.toml --vary model.mutation_rate=0.1,0.05 --runs 20\n"
+                 "grn sweep spec.toml --vary search.layer_size=25,50 --vary model.state_size=8,16 --resume",
+    "grn compare": "grn compare imro-single-pole-table-6-2-1a2b3c4d imro-variant-5e6f7a8b",
+    "grn list": "grn list\ngrn list --db results/other.sqlite --json",
+    "grn genome": "grn genome EXPERIMENT --run 3 > controller.json",
+    "grn simulate": "grn simulate single-pole --actions 10,-10,10 --option start=0,0,0.1,0\n"
+                    "grn simulate single-pole --controller controller.json --max-steps 1000",
+    "grn plot": "grn plot                            # the newest stored experiment, into results/figures\n"
+                "grn plot EXPERIMENT --out figures",
+    "grn export": "grn export > runs.csv                # the newest stored experiment\n"
+                  "grn export EXPERIMENT --curves --out curves.csv",
+    "grn proteins": "grn proteins show fractal seeds\ngrn proteins stats landscape --samples 10000",
+    "grn proteins show": "grn proteins show fractal -0.7386,0.2633,0.9506\n"
+                         "grn proteins show landscape 10,200,0,127,100,40 --png protein.png",
+    "grn proteins stats": "grn proteins stats landscape --samples 10000 --json",
+    "grn router": "grn router --listen tcp/0.0.0.0:7447",
+    "grn coordinator": "grn coordinator                     # listens on tcp/127.0.0.1:7447\n"
+                       "grn coordinator --listen tcp/0.0.0.0:7447 --db results/shared.sqlite",
+    "grn worker": "grn worker                          # one process per core, to tcp/127.0.0.1:7447\n"
+                  "grn worker --connect tcp/coordinator-host:7447 --jobs 8",
+    "grn submit": "grn submit examples/imro-single-pole.toml --runs 10\n"
+                  "grn submit spec.toml --connect tcp/coordinator-host:7447",
+    "grn watch": "grn watch EXPERIMENT\ngrn watch EXPERIMENT --json --connect tcp/coordinator-host:7447",
+    "grn status": "grn status\ngrn status EXPERIMENT --connect tcp/coordinator-host:7447",
+    "grn reproduce": "grn reproduce --list\ngrn reproduce 6.2 --runs 10 --markdown table-6.2.md",
+}
+"""Each command's examples, shown at the end of its ``--help``."""
+
+
+def _finish(parser: argparse.ArgumentParser) -> None:
+    """Give every (sub)command the help formatter and its examples epilog."""
+    parser.formatter_class = _Help
+    if parser.prog in EXAMPLES:
+        parser.epilog = "examples:\n" + "\n".join(f"  {line}" for line in EXAMPLES[parser.prog].splitlines())
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for child in set(action.choices.values()):
+                _finish(child)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="grn", description=__doc__)
-    p.add_argument("--db", default=DEFAULT_DB, help=f"results database (default {DEFAULT_DB}, env GRN_DB)")
+    p = _Parser(prog="grn", description=__doc__ + f"\n\nResults are stored in {DEFAULT_DB} unless --db PATH or "
+                "GRN_DB says otherwise.")
+    p.add_argument("--version", action="version", version=f"grn {_version()}")
+    p.add_argument("--db", default=DEFAULT_DB, metavar="PATH", help=DB_HELP)
     common = argparse.ArgumentParser(add_help=False)
-    common.add_argument("--db", dest="db_here", default=None, help="results database (overrides the global --db)")
-    sub = p.add_subparsers(dest="command", required=True)
+    common.add_argument("--db", dest="db_here", default=None, metavar="PATH", help=DB_HELP)
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _add = sub.add_parser
     sub.add_parser = lambda *a, **k: _add(*a, parents=[common], **k)  # every command takes --db too
 
     r = sub.add_parser("run", help="run an experiment spec (TOML) and print its table")
-    r.add_argument("spec")
-    r.add_argument("--runs", type=int)
-    r.add_argument("--seed", type=int)
+    r.add_argument("spec", help="experiment spec file (TOML; see examples/)")
+    r.add_argument("--runs", type=COUNT, metavar="N", help="number of runs (default: the spec's runs)")
+    r.add_argument("--seed", type=NATURAL, help="seed of the experiment (default: the spec's seed)")
     _add_set_flag(r)
-    r.add_argument("--workers", type=int, default=None,
-                   help="worker processes over Zenoh on loopback (default: one per core; 0 = in this process)")
-    r.add_argument("--jobs", type=int, default=None, help="with --workers 0: local processes (default: one per core)")
+    r.add_argument("--workers", type=NATURAL, default=None, metavar="N",
+                   help="N worker processes on a local Zenoh bus, with a coordinator in this process (default: one "
+                        "per core); 0 = no bus, see --jobs")
+    r.add_argument("--jobs", type=NATURAL, default=None, metavar="N",
+                   help="with --workers 0 only: N local processes without the bus (0 or 1: in this process; "
+                        "default: one per core)")
     r.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    r.add_argument("--resume", action="store_true",
+                   help="continue an interrupted run of this spec from its stored runs and checkpoints")
     r.set_defaults(func=cmd_run)
 
+    wu = sub.add_parser("warmup", help="compile the rollout kernels into the cache (once per install; for images)")
+    wu.set_defaults(func=cmd_warmup)
+
     tr = sub.add_parser("trace", help="one run generation by generation: each ALPS layer's size, best, mean age")
-    tr.add_argument("spec")
-    tr.add_argument("--run", type=int, default=0)
-    tr.add_argument("--seed", type=int)
+    tr.add_argument("spec", help="experiment spec file (TOML)")
+    tr.add_argument("--run", type=NATURAL, default=0, help="which run of the spec (its index)")
+    tr.add_argument("--seed", type=NATURAL, help="seed of the experiment (default: the spec's seed)")
     _add_set_flag(tr)
-    tr.add_argument("--every", type=int, default=1, help="print every K-th generation (and the last)")
+    tr.add_argument("--every", type=COUNT, default=1, metavar="K", help="print every K-th generation (and the last)")
     tr.add_argument("--json", action="store_true", help="one JSON object per line")
     tr.set_defaults(func=cmd_trace)
 
     rep = sub.add_parser("report", help="print a stored experiment's thesis-style table")
-    rep.add_argument("experiment", nargs="?")
-    rep.add_argument("--json", action="store_true")
+    rep.add_argument("experiment", nargs="?", help="experiment id, as `grn list` shows (default: the newest)")
+    rep.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     rep.set_defaults(func=cmd_report)
 
     sw = sub.add_parser("sweep", help="one experiment per combination of spec values, each beside the first")
-    sw.add_argument("spec")
+    sw.add_argument("spec", help="experiment spec file (TOML), the base of every combination")
     sw.add_argument("--vary", action="append", required=True, metavar="KEY=V1,V2,...",
                     help="values to try, e.g. --vary model.mutation_rate=0.1,0.05 (repeat: every combination)")
     _add_set_flag(sw)
-    sw.add_argument("--runs", type=int)
-    sw.add_argument("--seed", type=int)
-    sw.add_argument("--jobs", type=int, help="local processes for all runs of all combinations (default: per core)")
+    sw.add_argument("--runs", type=COUNT, metavar="N", help="runs per combination (default: the spec's runs)")
+    sw.add_argument("--seed", type=NATURAL, help="seed of every combination (default: the spec's seed)")
+    sw.add_argument("--jobs", type=NATURAL, metavar="N",
+                    help="without --workers: N local processes for all runs of all combinations (default: one per "
+                         "core)")
     sw.add_argument("--resume", action="store_true", help="keep the runs already stored for each combination")
     sw.add_argument("--json", action="store_true", help="one JSON list of {set, comparison}")
-    sw.add_argument("--workers", type=int, default=None,
-                    help="run on a coordinator in this process with N local workers over Zenoh")
+    sw.add_argument("--workers", type=NATURAL, default=None, metavar="N",
+                    help="N worker processes on a local Zenoh bus, with a coordinator in this process (default: no "
+                         "bus, see --jobs)")
     bus.add_bus_flags(sw, serves=False)  # --connect ENDPOINT: submit every combination to a running coordinator
     sw.set_defaults(func=cmd_sweep)
 
     cmp = sub.add_parser("compare", help="two stored experiments side by side, with significance tests")
-    cmp.add_argument("baseline")
-    cmp.add_argument("variant")
-    cmp.add_argument("--json", action="store_true")
+    cmp.add_argument("baseline", help="experiment id of the baseline")
+    cmp.add_argument("variant", help="experiment id compared with it")
+    cmp.add_argument("--json", action="store_true", help="print the comparison as one JSON object")
     cmp.set_defaults(func=cmd_compare)
 
     ls = sub.add_parser("list", help="stored experiments: status, runs stored, success rate")
-    ls.add_argument("--json", action="store_true")
+    ls.add_argument("--json", action="store_true", help="print the list as one JSON array")
     ls.set_defaults(func=cmd_list)
 
     g = sub.add_parser("genome", help="print a run's final controller as JSON (for simulate --controller)")
-    g.add_argument("experiment")
-    g.add_argument("--run", type=int)
+    g.add_argument("experiment", help="experiment id, as `grn list` shows")
+    g.add_argument("--run", type=NATURAL, help="run index (default: the run with the best final fitness)")
     g.set_defaults(func=cmd_genome)
 
     s = sub.add_parser("simulate", help="replay a plant, one JSON line per control step")
     s.add_argument("plant", help="single-pole, double-pole, acrobot, mountain-car, pattern-1..3")
-    s.add_argument("--option", action="append", default=[], metavar="KEY=VALUE")
+    s.add_argument("--option", action="append", default=[], metavar="KEY=VALUE", type=_key_value,
+                   help="a plant option, e.g. pole_length=2, or start=0,0,0.1,0 for the initial state (repeatable)")
     how = s.add_mutually_exclusive_group(required=True)
     how.add_argument("--actions", help="comma-separated raw actions, e.g. 10,-10,10")
     how.add_argument("--controller", metavar="GENOME_FILE", help="output of `grn genome`")
-    s.add_argument("--max-steps", type=int)
+    s.add_argument("--max-steps", type=COUNT, metavar="N",
+                   help="with --controller: stop after N steps (default: the plant's own limit)")
     s.set_defaults(func=cmd_simulate)
 
-    pl = sub.add_parser("plot", help="draw an experiment's figures (PNG)")
-    pl.add_argument("experiment", nargs="?")
-    pl.add_argument("--out", default="results/figures")
+    pl = sub.add_parser("plot", help="draw an experiment's figures (PNG; default the latest stored experiment)")
+    pl.add_argument("experiment", nargs="?", help="experiment id (default: the latest stored one)")
+    pl.add_argument("--out", default="results/figures", help="directory for the PNG files (default %(default)s)")
     pl.set_defaults(func=cmd_plot)
+
+    ex = sub.add_parser("export", help="stored runs as CSV for pandas / R (read-only; default the latest experiment)",
+                        description="CSV of stored experiments: one row per run (outcome, evaluations, best "
+                                    "fitness, generalisation numbers), or with --curves one row per change of a "
+                                    "run's best-so-far fitness (the store keeps no per-generation data).")
+    ex.add_argument("experiment", nargs="*", help="experiment ids (default: the latest stored one)")
+    ex.add_argument("--csv", action="store_true", help="comma-separated values with a header row (the default)")
+    ex.add_argument("--curves", action="store_true",
+                    help="rows of (experiment, run, evaluation, best_fitness): each run's best so far at each change")
+    ex.add_argument("--out", metavar="FILE", help="write here instead of stdout")
+    ex.set_defaults(func=cmd_export)
 
     from grn import proteins_cli
     proteins_cli.add_commands(sub)
@@ -264,55 +400,63 @@ def build_parser() -> argparse.ArgumentParser:
 
     co = sub.add_parser("coordinator", help="serve experiments to workers over Zenoh")
     bus.add_bus_flags(co, serves=True)
-    co.add_argument("--lease", type=float, default=30.0, help="seconds a worker may hold a batch")
+    co.add_argument("--lease", type=_positive_float, default=30.0, metavar="SECONDS",
+                    help="how long a worker may hold a batch before it goes to another worker")
     co.set_defaults(func=bus.cmd_coordinator)
 
     wo = sub.add_parser("worker", help="evaluate batches pulled from a coordinator")
-    bus.add_bus_flags(wo, serves=False)
-    wo.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core)")
-    wo.add_argument("--verbose", action="store_true")
+    bus.add_bus_flags(wo, serves=False, waits=False)
+    wo.add_argument("--jobs", type=COUNT, default=None, metavar="N",
+                    help="N processes on this worker host, each pulling batches (default: one per core)")
+    wo.add_argument("--verbose", action="store_true", help="log at INFO level on stderr")
+    wo.add_argument("--quiet", action="store_true", help="no start-up or waiting lines (a worker of `grn run`)")
     wo.set_defaults(func=bus.cmd_worker)
 
     su = sub.add_parser("submit", help="submit a spec to a running coordinator; prints the experiment id")
-    su.add_argument("spec")
-    su.add_argument("--runs", type=int)
-    su.add_argument("--seed", type=int)
+    su.add_argument("spec", help="experiment spec file (TOML)")
+    su.add_argument("--runs", type=COUNT, metavar="N", help="number of runs (default: the spec's runs)")
+    su.add_argument("--seed", type=NATURAL, help="seed of the experiment (default: the spec's seed)")
     _add_set_flag(su)
     bus.add_bus_flags(su, serves=False)
     su.set_defaults(func=bus.cmd_submit)
 
     wa = sub.add_parser("watch", help="follow an experiment live; ends with its table")
-    wa.add_argument("experiment")
+    wa.add_argument("experiment", help="experiment id, as `grn submit` printed it")
     wa.add_argument("--json", action="store_true", help="one JSON object per event, then the summary")
     bus.add_bus_flags(wa, serves=False)
     wa.set_defaults(func=bus.cmd_watch)
 
     st = sub.add_parser("status", help="experiments known to the coordinator")
-    st.add_argument("experiment", nargs="?")
+    st.add_argument("experiment", nargs="?", help="experiment id (default: every experiment)")
     bus.add_bus_flags(st, serves=False)
     st.set_defaults(func=bus.cmd_status)
 
     rp = sub.add_parser("reproduce", help="run thesis tables and compare with the thesis's numbers")
     rp.add_argument("tables", nargs="*", help="e.g. 6.2 6.3 (default: all known)")
-    rp.add_argument("--runs", type=int)
+    rp.add_argument("--runs", type=COUNT, metavar="N", help="runs per row (default: the row's, as in the thesis: 50 or 100)")
     _add_set_flag(rp)
-    rp.add_argument("--jobs", type=int)
-    rp.add_argument("--markdown", help="write the comparison as markdown to this file")
-    rp.add_argument("--list", action="store_true")
-    rp.add_argument("--only", action="append", metavar="TEXT", help="rows whose spec file name contains TEXT")
+    rp.add_argument("--jobs", type=NATURAL, metavar="N",
+                    help="without --workers: N local processes for all rows (default: one per core)")
+    rp.add_argument("--markdown", metavar="FILE", help="write the comparison as markdown to this file")
+    rp.add_argument("--list", action="store_true", help="list the rows (table, label, slug, experiment id); run nothing")
+    rp.add_argument("--only", action="append", metavar="TEXT", help="rows whose slug (see --list) contains TEXT")
     rp.add_argument("--stored", action="store_true", help="compare already stored results, run nothing")
     rp.add_argument("--resume", action="store_true",
                     help="keep the runs already stored for a row's spec (also under another --runs: 20 runs "
                          "grow to 100 by running 80) and run only the missing ones")
-    rp.add_argument("--workers", type=int, default=None,
-                    help="run the rows on a coordinator in this process with N local workers over Zenoh")
+    rp.add_argument("--workers", type=NATURAL, default=None, metavar="N",
+                    help="N worker processes on a local Zenoh bus, with a coordinator in this process (default: no "
+                         "bus, see --jobs)")
     bus.add_bus_flags(rp, serves=False)  # --connect ENDPOINT: submit the rows to a running coordinator
     rp.set_defaults(func=cmd_reproduce)
+    _finish(p)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
+    args.argv = argv    # as typed: `grn run` repeats it with --resume after an interruption
     if getattr(args, "db_here", None):
         args.db = args.db_here
     try:
@@ -320,6 +464,24 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:     # `grn list | head`: the reader left; say nothing more
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    except Exception as exc:    # noqa: BLE001 - a refusal is one line; anything else stays a traceback
+        line = _refusal(exc)
+        if line is None:
+            raise
+        return fail(line)
+
+
+_REFUSALS = (("coordinator.store", "StoreError"), ("grn.errors", "ClientError"), ("grn.client", "ClientError"))
+
+
+def _refusal(exc: BaseException) -> str | None:
+    """The one-line message of a refusal (an unusable results database, a coordinator that refused or did not
+    answer), else None. Only a module already imported can have raised one, so none is imported here."""
+    for module, name in _REFUSALS:
+        cls = getattr(sys.modules.get(module), name, None)
+        if isinstance(cls, type) and isinstance(exc, cls):
+            return " ".join(str(exc).split("\n")[:1]) or type(exc).__name__
+    return None
 
 
 if __name__ == "__main__":

@@ -150,7 +150,7 @@ class Client:
         return msg
 
     def submit(self, spec: SpecSource, assignments: Iterable[str] = (), *, retries: int | None = None,
-               wait_s: float | None = None) -> str:
+               wait_s: float | None = None, resume: bool = False) -> str:
         """Submit an experiment; returns its id (the same spec always gets the same id).
 
         ``spec`` is an ExperimentSpec, a dict, TOML text, or the path (str or Path) of a .toml file;
@@ -160,7 +160,7 @@ class Client:
             SpecError: (a ClientError and a ValueError) the spec is unreadable or invalid, naming the field.
             ClientError: the coordinator refused it (``invalid_spec`` ...) or none answered (``no_reply``).
         """
-        msg = self._query(self.keys.submit, SubmitRequest(spec=as_spec(spec, assignments)), retries, wait_s)
+        msg = self._query(self.keys.submit, SubmitRequest(spec=as_spec(spec, assignments), resume=resume), retries, wait_s)
         if not isinstance(msg, SubmitReply):
             raise ClientError(f"unexpected {type(msg).__name__} in reply to a submit", "bad_reply")
         return msg.experiment

@@ -32,3 +32,10 @@ def configure() -> str | None:
     target = base / digest.hexdigest()[:16]
     numba.config.CACHE_DIR = str(target)
     return str(target)
+
+
+def kernels_cached() -> bool:
+    """True when the compiled rollout is in the cache (a run then starts in about a second, not a minute)."""
+    import numba
+    configure()
+    return any(Path(numba.config.CACHE_DIR).glob("workers_*/rollout.*.nbi"))

@@ -103,6 +103,7 @@ class SubmitRequest(_Message):
 
     type: Literal["submit_request"] = "submit_request"
     spec: ExperimentSpec
+    resume: bool = Field(False, description="keep the stored runs and checkpoints of an interrupted experiment")
 
 
 class SubmitReply(_Message):
@@ -129,8 +130,10 @@ class ExperimentStatus(BaseModel):
     state: Literal["queued", "running", "done", "failed"]
     runs: int = Field(ge=1)
     runs_done: Count = 0
-    solved: Count = Field(0, description="runs that reached success")
-    evaluations: Count = Field(0, description="evaluations so far, over all runs")
+    solved: Count = Field(0, description="runs that reached success (finished or still running)")
+    evaluations: Count = Field(0, description="evaluations so far, over all runs (stored ones included)")
+    evaluations_left: Count = Field(0, description="at most this many more (the unfinished runs' budgets)")
+    budget: Count = Field(0, description="evaluation budget of one run")
     workers: Count = Field(0, description="workers currently evaluating its batches")
 
     @model_validator(mode="after")

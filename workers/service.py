@@ -13,6 +13,7 @@ import multiprocessing as mp
 import os
 import signal
 import socket
+import sys
 import threading
 import time
 import uuid
@@ -28,6 +29,7 @@ from protocol.session import open_session
 from protocol.messages import Ack, Batch, NoWork, PullRequest, Result
 from protocol.spec import ExperimentSpec
 from workers.evaluate import evaluate
+from workers.lifetime import die_with_parent
 from workers.setup import setup
 
 log = logging.getLogger("grn.worker")
@@ -85,7 +87,7 @@ class Worker:
     """One single-threaded worker loop on its own Zenoh session."""
 
     def __init__(self, opts: BusOptions, worker_id: str | None = None, poll_s: float = 0.5,
-                 timeout_s: float = 10.0) -> None:
+                 timeout_s: float = 10.0, announce: bool = False) -> None:
         self.opts = opts
         self.keys = Keys(opts.namespace)
         self.id = worker_id or f"{socket.gethostname().split('.')[0].lower()}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
@@ -96,9 +98,13 @@ class Worker:
         self.setups = _Setups()
         self.batches_done = 0
         self._seen = False   # the coordinator's token was seen and its queryables answered since
+        self.serving = False  # warmed up: a stop request now finishes the batch in hand instead of exiting
+        self.announce = announce
+        self._waiting_said = False
 
     def run(self) -> None:
         seconds = warm_up()
+        self.serving = True
         log.info("worker %s warmed up in %.2f s", self.id, seconds)
         session = self._open()
         if session is None:
@@ -126,7 +132,10 @@ class Worker:
             try:
                 return open_session(self.opts)
             except zenoh.ZError as exc:
-                log.info("no bus yet (%s); retrying in %.1f s", exc, delay)
+                if self.announce and delay == 0.2:
+                    print(f"worker: nothing answers at {', '.join(self.opts.connect)} yet; retrying",
+                          file=sys.stderr, flush=True)
+                log.info("no bus yet (%s); retrying in %.1f s", str(exc).split(" at /")[0], delay)
                 self.stopping.wait(delay)
                 delay = min(delay * 2, 5.0)
         return None
@@ -136,7 +145,14 @@ class Worker:
         coordinator's liveliness token is seen."""
         if any(r.ok is not None for r in session.liveliness().get(self.keys.coordinator_token, timeout=1.0)):
             self._seen = True
+            if self._waiting_said and self.announce:
+                print("worker: coordinator found; serving", file=sys.stderr, flush=True)
+            self._waiting_said = False
             return True
+        if self.announce and not self._waiting_said:
+            print(f"worker: waiting for a coordinator on namespace {self.opts.namespace} "
+                  f"({', '.join(self.opts.connect) or 'loopback'}); retrying", file=sys.stderr, flush=True)
+        self._waiting_said = True
         self.stopping.wait(self.poll_s)
         return False
 
@@ -176,12 +192,21 @@ class Worker:
                 return
 
 
-def serve(opts: BusOptions, worker_id: str | None = None) -> None:
-    """Run one worker until SIGTERM/SIGINT (the batch in hand is finished first)."""
-    w = Worker(opts, worker_id)
+def serve(opts: BusOptions, worker_id: str | None = None, *, announce: bool = True,
+          parent_pid: int | None = None) -> None:
+    """Run one worker until SIGTERM/SIGINT (the batch in hand is finished first; during the warm-up it exits at
+    once). ``parent_pid``: a child of ``serve_many`` that dies with its parent."""
+    if parent_pid is not None:
+        die_with_parent(parent_pid)
+    w = Worker(opts, worker_id, announce=announce)
+    if announce and parent_pid is None:
+        print(f"worker {w.id}: {'connecting to ' + ', '.join(opts.connect) if opts.connect else 'on loopback'}; "
+              f"namespace {opts.namespace}; 1 process", file=sys.stderr, flush=True)
 
     def stop(*_):
         w.stopping.set()
+        if not w.serving:
+            raise SystemExit(0)   # still compiling: nothing in hand to finish
 
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
@@ -191,7 +216,11 @@ def serve(opts: BusOptions, worker_id: str | None = None) -> None:
 def serve_many(opts: BusOptions, jobs: int) -> None:
     """``jobs`` worker processes (one per core by default); SIGTERM is passed on to each."""
     ctx = mp.get_context("spawn")
-    procs = [ctx.Process(target=serve, args=(opts,), daemon=False) for _ in range(jobs)]
+    print(f"worker host {socket.gethostname()}: {jobs} processes, "
+          f"{'connecting to ' + ', '.join(opts.connect) if opts.connect else 'on loopback'}; namespace {opts.namespace}",
+          file=sys.stderr, flush=True)
+    procs = [ctx.Process(target=serve, args=(opts,), kwargs={"announce": i == 0, "parent_pid": os.getpid()},
+                         daemon=False) for i in range(jobs)]
     for p in procs:
         p.start()
 
