@@ -7,14 +7,13 @@ import sys
 import time
 from pathlib import Path
 
-from pydantic import ValidationError
-
 from coordinator.local import run_experiments
 from coordinator.report import Stat, describe, fisher_p, format_p, pooled, summarise, welch_p
-from coordinator.store import Store, experiment_id
+from coordinator.store import Store, StoreError, experiment_id
 from grn.bus_batch import run_specs_on_bus
 from grn.thesis_tables import ROWS, Row, pole_length_siblings
 from protocol.spec import ExperimentSpec, parse_spec, with_assignments
+from protocol.spec_errors import format_errors
 
 
 def row_spec(row: Row, runs: int | None = None, assignments: list[str] | None = None) -> ExperimentSpec:
@@ -53,7 +52,8 @@ def compare(row: Row, summary: dict) -> dict:
     if "final_mean" in t:
         ours_f = Stat.from_dict(summary["final_fitness"])
         cells["final"] = (f"{ours_f.mean_sd()} med {_fmt(ours_f.median)} / {t['final_mean']}({t['final_sd']}) "
-                          f"med {t['final_median']}, p {format_p(welch_p(ours_f, t['final_mean'], t['final_sd'], n_thesis))}")
+                          f"med {t['final_median']}, "
+                          f"p {format_p(welch_p(ours_f, t['final_mean'], t['final_sd'], n_thesis))}")
     if row.metric == "pi":
         from plants.pi import binary_value, correct_decimals
         f = summary["final_fitness"]
@@ -95,12 +95,14 @@ def compare(row: Row, summary: dict) -> dict:
 
 
 HEADER = ("| Table | Row | Runs | Success ours / thesis | Ours: mean(SD) median [best, worst] | Thesis | Welch p "
-          "| Final fitness ours / thesis | Generalisation ours | Thesis | p |\n|---|---|---|---|---|---|---|---|---|---|---|")
+          "| Final fitness ours / thesis | Generalisation ours | Thesis | p |\n"
+          "|---|---|---|---|---|---|---|---|---|---|---|")
 
 
 def markdown_row(c: dict) -> str:
     return (f"| {c['table']} | {c['row']} | {c['runs']} | {c.get('success', '-')} | {c.get('ours', '-')} | "
-            f"{c.get('thesis', '-')} | {c.get('p', '-')} | {c.get('final', '-')} | {c.get('gen_ours', '-')} | {c.get('gen_thesis', '-')} | "
+            f"{c.get('thesis', '-')} | {c.get('p', '-')} | {c.get('final', '-')} | {c.get('gen_ours', '-')} | "
+            f"{c.get('gen_thesis', '-')} | "
             f"{c.get('gen_p', '-')} |")
 
 
@@ -126,7 +128,8 @@ def compare_pooled(row: Row, siblings: list[Row], summary: dict) -> str:
     return (f"| {row.table} | {row.label} | {runs} | {100 * solved_ours / max(runs, 1):.0f}% / "
             f"{100 * solved_thesis / n_thesis:.0f}% ({solved_thesis}/{n_thesis}) | "
             f"{format_p(fisher_p(solved_ours, runs, solved_thesis, n_thesis))} | "
-            f"{ours_e.mean_sd()} / {thesis_e.mean_sd()} | {format_p(p_e)} | {ours_f.mean_sd()} / {thesis_f.mean_sd()} | "
+            f"{ours_e.mean_sd()} / {thesis_e.mean_sd()} | {format_p(p_e)} | "
+            f"{ours_f.mean_sd()} / {thesis_f.mean_sd()} | "
             f"{format_p(welch_p(ours_f, thesis_f.mean, thesis_f.sd, thesis_f.n))} |")
 
 
@@ -139,15 +142,14 @@ def _specs(rows: list[Row], args) -> list[ExperimentSpec]:
     """Every row's spec under ``--set`` / ``--runs``.
 
     Raises:
-        ValueError: a malformed assignment, or one line naming the first row refused and why."""
+        ValueError: one line per problem of the first row refused, each naming the row and the field."""
+    sets = list(args.set) + ([f"runs={args.runs}"] if args.runs is not None else [])
     specs = []
     for row in rows:
         try:
             specs.append(row_spec(row, args.runs, args.set))
-        except ValidationError as exc:
-            sets = " ".join(args.set + ([f"runs={args.runs}"] if args.runs is not None else []))
-            errors = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in exc.errors())
-            raise ValueError(f"invalid spec for row {row.slug} with {sets}: {errors}") from None
+        except ValueError as exc:   # pydantic's ValidationError is a ValueError
+            raise ValueError("\n".join(format_errors(exc, f"row {row.slug}", sets))) from None
     return specs
 
 
@@ -170,7 +172,10 @@ def main(args) -> int:
         for row, spec in zip(rows, specs):
             print(f"{row.table}\t{row.label}\t{row.slug}\t{experiment_id(spec)}")
         return 0
-    store = Store(args.db)
+    try:   # --stored reads: it neither creates a database nor adds tables to one
+        store = Store.open_existing(args.db) if args.stored else Store(args.db)
+    except StoreError as exc:
+        return _fail(str(exc))
     print(HEADER, flush=True)
     done: dict[int, str] = {}
     pooled_lines: dict[int, str] = {}

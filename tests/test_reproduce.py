@@ -190,9 +190,11 @@ def test_a_refused_set_names_the_row_and_the_field(tmp_path, capsys):
 
     assert main(["--db", str(tmp_path / "r.sqlite"), "reproduce", "6.2", "--set", "model.bogus=1", "--list"]) == 2
     out = capsys.readouterr()
-    assert out.out == "" and out.err == ("invalid spec for row t6.2-imro-spb with model.bogus=1: "
-                                         "model.imro.bogus: Extra inputs are not permitted\n")
+    assert out.out == "" and out.err.startswith("row t6.2-imro-spb: model.bogus: unknown field")
+    assert out.err.rstrip().endswith("(set by model.bogus=1)") and len(out.err.splitlines()) == 1
     assert main(["--db", str(tmp_path / "r.sqlite"), "reproduce", "6.2", "--only", "nothing", "--list"]) == 2
     assert capsys.readouterr().err == ("no thesis rows in tables 6.2 with --only nothing "
                                        "(`grn reproduce --list` names them)\n")
+    assert main(["--db", str(tmp_path / "r.sqlite"), "reproduce", "6.2", "--stored"]) == 2   # reads: creates none
+    assert capsys.readouterr().err.startswith(f"no results database at {tmp_path / 'r.sqlite'}")
     assert not (tmp_path / "r.sqlite").exists()
