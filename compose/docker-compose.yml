@@ -6,10 +6,10 @@
 # whole-line comments are not JSON). compose/README.md explains it, and how to add workers on other hosts.
 # The coordinator and the workers run in Zenoh client mode: everything goes through the router, which a
 # peer on another host (or behind NAT) would otherwise have to bypass with direct links to the coordinator.
-# They start once the router accepts connections (a client-mode worker that finds no router exits; the
-# restart policy brings it back).
+# They start once the router accepts connections (a coordinator whose client-mode session finds no router
+# exits and the restart policy brings it back; a worker waits for the router). Valid for Compose v2 and for
+# docker-compose 1.29: no top-level "name", no healthcheck "start_interval" (1.29 rejects both).
 {
-  "name": "grn",
   "services": {
     "router": {
       "build": {"context": "..", "dockerfile": "compose/Dockerfile"},
@@ -18,7 +18,7 @@
       "ports": ["7447:7447"],
       "healthcheck": {
         "test": ["CMD", "python", "-c", "import socket; socket.create_connection(('127.0.0.1', 7447), 2)"],
-        "interval": "10s", "timeout": "5s", "start_period": "30s", "start_interval": "1s", "retries": 3
+        "interval": "5s", "timeout": "5s", "start_period": "30s", "retries": 3
       },
       "restart": "unless-stopped"
     },
@@ -46,5 +46,5 @@
       "restart": "unless-stopped"
     }
   },
-  "volumes": {"grn-data": {}}
+  "volumes": {"grn-data": {"name": "grn-data"}}
 }

@@ -75,9 +75,58 @@ def test_coordinator_and_workers_reach_only_the_router_in_client_mode(compose, n
     args = parse(command(compose["services"][name]))
     assert args.connect == [f"tcp/router:{ROUTER_PORT}"] and not args.listen
     assert args.mode == "client"
-    # started once the router accepts connections: a client-mode session that finds no router fails to open
+    # started once the router accepts connections: a coordinator's client-mode session that finds no router
+    # fails to open (a worker's retries)
     assert compose["services"][name]["depends_on"]["router"]["condition"] == "service_healthy"
     assert compose["services"]["router"]["healthcheck"]["test"][0] == "CMD"
+
+
+# The property names that docker-compose 1.29.2 accepts where this file uses keys, from the schema it validates
+# with (compose/config/compose_spec.json in its package; a file without "version" is read with it). Compose v2
+# accepts all of them; 1.29 refuses any other key ("does not match any of the regexes: '^x-'").
+COMPOSE_129_TOP = {"version", "services", "networks", "volumes", "secrets", "configs"}
+COMPOSE_129_SERVICE = {
+    "blkio_config", "build", "cap_add", "cap_drop", "cgroup_parent", "command", "configs", "container_name",
+    "cpu_count", "cpu_percent", "cpu_period", "cpu_quota", "cpu_rt_period", "cpu_rt_runtime", "cpu_shares", "cpus",
+    "cpuset", "credential_spec", "depends_on", "deploy", "device_cgroup_rules", "devices", "dns", "dns_opt",
+    "dns_search", "domainname", "entrypoint", "env_file", "environment", "expose", "extends", "external_links",
+    "extra_hosts", "group_add", "healthcheck", "hostname", "image", "init", "ipc", "isolation", "labels", "links",
+    "logging", "mac_address", "mem_limit", "mem_reservation", "mem_swappiness", "memswap_limit", "network_mode",
+    "networks", "oom_kill_disable", "oom_score_adj", "pid", "pids_limit", "platform", "ports", "privileged",
+    "profiles", "pull_policy", "read_only", "restart", "runtime", "scale", "secrets", "security_opt", "shm_size",
+    "stdin_open", "stop_grace_period", "stop_signal", "storage_opt", "sysctls", "tmpfs", "tty", "ulimits", "user",
+    "userns_mode", "volumes", "volumes_from", "working_dir"}
+COMPOSE_129_HEALTHCHECK = {"disable", "interval", "retries", "start_period", "test", "timeout"}
+COMPOSE_129_BUILD = {"context", "dockerfile", "args", "labels", "cache_from", "network", "target", "shm_size",
+                     "extra_hosts", "isolation"}
+COMPOSE_129_DEPENDS_ON = {"condition"}
+COMPOSE_129_CONDITIONS = {"service_started", "service_healthy", "service_completed_successfully"}
+COMPOSE_129_VOLUME = {"driver", "driver_opts", "external", "labels", "name"}
+
+
+def _unknown(keys, allowed: set[str]) -> set[str]:
+    return {k for k in keys if k not in allowed and not k.startswith("x-")}
+
+
+def test_only_keys_that_compose_1_29_accepts(compose):
+    assert not _unknown(compose, COMPOSE_129_TOP), "top-level keys 1.29 rejects (a project `name`?)"
+    assert "version" not in compose, "no version: both Compose v2 and 1.29 read the file as the Compose spec"
+    for name, service in compose["services"].items():
+        assert not _unknown(service, COMPOSE_129_SERVICE), name
+        assert not _unknown(service.get("healthcheck", {}), COMPOSE_129_HEALTHCHECK), f"{name}: healthcheck"
+        assert not _unknown(service.get("build", {}), COMPOSE_129_BUILD), f"{name}: build"
+        for dep, cond in service.get("depends_on", {}).items():
+            assert dep in compose["services"], f"{name} depends on an unknown service {dep}"
+            assert not _unknown(cond, COMPOSE_129_DEPENDS_ON) and cond["condition"] in COMPOSE_129_CONDITIONS
+    for name, volume in compose.get("volumes", {}).items():
+        assert not _unknown(volume, COMPOSE_129_VOLUME), f"volume {name}"
+    assert compose["volumes"]["grn-data"]["name"] == "grn-data", "the store's volume does not depend on -p NAME"
+
+
+def test_the_router_health_check_probes_the_port_it_listens_on(compose):
+    router = compose["services"]["router"]
+    test = router["healthcheck"]["test"]
+    assert test[0] == "CMD" and f"('127.0.0.1', {ROUTER_PORT})" in " ".join(test)  # 0.0.0.0 includes loopback
 
 
 def test_the_worker_is_scalable(compose):
