@@ -1,8 +1,10 @@
 """Thesis-style figures of a stored experiment (``grn plot EXP``), drawn as PNG files with matplotlib's Agg.
 
-- ``<eid>-curves.png``: every run's best-so-far against evaluations (thin blue steps) and the median over runs
-  at each evaluation (bold red), as Figs. 4.4, 6.6-6.10 and 7.1-7.18. Pole balancing plots the fitness on a
-  log axis (when every value is positive; the patterns' few activations on a linear one); the goal tasks (acrobot, mountain car: fitness
+- ``<eid>-curves.png``: every run's best-so-far against evaluations (thin blue steps), the median over runs
+  at each evaluation (bold red) and, dashed, the value at which a run succeeds (the plant's success rule:
+  balanced ``success_steps``, every pattern activation or pi bit matched, the goal within ``max_steps``), with a
+  legend, as Figs. 4.4, 6.6-6.10 and 7.1-7.18. Pole balancing plots the fitness on a log axis (when every value
+  is positive; the patterns' few activations on a linear one); the goal tasks (acrobot, mountain car: fitness
   -(steps - 1)) plot the trajectory length 1 - fitness, log axis, lower is better.
 - ``<eid>-acrobot.png``: the best run's final controller swinging the acrobot up (Fig. 6.11): the links every
   k-th step coloured by time (top) and the torque applied at each step (bottom).
@@ -11,8 +13,9 @@
   and the mean trajectory length of the successful ones.
 - ``<eid>-generalisation.png``: histogram of the final controllers' scores on Whitley's 625 pole states.
 
-matplotlib is imported only inside :func:`plot_experiment` (it is the optional ``[plot]`` extra); figures are
-built on ``matplotlib.figure.Figure`` with an Agg canvas, so pyplot's global state and backend are untouched.
+matplotlib is imported only when a figure is drawn (it is the optional ``[plot]`` extra); figures are built by
+:func:`grn.figures.figure` on their own Agg canvas, so pyplot's global state and backend are untouched.
+:func:`curves_figure` returns the learning-curve figure itself, for inspection.
 """
 from __future__ import annotations
 
@@ -21,7 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["plot_experiment", "curve_matrix"]
+from grn.figures import figure, save_png
+from plants.registry import build_task
+
+__all__ = ["plot_experiment", "curve_matrix", "curves_figure", "success_threshold"]
 
 GOAL_PLANTS = ("acrobot", "mountain-car")
 POLE_PLANTS = ("single-pole", "double-pole")
@@ -57,56 +63,75 @@ def _nanmedian_columns(values: np.ndarray) -> np.ndarray:
     return out
 
 
-def _figure(figsize):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-    fig = Figure(figsize=figsize, dpi=100)
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def _save(fig, path: Path) -> Path:
-    fig.savefig(path, format="png", bbox_inches="tight")
-    return path
-
-
-def _plot_curves(spec, runs, path: Path) -> Path | None:
+def success_threshold(spec) -> tuple[float, str] | None:
+    """The curve plot's value at which a run succeeds (the rule of :meth:`plants.registry.Task.solved`, in the
+    plotted units) and its legend label; None for a plant without success (the pi series is minimised)."""
+    task = build_task(spec.plant)
     plant = spec.plant.name
-    goal = plant in GOAL_PLANTS
-    transform = (lambda f: 1.0 - f) if goal else None
+    if plant in POLE_PLANTS:
+        return float(task.max_steps), f"success: balanced {task.max_steps:,} steps"
+    if plant in GOAL_PLANTS:  # plotted 1 - fitness = k for the goal at step k; never reached: max_steps + 1
+        return float(task.max_steps), f"success: goal within {task.max_steps:,} steps"
+    if plant == "pattern":
+        return float(task.target.size), f"success: all {task.target.size} activations matched"
+    if plant == "pi" and task.target.size:
+        return float(task.target.size), f"success: all {task.target.size} bits of pi"
+    return None
+
+
+def _ylabel(spec) -> str:
+    plant = spec.plant.name
+    if plant in GOAL_PLANTS:
+        return "Trajectory length (time steps, lower is better)"
+    if plant in POLE_PLANTS:
+        return "Fitness (time steps balanced)"
+    if plant == "pi":
+        return "Fitness (correct bits of pi)" if spec.plant.mode == "binary" else "Fitness (minus the error |p - pi|)"
+    return "Fitness (matching activations)"
+
+
+def curves_figure(spec, runs):
+    """The learning-curve figure of ``runs`` (see the module docstring), or None when no run has a curve."""
+    plant = spec.plant.name
+    transform = (lambda f: 1.0 - f) if plant in GOAL_PLANTS else None
     runs = [r for r in runs if r.curve]
     if not runs:
         return None
     xs, values = curve_matrix(runs, transform)
     median = _nanmedian_columns(values)
-    fig = _figure((8, 5))
+    fig = figure((8, 5))
     ax = fig.add_subplot()
-    for row in values:
+    for k, row in enumerate(values):
         ok = ~np.isnan(row)
-        ax.step(xs[ok], row[ok], where="post", color="tab:blue", linewidth=0.6, alpha=0.7)
+        ax.step(xs[ok], row[ok], where="post", color="tab:blue", linewidth=0.6, alpha=0.7,
+                label="each run's best so far" if k == 0 else None)
     ok = ~np.isnan(median)
     ax.step(xs[ok], median[ok], where="post", color="red", linewidth=2.5, label=f"median of {len(runs)} runs")
-    finite = values[np.isfinite(values)]
+    threshold = success_threshold(spec)
+    if threshold is not None:
+        ax.axhline(threshold[0], color="black", linestyle="--", linewidth=1.2, label=threshold[1])
+    shown = values[np.isfinite(values)]
+    shown = np.append(shown, threshold[0]) if threshold is not None else shown
     # log axis for the pole and goal tasks (Fig. 6.6); a pattern's few matching activations read better linearly
-    if plant != "pattern" and finite.size and (finite > 0).all():
+    if plant not in ("pattern", "pi") and shown.size and (shown > 0).all():
         ax.set_yscale("log")
-        if finite.max() < 100 * finite.min():  # under two decades: label the ticks as plain numbers
+        if shown.max() < 100 * shown.min():  # under two decades: label the ticks as plain numbers
             from matplotlib.ticker import FuncFormatter
             plain = FuncFormatter(lambda v, _: f"{v:g}")
             ax.yaxis.set_major_formatter(plain)
             ax.yaxis.set_minor_formatter(plain)
     ax.set_xlim(0, max(int(xs[-1]), 1))
     ax.set_xlabel("Evaluations")
-    if goal:
-        ax.set_ylabel("Trajectory length (time steps, lower is better)")
-    elif plant in POLE_PLANTS:
-        ax.set_ylabel("Fitness (time steps balanced)")
-    else:
-        ax.set_ylabel("Fitness (matching activations)")
+    ax.set_ylabel(_ylabel(spec))
     ax.set_title(_title(spec))
     ax.grid(True, which="major", alpha=0.3)
     ax.legend(loc="best")
-    return _save(fig, path)
+    return fig
+
+
+def _plot_curves(spec, runs, path: Path) -> Path | None:
+    fig = curves_figure(spec, runs)
+    return None if fig is None else save_png(fig, path)
 
 
 def _best_run(runs):
@@ -141,7 +166,7 @@ def _plot_acrobot(spec, runs, path: Path) -> Path | None:
     norm = Normalize(0, max(n - 1, 1))
     cmap = matplotlib.colormaps["viridis"]
 
-    fig = _figure((8, 9))
+    fig = figure((8, 9))
     top, bottom = fig.subplots(2, 1, gridspec_kw={"height_ratios": [3, 1]})
     segs = np.concatenate([np.stack([np.zeros_like(elbow), elbow], axis=1),
                            np.stack([elbow, tip], axis=1)])
@@ -169,7 +194,7 @@ def _plot_acrobot(spec, runs, path: Path) -> Path | None:
     bottom.set_xlabel("Time step")
     bottom.set_ylabel("Torque (N m)")
     bottom.grid(True, alpha=0.3)
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def _mc_axes(ax, xs, vs):
@@ -183,7 +208,7 @@ def _mc_axes(ax, xs, vs):
 
 def _mc_map(spec, matrix, xs, vs, title, label, cmap, fmt, path: Path, vmin=None, vmax=None) -> Path:
     import matplotlib
-    fig = _figure((8, 7))
+    fig = figure((8, 7))
     ax = fig.add_subplot()
     cm_ = matplotlib.colormaps[cmap].with_extremes(bad="tab:red")
     masked = np.ma.masked_invalid(matrix)
@@ -205,7 +230,7 @@ def _mc_map(spec, matrix, xs, vs, title, label, cmap, fmt, path: Path, vmin=None
     ax.set_title(f"{_title(spec)}\n{title}")
     bar = fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04)
     bar.set_label(label)
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def _plot_mountain_car(spec, runs, eid: str, out_dir: Path) -> list[Path]:
@@ -237,7 +262,7 @@ def _plot_generalisation(spec, runs, path: Path) -> Path | None:
         return None
     scores = np.array([r.generalisation["score"] for r in runs], dtype=np.float64)
     states = int(runs[0].generalisation.get("states", 625))
-    fig = _figure((8, 5))
+    fig = figure((8, 5))
     ax = fig.add_subplot()
     ax.hist(scores, bins=np.linspace(0, states, 26), color="tab:blue", edgecolor="black")
     ax.axvline(float(np.mean(scores)), color="red", linewidth=2, label=f"mean {np.mean(scores):.1f}")
@@ -248,7 +273,7 @@ def _plot_generalisation(spec, runs, path: Path) -> Path | None:
     ax.set_ylabel("Runs")
     ax.set_title(f"{_title(spec)}\nfinal controllers' generalisation scores ({len(runs)} runs)")
     ax.legend(loc="best")
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def plot_experiment(store, eid: str, out_dir: Path) -> list[Path]:

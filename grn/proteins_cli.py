@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from grn.figures import figure, save_png
+
 __all__ = ["add_commands", "cmd_show", "cmd_stats", "parse_params"]
 
 
@@ -85,14 +87,6 @@ def _plain(code: int, params: np.ndarray, portions: int) -> list:
     return [int(v) if r.integer[k] else float(v) for k, v in enumerate(params)]
 
 
-def _figure(figsize):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-    fig = Figure(figsize=figsize, dpi=100)
-    FigureCanvasAgg(fig)
-    return fig
-
-
 def _draw(ax, pixels: np.ndarray, title: str | None = None) -> None:
     img = np.full(225, np.nan)
     img[:len(pixels)] = pixels
@@ -106,7 +100,7 @@ def _draw(ax, pixels: np.ndarray, title: str | None = None) -> None:
 def _png_one(path: str, label: str, code: int, pixels: np.ndarray) -> None:
     from models import proteins as P
     if code == P.ENC_LANDSCAPE:     # Fig. 5.7: the one-dimensional array and its 15 x 15 view
-        fig = _figure((7.0, 2.6))
+        fig = figure((7.0, 2.6))
         gs = fig.add_gridspec(1, 2, width_ratios=[2.4, 1])
         ax = fig.add_subplot(gs[0])
         ax.imshow(pixels[None, :], cmap="gray", vmin=0, vmax=127, aspect="auto", interpolation="nearest",
@@ -119,9 +113,9 @@ def _png_one(path: str, label: str, code: int, pixels: np.ndarray) -> None:
         _draw(fig.add_subplot(gs[1]), pixels)
         fig.suptitle(label, fontsize=9)
     else:
-        fig = _figure((2.6, 2.8))
+        fig = figure((2.6, 2.8))
         _draw(fig.add_subplot(1, 1, 1), pixels, label)
-    fig.savefig(path, format="png", bbox_inches="tight")
+    save_png(fig, path)
 
 
 def _show_seeds(args) -> int:
@@ -131,11 +125,11 @@ def _show_seeds(args) -> int:
     maps = [P.bitmap("fractal", s) for s in P.FRACTAL_SEEDS]
     if args.png:
         try:
-            fig = _figure((10.0, 4.4))
+            fig = figure((10.0, 4.4))
             for k, (s, m) in enumerate(zip(P.FRACTAL_SEEDS, maps)):
                 _draw(fig.add_subplot(2, 5, k + 1), m, f"{k}: ({s[0]:.3f}, {s[1]:.3f}, {s[2]:.3f})")
             fig.suptitle("The ten pre-evolved fractal proteins (Fig. 3.5)", fontsize=10)
-            fig.savefig(args.png, format="png", bbox_inches="tight")
+            save_png(fig, args.png)
         except ImportError:
             return _fail("--png needs matplotlib: pip install 'grn-control[plot]'")
         except OSError as exc:
@@ -209,7 +203,7 @@ def _stats_figures(st, label: str, out: Path) -> list[Path]:
     cdf = np.cumsum(st.values)
     strip = np.searchsorted(cdf, (np.arange(1000) + 0.5) / 1000.0).clip(0, 127)
     mondrian = st.encoding == P.ENC_MONDRIAN
-    fig = _figure((7.0, 1.8) if mondrian else (6.0, 1.2))
+    fig = figure((7.0, 1.8) if mondrian else (6.0, 1.2))
     if mondrian:
         gs = fig.add_gridspec(1, 2, width_ratios=[1, 4])
         _draw(fig.add_subplot(gs[0]), st.mean_protein, "average protein")
@@ -221,9 +215,9 @@ def _stats_figures(st, label: str, out: Path) -> list[Path]:
     ax.set_yticks([])
     ax.set_title(f"{label}: pixel values, each shade's width proportional to its frequency", fontsize=9)
     files.append(out / f"{label}-a-gradient.png")
-    fig.savefig(files[-1], format="png", bbox_inches="tight")
+    save_png(fig, files[-1])
 
-    fig = _figure((6.0, 3.2))
+    fig = figure((6.0, 3.2))
     ax = fig.add_subplot(1, 1, 1)
     ax.bar(np.arange(1, 128), st.nonblack, width=1.0, color="0.3")
     ax.set_xlim(0.5, 127.5)
@@ -231,9 +225,9 @@ def _stats_figures(st, label: str, out: Path) -> list[Path]:
     ax.set_ylabel("proportion of non-black pixels")
     ax.set_title(f"{label}: non-black pixel values", fontsize=9)
     files.append(out / f"{label}-b-nonblack.png")
-    fig.savefig(files[-1], format="png", bbox_inches="tight")
+    save_png(fig, files[-1])
 
-    fig = _figure((6.0, 3.2))
+    fig = figure((6.0, 3.2))
     ax = fig.add_subplot(1, 1, 1)
     ax.bar(np.arange(st.length + 1), st.black_counts, width=1.0, color="0.3")
     ax.set_xlim(-0.5, st.length + 0.5)
@@ -241,7 +235,7 @@ def _stats_figures(st, label: str, out: Path) -> list[Path]:
     ax.set_ylabel("proportion of proteins")
     ax.set_title(f"{label}: black pixels per protein", fontsize=9)
     files.append(out / f"{label}-c-blacks.png")
-    fig.savefig(files[-1], format="png", bbox_inches="tight")
+    save_png(fig, files[-1])
     return files
 
 

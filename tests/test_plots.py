@@ -15,7 +15,7 @@ pytest.importorskip("matplotlib")
 from coordinator.experiment import RunResult  # noqa: E402
 from coordinator.local import run_experiment  # noqa: E402
 from coordinator.store import Store  # noqa: E402
-from grn.plots import curve_matrix, plot_experiment  # noqa: E402
+from grn.plots import curve_matrix, curves_figure, plot_experiment, success_threshold  # noqa: E402
 from protocol.spec import parse_spec  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -68,6 +68,53 @@ def test_plot_experiment_writes_the_figures(experiments, tmp_path, key):
         _check_png(Path(f))
 
 
+THRESHOLDS = {"pole": (100_000.0, "success: balanced 100,000 steps"),
+              "acrobot": (4000.0, "success: goal within 4,000 steps"),
+              "mc": (1000.0, "success: goal within 1,000 steps")}
+
+
+def _threshold_lines(ax) -> list[float]:
+    """The y of every horizontal line spanning the axes (axhline: x from 0 to 1 in axes coordinates)."""
+    return [float(line.get_ydata()[0]) for line in ax.get_lines()
+            if list(line.get_xdata()) == [0, 1] and len(set(line.get_ydata())) == 1
+            and line.get_transform() == ax.get_yaxis_transform()]
+
+
+@pytest.mark.parametrize("key", list(SPECS))
+def test_the_curves_have_a_legend_and_the_success_line(experiments, key):
+    _, store, ids = experiments
+    spec, runs = store.spec(ids[key]), store.runs(ids[key])
+    ax = curves_figure(spec, runs).axes[0]
+    value, label = THRESHOLDS[key]
+    assert success_threshold(spec) == (value, label)
+    assert _threshold_lines(ax) == [value]
+    legend = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert legend == ["each run's best so far", f"median of {len(runs)} runs", label]
+    low, high = ax.get_ylim()
+    assert low < value < high or value == high      # the line is inside the drawn range
+
+
+def _hand_made(plant: dict) -> tuple:
+    spec = parse_spec({"title": "hand-made", "runs": 2, "plant": plant, "model": {"name": "fgrn"},
+                       "search": {"name": "fga"}})
+    runs = [RunResult(run=k, solved=False, evaluations_to_success=None, evaluations=50, best_fitness=-0.5,
+                      best_steps=0, curve=[(1, -3.0 + k), (20, -0.5)]) for k in range(2)]
+    return spec, runs
+
+
+def test_a_pattern_succeeds_at_all_its_activations_and_the_pi_series_never():
+    from plants.patterns import target
+    spec, runs = _hand_made({"name": "pattern", "pattern": 2})
+    ax = curves_figure(spec, runs).axes[0]
+    assert _threshold_lines(ax) == [float(target(2).size)]
+    spec, runs = _hand_made({"name": "pi", "mode": "series"})
+    assert success_threshold(spec) is None
+    ax = curves_figure(spec, runs).axes[0]
+    assert _threshold_lines(ax) == [] and len(ax.get_legend().get_texts()) == 2
+    spec, _ = _hand_made({"name": "pi", "mode": "binary"})
+    assert success_threshold(spec) == (float(spec.plant.iterations), f"success: all {spec.plant.iterations} bits of pi")
+
+
 def test_pole_generalisation_histogram(tmp_path):
     """A pole experiment with Whitley's grid gets the score histogram (runs built by hand: a random-start
     run to success takes too long for a unit test)."""
@@ -114,6 +161,23 @@ def test_cli_plot_prints_the_files(experiments, tmp_path):
     assert [p.name for p in printed] == [f"{ids['mc']}-{s}.png" for s in EXPECTED["mc"]]
     for p in printed:
         _check_png(p)
+
+
+def test_cli_plot_draws_the_latest_experiment_by_default(experiments, tmp_path, capsys):
+    from grn.cli import main
+    db, store, ids = experiments
+    latest = store.latest()
+    assert latest == ids["mc"]                       # the fixture stores mountain car last
+    assert main(["--db", str(db), "plot", "--out", str(tmp_path)]) == 0
+    assert [Path(line).name for line in capsys.readouterr().out.split()] == [
+        f"{latest}-{s}.png" for s in EXPECTED["mc"]]
+
+
+def test_cli_plot_without_a_database_creates_none(tmp_path, capsys):
+    from grn.cli import main
+    assert main(["--db", str(tmp_path / "none.sqlite"), "plot", "--out", str(tmp_path / "figs")]) == 2
+    assert capsys.readouterr().err.startswith(f"no results database at {tmp_path / 'none.sqlite'}")
+    assert not (tmp_path / "none.sqlite").exists() and not (tmp_path / "figs").exists()
 
 
 def test_cli_plot_unknown_experiment_fails(experiments, tmp_path):
