@@ -140,7 +140,7 @@ def _imro_rows() -> list[Row]:
     return rows
 
 
-# ---- the FGRN family (chapters 3-7) ---------------------------------------------------------------------------
+# ---- FGRN (Tables 3.3-6.3) and IMRO(Landscape) (Tables 7.1-7.3) ----------------------------------------------
 FGA = {"name": "fga"}
 # §4.2: the original FGRN (inputs in [0, 1]); §4.4: negative inputs; §4.4 doubled range; §4.5: + CT check.
 FGRN_ORIGINAL = {"name": "fgrn"}
