@@ -49,6 +49,7 @@ class _Experiment:
     waiting: set[int] = field(default_factory=set)                 # runs with work on the bus
     results: dict[int, RunResult] = field(default_factory=dict)
     requests: int = 0
+    simulated: int = 0                                             # rows delivered since this coordinator started
     checkpointed: dict[int, float] = field(default_factory=dict)   # run -> monotonic time of its last checkpoint
     items: dict[tuple, list[tuple[int, int, int]]] = field(default_factory=dict)  # item key -> (run, offset, n)
 
@@ -101,6 +102,7 @@ class Coordinator:
 
     # ---- lifecycle -----------------------------------------------------------------------------------
     def start(self) -> "Coordinator":
+        Store(self.db_path).close()  # an unusable database raises StoreError here, not in the loop's thread
         self.session = open_session(self.opts)
         s = self.session
         self._decls = [
@@ -190,7 +192,7 @@ class Coordinator:
             solved=sum(r.solved for r in e.results.values()) + sum(d.solved_at is not None for d in drivers),
             evaluations=sum(r.evaluations for r in e.results.values()) + sum(d.used for d in drivers),
             evaluations_left=sum(max(0, d.limit - d.used) for d in drivers), budget=e.spec.budget.evaluations,
-            workers=len(self._workers))
+            rows_simulated=e.simulated, workers=len(self._workers))
 
     def _on_work(self, payload: bytes, key: str):
         msg = codec.decode(payload, PullRequest)
@@ -388,6 +390,7 @@ class Coordinator:
         driver = exp.drivers[run]
         driver.deliver(fitness)
         exp.waiting.discard(run)
+        exp.simulated += len(fitness)
         if driver.at_generation_boundary and not driver.finished:
             now = time.monotonic()
             if now - exp.checkpointed.get(run, -math.inf) >= self.checkpoint_interval_s:

@@ -134,6 +134,8 @@ class ExperimentStatus(BaseModel):
     evaluations: Count = Field(0, description="evaluations so far, over all runs (stored ones included)")
     evaluations_left: Count = Field(0, description="at most this many more (the unfinished runs' budgets)")
     budget: Count = Field(0, description="evaluation budget of one run")
+    rows_simulated: Count = Field(0, description="rows the workers evaluated since this coordinator started (a "
+                                                 "known elite's fitness is reused, not simulated)")
     workers: Count = Field(0, description="workers currently evaluating its batches")
 
     @model_validator(mode="after")

@@ -280,7 +280,7 @@ class Bus:
 
     def wait_listening(self, router: Proc, timeout: float = 30) -> Proc:
         """Until ``grn router`` says it listens (it prints that once its session is open)."""
-        wait_for(lambda: "router listening on" in router.stderr() or not router.alive, timeout,
+        wait_for(lambda: "router: listening on" in router.stderr() or not router.alive, timeout,
                  "the router to listen", diagnostics=self.diagnostics)
         assert router.alive, router.tail()
         return router

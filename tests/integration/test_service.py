@@ -45,7 +45,7 @@ def test_results_do_not_depend_on_the_number_of_workers(bus, reference, workers)
     check_store(db, reference, eid)
     client = bus.client(port)
     st = bus.status(client, eid)
-    assert (st.state, st.runs_done, st.evaluations) == ("done", 4, reference.simulated)
+    assert (st.state, st.runs_done, st.rows_simulated) == ("done", 4, reference.simulated)
 
 
 def cpu_state(proc) -> str:
@@ -103,7 +103,7 @@ def test_killed_and_hung_workers_lose_and_double_count_nothing(bus, reference):
     check_store(db, reference, eid)
     st = bus.status(client, eid)
     # every generation's rows were delivered to the runs exactly once
-    assert (st.state, st.runs_done, st.evaluations) == ("done", 4, reference.simulated)
+    assert (st.state, st.runs_done, st.rows_simulated) == ("done", 4, reference.simulated)
 
     # the hung worker wakes up with a stale lease: its late result is refused ("result ... not accepted" in its
     # log), or the reply to the pull it was stopped in is lost; either way nothing changes. Then it goes back to
@@ -116,7 +116,7 @@ def test_killed_and_hung_workers_lose_and_double_count_nothing(bus, reference):
                       '[model]\nname = "imro"\n[budget]\nevaluations = 100\n')
     assert bus.watch(port, bus.submit(port, second))["run_count"] == 1
     check_store(db, reference, eid)
-    assert bus.status(client, eid).evaluations == reference.simulated
+    assert bus.status(client, eid).rows_simulated == reference.simulated
     assert coordinator.alive and hung.alive and "Traceback" not in hung.stderr()
 
 
@@ -169,7 +169,7 @@ def test_coordinator_killed_and_restarted_resumes_from_its_store(bus, reference)
     assert saved and max(saved.values()) >= 1
 
     second = bus.coordinator(listen=port, db=db, name="coordinator-restarted")
-    wait_for(lambda: f"experiment {eid} resumed: {4 - done} runs to go" in second.stderr(), 30,
+    wait_for(lambda: f"experiment {eid} resumed: {done} runs stored, {4 - done} to go" in second.stderr(), 30,
              "the restarted coordinator to resume the experiment", diagnostics=bus.diagnostics)
     summary = bus.watch(port, eid)
     assert summary["runs"] == reference.runs
@@ -178,7 +178,10 @@ def test_coordinator_killed_and_restarted_resumes_from_its_store(bus, reference)
     check_store(db, reference, eid)
     # it went on from the checkpoints: fewer rows simulated since the restart than in a whole experiment
     st = bus.status(bus.client(port), eid)
-    assert st.state == "done" and 0 < st.evaluations < reference.simulated
+    assert st.state == "done" and 0 < st.rows_simulated < reference.simulated
+    # while the counters of the runs survive the restart: they end at the true totals
+    assert st.evaluations == sum(reference.evaluations.values())
+    assert st.solved == sum(r["solved"] for r in reference.runs)
 
 
 @pytest.mark.slow
@@ -231,7 +234,7 @@ def test_router_topology_with_the_compose_files_commands(bus, reference):
     assert res.returncode == 0, res.stderr
     fields = res.stdout.strip().split("\t")
     assert fields[:3] == [eid, "done", "runs 4/4"]
-    assert f"evaluations {reference.simulated}" in fields
+    assert f"evaluations {sum(reference.evaluations.values())}" in fields
 
 
 @pytest.mark.slow
