@@ -17,6 +17,7 @@ STATUS_TIMEOUT = 0     # ran max_steps (for pole balancing: success)
 STATUS_FAILED = 1      # the plant failed (pole fell, cart left the track)
 STATUS_GOAL = 2        # goal reached (acrobot, mountain car, whole pattern matched)
 STATUS_NAN = 3         # non-finite state: fitness -inf
+STATUS_REFUSED = 4     # the worker could not evaluate the batch at all (its reason says why): fitness -inf
 
 STATUS_NAMES = {STATUS_TIMEOUT: "timeout", STATUS_FAILED: "failed", STATUS_GOAL: "goal",
-                STATUS_NAN: "non-finite plant state"}
+                STATUS_NAN: "non-finite plant state", STATUS_REFUSED: "batch refused"}

@@ -6,7 +6,8 @@ all of them, discriminated by ``type``. :mod:`protocol.codec` turns them into by
 Who sends what (keys in :mod:`protocol.keys`):
 
 - client -> coordinator: SubmitRequest -> SubmitReply | ErrorReply; StatusRequest -> StatusReply | ErrorReply
-- worker -> coordinator: WorkerHello; PullRequest -> Batch | NoWork; Result -> Ack
+- worker -> coordinator: PullRequest -> Batch | NoWork; Result -> Ack (a worker announces itself by a
+  liveliness token)
 - coordinator -> subscribers: Progress, Event
 
 Arrays (``Batch.genomes`` ...) are numpy arrays of an exact dtype and number of dimensions; the models check
@@ -28,7 +29,7 @@ from .spec import ExperimentSpec, ModelSpec, PlantSpec
 __all__ = [
     "SCHEMA_VERSION", "Message", "MESSAGE_TYPES", "Id",
     "SubmitRequest", "SubmitReply", "StatusRequest", "StatusReply", "ExperimentStatus",
-    "WorkerHello", "PullRequest", "Batch", "NoWork", "Result", "Ack", "Progress", "Event", "ErrorReply",
+    "PullRequest", "Batch", "NoWork", "Result", "Ack", "Progress", "Event", "ErrorReply",
     "format_validation_error",
 ]
 
@@ -154,16 +155,6 @@ class StatusReply(_Message):
 
 
 # --------------------------------------------------------------------------------------------- workers
-
-
-class WorkerHello(_Message):
-    """Worker -> coordinator: who I am (``jobs`` = parallel evaluation processes)."""
-
-    type: Literal["worker_hello"] = "worker_hello"
-    worker: Id
-    host: str
-    jobs: int = Field(ge=1, le=MAX_CAPACITY)
-    version: str
 
 
 class PullRequest(_Message):
@@ -377,7 +368,7 @@ def format_validation_error(exc: ValidationError, limit: int = 5) -> str:
     return "; ".join(parts)
 
 
-_ALL = (SubmitRequest, SubmitReply, StatusRequest, StatusReply, WorkerHello, PullRequest, Batch, NoWork, Result,
+_ALL = (SubmitRequest, SubmitReply, StatusRequest, StatusReply, PullRequest, Batch, NoWork, Result,
         Ack, Progress, Event, ErrorReply)
 
 Message = Annotated[Union[_ALL], Field(discriminator="type")]  # type: ignore[valid-type]

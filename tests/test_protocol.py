@@ -22,8 +22,7 @@ from pydantic import ValidationError
 from protocol.codec import CodecError, decode, encode
 from protocol.keys import Keys, check_id
 from protocol.messages import (MESSAGE_TYPES, Ack, Batch, ErrorReply, Event, ExperimentStatus, NoWork, Progress,
-                               PullRequest, Result, StatusReply, StatusRequest, SubmitReply, SubmitRequest,
-                               WorkerHello)
+                               PullRequest, Result, StatusReply, StatusRequest, SubmitReply, SubmitRequest)
 from protocol.spec import IMROSpec, PoleSpec, parse_spec
 
 FAST = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -54,7 +53,6 @@ SAMPLES = [
     StatusRequest(experiment="exp-1"),
     StatusReply(experiments=[ExperimentStatus(experiment="exp-1", title="IMRO", state="running", runs=50,
                                               runs_done=3, solved=2, evaluations=12345, workers=4)]),
-    WorkerHello(worker="w-1", host="node7.lab", jobs=8, version="0.1.0"),
     PullRequest(worker="w-1", capacity=64),
     batch(),
     NoWork(retry_after_s=0.5),
@@ -153,7 +151,7 @@ def test_numpy_scalars_and_arrays_inside_dicts():
 
 
 def test_json_keeps_minus_infinity():
-    p = SAMPLES[11]
+    p = next(m for m in SAMPLES if isinstance(m, Progress) and m.best_fitness == -np.inf)
     assert '"-Infinity"' in p.model_dump_json() and Progress.model_validate_json(p.model_dump_json()) == p
 
 

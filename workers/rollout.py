@@ -114,11 +114,6 @@ def observe(state: np.ndarray, obs_spec: np.ndarray, obs: np.ndarray) -> None:
             obs[k] = math.cos(v)
 
 
-@njit(cache=True)
-def action_value(mode: int, outputs: np.ndarray, magnitude: float) -> float:
-    return _action(mode, outputs, 0, magnitude)
-
-
 @njit(cache=True, error_model="numpy", _nrt=False)
 def _action(mode: int, outputs: np.ndarray, u0: int, magnitude: float) -> float:
     if mode == ACTION_BANG_BANG:

@@ -21,6 +21,7 @@ import uuid
 import numpy as np
 import zenoh
 
+from plants.kinds import STATUS_REFUSED
 from plants.registry import evaluation_seeds
 from protocol import codec
 from protocol.bus import BusOptions
@@ -71,7 +72,7 @@ def evaluate_batch(batch: Batch, setups: _Setups, worker: str) -> Result:
         reason = f"batch refused: {type(exc).__name__}: {exc}"
         log.warning("%s %s", batch.batch, reason)
         return Result(batch=batch.batch, worker=worker, fitness=np.full(n, -np.inf), steps=np.zeros(n, np.int64),
-                      status=np.full(n, 3, np.int64), reasons=[reason] * n)
+                      status=np.full(n, STATUS_REFUSED, np.int64), reasons=[reason] * n)
 
 
 def warm_up() -> float:

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import zenoh
 
+from plants.kinds import STATUS_REFUSED
 from protocol import codec
 from protocol.keys import Keys
 from protocol.messages import (Ack, Batch, ErrorReply, NoWork, PullRequest, Result, StatusReply, StatusRequest,
@@ -328,6 +329,7 @@ def test_a_worker_answers_bad_batches_with_minus_inf_and_keeps_serving(bus):
         r = got[bid]
         assert r.worker and np.isneginf(r.fitness).all() and len(r.fitness) == 4, (bid, r)
         assert all(reason and reason.startswith("batch refused") for reason in r.reasons), (bid, r.reasons)
+        assert (r.status == STATUS_REFUSED).all(), (bid, r.status)   # not the plant's non-finite-state code
     assert "plant" in got["bogus-plant"].reasons[0] and "state_size" in got["bogus-model"].reasons[0]
     want = evaluate(task, model, g, starts)
     nan = got["nan-genome"]
