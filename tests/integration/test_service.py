@@ -268,7 +268,7 @@ def test_tls_and_password_with_the_compose_json5_files(bus):
     for name, target, flags in (("wrong password", tls, ("--mode", "client", "--zenoh-config", str(wrong_cfg))),
                                 ("plain TCP", endpoint(port), ("--mode", "client")),
                                 ("plain TCP, peer mode", endpoint(port), ())):
-        res = bus.grn("status", eid, "--connect", target, *flags, timeout=30)
+        res = bus.grn("status", eid, "--connect", target, *flags, "--timeout", "3", timeout=30)
         assert res.returncode != 0 and eid not in res.stdout, (name, res)
 
 
@@ -303,8 +303,9 @@ def test_a_worker_started_before_its_coordinator_waits_for_it(bus):
 
 def test_a_client_that_cannot_reach_its_router_exits_2_with_a_message(bus):
     (port,) = free_ports(1)  # nothing listens there
-    res = bus.grn("status", "--mode", "client", "--connect", endpoint(port), timeout=30)
+    res = bus.grn("status", "--mode", "client", "--connect", endpoint(port), "--timeout", "3", timeout=30)
     assert res.returncode == 2 and "Traceback" not in res.stderr, res
+    assert endpoint(port) in res.stderr and "within 3 s" in res.stderr and ".rs:" not in res.stderr, res
 
 
 def test_submit_refuses_a_misspelt_spec_and_prints_only_the_id_of_a_valid_one(bus, reference):
