@@ -154,13 +154,15 @@ class Client:
         """Submit an experiment; returns its id (the same spec always gets the same id).
 
         ``spec`` is an ExperimentSpec, a dict, TOML text, or the path (str or Path) of a .toml file;
-        ``assignments`` are ``dotted.key=VALUE`` overrides, as ``grn submit --set``.
+        ``assignments`` are ``dotted.key=VALUE`` overrides, as ``grn submit --set``. ``resume``: an interrupted
+        experiment keeps its stored runs and checkpoints (a running one always does); otherwise it starts afresh.
 
         Raises:
             SpecError: (a ClientError and a ValueError) the spec is unreadable or invalid, naming the field.
             ClientError: the coordinator refused it (``invalid_spec`` ...) or none answered (``no_reply``).
         """
-        msg = self._query(self.keys.submit, SubmitRequest(spec=as_spec(spec, assignments), resume=resume), retries, wait_s)
+        request = SubmitRequest(spec=as_spec(spec, assignments), resume=resume)
+        msg = self._query(self.keys.submit, request, retries, wait_s)
         if not isinstance(msg, SubmitReply):
             raise ClientError(f"unexpected {type(msg).__name__} in reply to a submit", "bad_reply")
         return msg.experiment
