@@ -23,7 +23,7 @@ RUN pip install . && rm -rf /src
 RUN useradd --create-home --uid 10001 grn && mkdir -p /data && chown grn:grn /data
 USER grn
 # compile the numba rollouts into the image's cache, so a worker starts in about a second
-RUN python -c "from workers.service import warm_up; print(f'rollouts compiled in {warm_up():.1f} s')"
+RUN grn warmup
 
 WORKDIR /data
 VOLUME ["/data"]

@@ -6,6 +6,9 @@ import sys
 import time
 
 from coordinator.store import experiment_id
+from grn.bus_commands import bus_options
+from grn.client import Client, ClientError
+from grn.local_bus import LocalBus
 from protocol.spec import ExperimentSpec
 
 
@@ -16,9 +19,6 @@ def run_specs_on_bus(args, specs: list[ExperimentSpec], labels: list[str], emit,
     summary (:func:`coordinator.report.summary_object`) as it finishes. With ``--resume`` an experiment the
     coordinator has finished before is taken from its store; an unfinished one is resumed there in any case.
     A coordinator that stops answering (restarting) is waited for ``patience_s``. Returns the exit code."""
-    from grn.bus_commands import bus_options
-    from grn.local_bus import LocalBus
-    from grn.client import Client, ClientError
 
     def serve(client) -> int:
         t0 = time.time()
@@ -65,7 +65,6 @@ def run_specs_on_bus(args, specs: list[ExperimentSpec], labels: list[str], emit,
 
 def _finished_summary(client, eid: str) -> dict | None:
     """The coordinator's stored summary of a finished experiment, or None (running or never seen)."""
-    from grn.client import ClientError
     try:
         return client.summary(eid)
     except ClientError as exc:

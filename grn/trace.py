@@ -11,12 +11,12 @@ from collections.abc import Callable
 
 from coordinator.experiment import RunDriver, RunResult, run_one
 from protocol.spec import ExperimentSpec
+from workers.evaluate import evaluate
 
 
 def trace_run(spec: ExperimentSpec, run: int, on_row: Callable[[dict], None]) -> RunResult:
     """Run ``run`` as `grn run` does, calling ``on_row({generation, evaluations, best, solved_at, layers})`` after
     every completed generation and once more at the end (with ``finished``)."""
-    from workers.evaluate import evaluate
 
     last: list[RunDriver] = []
 

@@ -12,6 +12,8 @@ import hashlib
 import os
 from pathlib import Path
 
+import numba
+
 _ROOT = Path(__file__).resolve().parents[1]
 _SOURCES = ("plants", "models", "workers/rollout.py")
 
@@ -19,7 +21,6 @@ _SOURCES = ("plants", "models", "workers/rollout.py")
 @functools.cache
 def configure() -> str | None:
     """Point numba's cache at ``<cache>/grn-control/numba/<hash>``; returns the directory (None if preset)."""
-    import numba
     if os.environ.get("NUMBA_CACHE_DIR"):
         return None
     digest = hashlib.sha256(numba.__version__.encode())
@@ -36,6 +37,5 @@ def configure() -> str | None:
 
 def kernels_cached() -> bool:
     """True when the compiled rollout is in the cache (a run then starts in about a second, not a minute)."""
-    import numba
     configure()
     return any(Path(numba.config.CACHE_DIR).glob("workers_*/rollout.*.nbi"))
