@@ -89,7 +89,7 @@ class Coordinator:
         self._wake = threading.Event()
         self._stop = threading.Event()
         self._workers: set[str] = set()
-        self._accepted: set[str] = set()          # submitted, not yet admitted by the loop
+        self._accepted: dict[str, ExperimentSpec] = {}  # submitted, not yet admitted by the loop
         self._seq = 0
         self._thread: threading.Thread | None = None
         self.session = None
@@ -167,7 +167,7 @@ class Coordinator:
             return ErrorReply(code="invalid_spec", message=f"spec cannot be built: {exc}", field="model")
         eid = experiment_id(msg.spec)
         with self._lock:
-            self._accepted.add(eid)
+            self._accepted[eid] = msg.spec
         self._submitted.put((eid, msg.spec, msg.resume))
         self._wake.set()
         return SubmitReply(experiment=eid)
@@ -177,6 +177,10 @@ class Coordinator:
         with self._lock:
             exps = [e for e in self.experiments.values() if msg.experiment in (None, e.eid)]
             rows = [self._status_row(e) for e in exps]
+            rows += [ExperimentStatus(experiment=eid, title=spec.title, state="queued", runs=spec.runs,
+                                      budget=spec.budget.evaluations, workers=len(self._workers))
+                     for eid, spec in self._accepted.items()
+                     if eid not in self.experiments and msg.experiment in (None, eid)]
         if msg.experiment is not None and not rows:
             return ErrorReply(code="unknown_experiment", message=f"no experiment {msg.experiment!r}",
                               field="experiment")
@@ -285,7 +289,7 @@ class Coordinator:
                         state = store.status_of(eid)
                         self._admit(store, eid, spec, resume=state == "running" or (resume and state is not None))
                     with self._lock:
-                        self._accepted.discard(eid)
+                        self._accepted.pop(eid, None)
                 while True:
                     try:
                         fin = self._finished.get_nowait()
@@ -439,15 +443,28 @@ def describe_endpoints(opts: BusOptions) -> str:
 
 
 def serve(opts: BusOptions, db_path: str, lease_s: float = 30.0) -> None:
-    """Run a coordinator until SIGTERM/SIGINT."""
-    coord = Coordinator(opts, db_path, lease_s=lease_s, generalise=generalisation).start()
-    print(f"coordinator: {describe_endpoints(opts)}; namespace {opts.namespace}; database {db_path}; "
-          f"lease {lease_s:g} s", file=sys.stderr, flush=True)
+    """Run a coordinator until SIGTERM/SIGINT. In client mode, while nothing answers at its ``--connect``
+    endpoints (a router started later), it says so once and retries."""
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
+    coord = Coordinator(opts, db_path, lease_s=lease_s, generalise=generalisation)
+    delay = 0.5
+    while True:
+        try:
+            coord.start()
+            break
+        except zenoh.ZError:
+            if delay == 0.5:
+                print(f"coordinator: nothing answers at {', '.join(opts.connect) or 'its endpoints'} yet; retrying",
+                      file=sys.stderr, flush=True)
+            if stop.wait(delay):
+                return
+            delay = min(2 * delay, 5.0)
+    print(f"coordinator: {describe_endpoints(opts)}; namespace {opts.namespace}; database {db_path}; "
+          f"lease {lease_s:g} s", file=sys.stderr, flush=True)
     try:
-        while not stop.wait(0.5):
+        while not stop.wait(0.5):   # a timed wait: the signal handlers run promptly
             pass
     finally:
         coord.stop()

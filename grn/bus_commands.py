@@ -19,6 +19,7 @@ from grn.client import Client, ClientError
 from grn.live_view import follow
 from grn.specfile import spec_from_file
 from protocol.bus import DEFAULT_ENDPOINT, BusOptions
+from protocol.keys import NAMESPACE_MAX_LENGTH, check_id
 from protocol.session import open_session
 
 DEFAULT_TIMEOUT_S = 30.0
@@ -38,7 +39,7 @@ def add_bus_flags(p: argparse.ArgumentParser, *, serves: bool, waits: bool = Tru
     g.add_argument("--mode", choices=("peer", "client", "router"), default=None,
                    help="Zenoh session mode (default: router for `grn router`, peer for the coordinator, client "
                         "for the others)")
-    g.add_argument("--namespace", default=os.environ.get("GRN_NAMESPACE", "default"),
+    g.add_argument("--namespace", default=os.environ.get("GRN_NAMESPACE", "default"), type=_namespace,
                    help="key namespace: coordinators and workers meet only within one (default: %(default)s, "
                         "env GRN_NAMESPACE)")
     g.add_argument("--zenoh-config", metavar="FILE",
@@ -46,6 +47,14 @@ def add_bus_flags(p: argparse.ArgumentParser, *, serves: bool, waits: bool = Tru
     if waits and not serves:
         g.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S, metavar="SECONDS",
                        help="wait this long for a coordinator to answer (default: %(default)g)")
+
+
+def _namespace(text: str) -> str:
+    """``--namespace``'s type: a key-safe name, else a one-line usage error."""
+    try:
+        return check_id(text, "namespace", NAMESPACE_MAX_LENGTH)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def bus_options(args: argparse.Namespace, *, serves: bool, mode: str = "peer") -> BusOptions:
@@ -73,7 +82,8 @@ def _wait_for_signal() -> None:
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
-    stop.wait()
+    while not stop.wait(0.5):   # a timed wait: the signal handlers run promptly
+        pass
 
 
 def cmd_router(args: argparse.Namespace) -> int:

@@ -519,3 +519,22 @@ def test_summary_of_an_experiment_that_failed_to_start_says_so(tmp_path):
     assert isinstance(reply, ErrorReply) and reply.code == "experiment_failed" and eid in reply.message
     assert coordinator._on_summary(b"", "grn/t/experiments/nope/summary").code == "unknown_experiment"
     assert experiment_id(spec) == eid
+
+
+def test_status_right_after_submit_answers_queued_not_unknown(tmp_path):
+    """Between a submit's reply and the loop's admission, the experiment is "queued" (with its run count and
+    budget), never "unknown": a client that submits and then asks must not be told it does not exist."""
+    from coordinator.service import Coordinator
+    from protocol.bus import BusOptions
+    from protocol.codec import encode
+    from protocol.messages import StatusReply, StatusRequest, SubmitReply, SubmitRequest
+    from protocol.spec import ExperimentSpec
+    spec = ExperimentSpec.model_validate({"plant": {"name": "single-pole"}, "model": {"name": "imro"},
+                                          "budget": {"evaluations": 100}, "runs": 3})
+    coordinator = Coordinator(BusOptions(namespace="t"), str(tmp_path / "c.sqlite"))   # never started: no loop
+    reply = coordinator._on_submit(encode(SubmitRequest(spec=spec)), "grn/t/submit")
+    assert isinstance(reply, SubmitReply)
+    status = coordinator._on_status(encode(StatusRequest(experiment=reply.experiment)), "grn/t/status")
+    assert isinstance(status, StatusReply)
+    (row,) = status.experiments
+    assert (row.experiment, row.state, row.runs, row.runs_done, row.budget) == (reply.experiment, "queued", 3, 0, 100)
