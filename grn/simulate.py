@@ -1,15 +1,19 @@
 """``grn simulate``: replay a plant under a fixed action sequence or an evolved controller, one JSON line a step."""
 from __future__ import annotations
 
+import difflib
 import json
+import math
 from typing import Iterator
 
 import numpy as np
+from pydantic import ValidationError
 
 from plants import acrobot, cartpole, mountain_car
 from plants.kinds import PLANT_ACROBOT, PLANT_CARTPOLE, PLANT_MOUNTAIN_CAR, STATUS_FAILED, STATUS_GOAL
 from plants.registry import Task, build_task
 from protocol.spec import parse_spec
+from protocol.spec_errors import format_errors
 
 PLANT_NAMES = ("single-pole", "double-pole", "acrobot", "mountain-car", "pattern-1", "pattern-2", "pattern-3")
 
@@ -17,11 +21,13 @@ PLANT_NAMES = ("single-pole", "double-pole", "acrobot", "mountain-car", "pattern
 def plant_spec(name: str, options: dict[str, str]) -> tuple[dict, np.ndarray | None]:
     """Plant spec dict from a CLI name and KEY=VALUE options; returns (spec, explicit start or None)."""
     if name not in PLANT_NAMES:
-        raise ValueError(f"unknown plant {name!r}; expected one of {', '.join(PLANT_NAMES)}")
+        match = difflib.get_close_matches(name, PLANT_NAMES, n=1)
+        raise ValueError(f"unknown plant {name!r}{f' (did you mean {match[0]}?)' if match else ''}; expected one of "
+                         f"{', '.join(PLANT_NAMES)}")
     start = None
     opts = dict(options)
     if "start" in opts and "," in opts["start"]:
-        start = np.array([float(v) for v in opts.pop("start").split(",")])
+        start = np.array(numbers(opts.pop("start"), "--option start"))
     if name.startswith("pattern-"):
         spec = {"name": "pattern", "pattern": int(name[-1])}
     else:
@@ -29,6 +35,25 @@ def plant_spec(name: str, options: dict[str, str]) -> tuple[dict, np.ndarray | N
     for key, raw in opts.items():
         spec[key] = _value(raw)
     return spec, start
+
+
+def numbers(text: str, what: str) -> list[float]:
+    """Comma-separated finite numbers (``10,-10,10``); ValueError naming ``what`` and the bad item."""
+    out = []
+    for item in (t.strip() for t in text.split(",")):
+        if not item:
+            continue
+        try:
+            value = float(item)
+        except ValueError:
+            raise ValueError(f"{what}: {item!r} is not a number (expected comma-separated numbers such as "
+                             f"10,-10,10)") from None
+        if not math.isfinite(value):
+            raise ValueError(f"{what}: {item!r} is not a finite number")
+        out.append(value)
+    if not out:
+        raise ValueError(f"{what}: no numbers given (expected comma-separated numbers such as 10,-10,10)")
+    return out
 
 
 def _value(raw: str):
@@ -86,15 +111,12 @@ def replay_controller(task: Task, genome_file: str, start: np.ndarray | None = N
                       max_steps: int | None = None) -> Iterator[dict]:
     """Run a stored controller (``grn genome EXP`` output) and yield its steps."""
     from models.registry import build_model
-    from protocol.spec import ExperimentSpec
     from workers.evaluate import trace
-    with open(genome_file) as fh:
-        data = json.load(fh)
-    model_spec = ExperimentSpec.model_validate({"plant": {"name": "acrobot"}, "model": data["model"]}).model
+    model_spec, genome = load_controller(genome_file)
     model = build_model(model_spec, task.n_inputs, task.n_outputs, task.real_outputs)
-    genome = np.asarray(data["genome"], dtype=np.float64)
     if genome.shape != (model.layout.size,):
-        raise ValueError(f"genome has {genome.size} values; this model on this plant needs {model.layout.size}")
+        raise ValueError(f"--controller {genome_file}: the genome has {genome.size} values; this model on this "
+                         f"plant needs {model.layout.size} (was it evolved on another plant?)")
     rows, _, steps, status = trace(task, model, genome, start, max_steps)
     dim = task.fixed_start.shape[0]
     n_obs = task.obs_spec.shape[0]
@@ -103,3 +125,33 @@ def replay_controller(task: Task, genome_file: str, start: np.ndarray | None = N
         yield {"step": t + 1, "state": row[:dim].tolist(), "observation": row[dim:dim + n_obs].tolist(),
                "action": float(row[dim + n_obs]), "reward": float(row[dim + n_obs + 1]),
                "done": bool(last and status in (STATUS_FAILED, STATUS_GOAL))}
+
+
+def load_controller(path: str):
+    """(model spec, genome array) of a ``grn genome`` file; ValueError (or OSError) in one line naming the file."""
+    what = f"--controller {path}"
+    try:
+        with open(path, encoding="utf-8") as fh:
+            data = json.load(fh)
+    except FileNotFoundError:
+        raise ValueError(f"{what}: no such file (write one with `grn genome EXPERIMENT > {path}`)") from None
+    except IsADirectoryError:
+        raise ValueError(f"{what}: is a directory, not a genome file") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"{what}: not a text file (expected the JSON that `grn genome` prints)") from None
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{what}: not JSON (line {exc.lineno}, column {exc.colno}: {exc.msg}); expected the "
+                         f"output of `grn genome`") from None
+    if not isinstance(data, dict) or not {"model", "genome"} <= data.keys():
+        raise ValueError(f"{what}: expected a JSON object with \"model\" and \"genome\" (the output of `grn genome`)")
+    try:
+        model = parse_spec({"plant": {"name": "acrobot"}, "model": data["model"]}).model
+    except ValidationError as exc:
+        raise ValueError(format_errors(exc, what)[0]) from None
+    try:
+        genome = np.asarray(data["genome"], dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what}: \"genome\" must be a list of numbers") from None
+    if genome.ndim != 1 or not np.isfinite(genome).all():
+        raise ValueError(f"{what}: \"genome\" must be a flat list of finite numbers")
+    return model, genome

@@ -1,4 +1,5 @@
-"""ExperimentSpec validation (protocol.spec): bad specs are refused naming the field; TOML files round-trip."""
+"""ExperimentSpec validation (protocol.spec): bad specs are refused naming the field; TOML files round-trip; the
+refusals read as one line per problem (protocol.spec_errors)."""
 from __future__ import annotations
 
 import math
@@ -8,6 +9,7 @@ from pydantic import ValidationError
 
 from protocol.spec import (ALPSSpec, Budget, ExperimentSpec, IMROSpec, PatternSpec, PoleSpec, RNNSpec, load_spec,
                            parse_spec)
+from protocol.spec_errors import MAX_PROBLEMS, field_path, format_errors
 
 
 def base(**over) -> dict:
@@ -265,3 +267,94 @@ def test_grn_run_set_changes_the_spec_and_refuses_a_misspelt_key(tmp_path, capsy
     with pytest.raises(SystemExit) as info:
         main(args + ["--set", "model.mutation_rat=0.2"])
     assert info.value.code == 2 and "mutation_rat" in capsys.readouterr().err
+
+
+# ---- one line per problem ---------------------------------------------------------------------------------------
+
+def problems(data: dict, assignments=()) -> list[str]:
+    with pytest.raises(ValidationError) as info:
+        parse_spec(data)
+    return format_errors(info.value, "spec.toml", assignments)
+
+
+ALL_PLANTS = "single-pole, double-pole, acrobot, mountain-car, pattern, pi"
+
+
+@pytest.mark.parametrize("data, line", [
+    (base(model={"name": "imro", "mutaton_rate": 0.1}),
+     "spec.toml: model.mutaton_rate: unknown field (did you mean mutation_rate?)"),
+    (base(runs=-3), "spec.toml: runs: must be >= 1, got -3"),
+    (base(budget={"evaluations": "many"}), 'spec.toml: budget.evaluations: expected an integer, got "many"'),
+    (base(plant={"name": "single-pol"}),
+     f'spec.toml: plant.name: unknown plant "single-pol" (did you mean single-pole?); expected one of: {ALL_PLANTS}'),
+    (base(model={"name": "xyz"}), 'spec.toml: model.name: unknown model "xyz"; expected one of: imro, rnn, fgrn'),
+    (base(search={"name": "fgaa"}),
+     'spec.toml: search.name: unknown search "fgaa" (did you mean fga?); expected one of: alps, fga'),
+    (base(plant={"pole_length": 2}), f"spec.toml: plant.name: missing; expected one of: {ALL_PLANTS}"),
+    ({"model": {"name": "imro"}},
+     f"spec.toml: plant: required (a [plant] table with name = one of: {ALL_PLANTS})"),
+    (base(plant="single-pole"), 'spec.toml: plant: expected a table, got "single-pole"'),
+    (base(plant={"name": "single-pole", "output": "rel"}),
+     'spec.toml: plant.output: expected "bang-bang" or "real", got "rel" (did you mean real?)'),
+    (base(plant={"name": "single-pole", "velocities": "maybe"}),
+     'spec.toml: plant.velocities: expected true or false, got "maybe"'),
+    (base(plant={"name": "single-pole", "pole_length": "long"}),
+     'spec.toml: plant.pole_length: expected a number, got "long"'),
+    (base(runs=1.5), "spec.toml: runs: expected an integer, got 1.5"),
+    (base(title=3), "spec.toml: title: expected a string, got 3"),
+    (base(model={"name": "imro", "mutation_rate": 2}), "spec.toml: model.mutation_rate: must be <= 1.0, got 2"),
+    (base(search={"name": "alps", "elitism": 30}), "spec.toml: search: elitism must be smaller than layer_size"),
+    (base(budjet={}), "spec.toml: budjet: unknown field (did you mean budget?)"),
+    (base(zzz=1), "spec.toml: zzz: unknown field (known fields: budget, model, plant, runs, schema_version, search, "
+                  "seed, title)"),
+    (base(plant={"name": "pattern", "pattern": 4}), "spec.toml: plant.pattern: expected 1, 2 or 3, got 4"),
+])
+def test_each_problem_is_one_line_naming_file_field_and_fix(data, line):
+    assert problems(data) == [line]
+
+
+def test_every_problem_gets_its_line_and_a_long_list_is_cut():
+    assert problems(base(runs=0, seed=-1)) == ["spec.toml: runs: must be >= 1, got 0",
+                                               "spec.toml: seed: must be >= 0, got -1"]
+    many = base(**{f"extra_{i}": i for i in range(MAX_PROBLEMS + 3)})
+    lines = problems(many)
+    assert len(lines) == MAX_PROBLEMS + 1 and lines[-1] == "spec.toml: ... and 3 more problems"
+
+
+def test_a_problem_from_an_assignment_names_it():
+    lines = problems(base(model={"name": "rnn", "nuerons": 3}), ["model.nuerons=3", "runs=5"])
+    assert lines == ["spec.toml: model.nuerons: unknown field (did you mean neurons?) (set by model.nuerons=3)"]
+    assert problems(base(runs=0), ["runs=0"]) == ["spec.toml: runs: must be >= 1, got 0 (set by runs=0)"]
+
+
+def test_field_path_drops_the_union_tag():
+    assert field_path(("model", "imro", "mutation_rate")) == "model.mutation_rate"
+    assert field_path(("plant",)) == "plant" and field_path(()) == "<spec>"
+    assert field_path(("budget", "evaluations")) == "budget.evaluations"
+
+
+@pytest.mark.parametrize("text, line", [
+    ("runs = 2\n[plant\n", "bad.toml: line 2, column 7: invalid TOML: Expected ']' at the end of a table declaration"),
+    ("a = ", "bad.toml: invalid TOML: Invalid value at the end of the file"),
+])
+def test_toml_syntax_errors_name_the_line(tmp_path, text, line):
+    import tomllib
+    p = tmp_path / "bad.toml"
+    p.write_text(text)
+    with pytest.raises(tomllib.TOMLDecodeError) as info:
+        load_spec(p)
+    assert format_errors(info.value, "bad.toml") == [line]
+
+
+def test_unreadable_files_are_one_line(tmp_path):
+    (tmp_path / "bin.toml").write_bytes(b"\xff\xfe")
+    with pytest.raises(UnicodeDecodeError) as info:
+        load_spec(tmp_path / "bin.toml")
+    assert format_errors(info.value, "bin.toml") == ["bin.toml: not a text file (invalid UTF-8 at byte 0)"]
+    with pytest.raises(FileNotFoundError) as missing:
+        load_spec(tmp_path / "none.toml")
+    assert format_errors(missing.value, "none.toml") == ["none.toml: no such file"]
+    with pytest.raises(IsADirectoryError) as folder:
+        load_spec(tmp_path)
+    assert format_errors(folder.value, "x") == ["x: is a directory, not a spec file"]
+
