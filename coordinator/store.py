@@ -117,7 +117,7 @@ class Store:
     """Thin wrapper over one SQLite file.
 
     ``Store(path)`` creates the database (and its directory) when there is none; ``create=False`` (readers:
-    ``grn list``, ``report`` ...) opens an existing one read-only and creates nothing. Either way an existing
+    ``grn list``, ``report`` ...) opens an existing results database and creates nothing. Either way an existing
     file that is not an SQLite database (an empty one included) is refused, never overwritten."""
 
     def __init__(self, path: str | Path, *, create: bool = True) -> None:
@@ -135,8 +135,8 @@ class Store:
                 self.path.parent.mkdir(parents=True, exist_ok=True)
                 self.db = sqlite3.connect(self.path, timeout=30)
                 self.db.executescript(SCHEMA)
-            else:
-                self.db = sqlite3.connect(f"{self.path.absolute().as_uri()}?mode=ro", uri=True, timeout=30)
+            else:   # the file exists (checked above): connecting creates nothing, and reading writes nothing
+                self.db = sqlite3.connect(self.path, timeout=30)
                 tables = {r[0] for r in self.db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
                 if not {"experiments", "runs"} <= tables:
                     self.db.close()
@@ -149,7 +149,7 @@ class Store:
 
     @classmethod
     def open_existing(cls, path: str | Path) -> "Store":
-        """An existing results database, read-only; :class:`StoreError` if there is none."""
+        """An existing results database (:class:`StoreError` if there is none), for reading."""
         return cls(path, create=False)
 
     def close(self) -> None:

@@ -217,12 +217,12 @@ def test_reading_store_creates_nothing_and_writing_store_creates_the_database(tm
         Store.open_existing(p)
     assert not (tmp_path / "sub").exists()
     Store(p).close()
-    assert p.read_bytes().startswith(SQLITE_HEADER)
+    data = p.read_bytes()
+    assert data.startswith(SQLITE_HEADER)
     reader = Store(p, create=False)
-    assert reader.overview() == []
-    with pytest.raises(Exception):
-        reader.db.execute("CREATE TABLE t (x)")    # opened read-only
+    assert reader.overview() == [] and reader.unfinished() == []
     reader.close()
+    assert p.read_bytes() == data and sorted(x.name for x in p.parent.iterdir()) == ["r.sqlite"]
 
 
 def test_reading_store_refuses_another_sqlite_database(tmp_path):
