@@ -56,7 +56,7 @@ def run_specs_on_bus(args, specs: list[ExperimentSpec], labels: list[str], emit,
         return 1 if failed else 0
 
     if args.connect:
-        with Client(bus_options(args, serves=False)) as client:
+        with Client(bus_options(args, serves=False), wait_s=args.timeout) as client:
             return serve(client)
     with LocalBus(args.workers, args.db) as bus:
         bus.wait_for_workers()

@@ -172,8 +172,8 @@ def main(args) -> int:
         for row, spec in zip(rows, specs):
             print(f"{row.table}\t{row.label}\t{row.slug}\t{experiment_id(spec)}")
         return 0
-    try:   # --stored reads: it neither creates a database nor adds tables to one
-        store = Store.open_existing(args.db) if args.stored else Store(args.db)
+    try:   # --stored reads: it neither creates a database nor adds tables to one; --connect stores remotely
+        store = Store.open_existing(args.db) if args.stored else None if args.connect else Store(args.db)
     except StoreError as exc:
         return _fail(str(exc))
     print(HEADER, flush=True)

@@ -120,6 +120,8 @@ CASES: list[tuple[list[str], str]] = [
     (["status", "--connect", NOBODY, "--timeout", "1"], f"answered at {NOBODY} within 1 s"),
     (["watch", "tiny-12345678", "--connect", NOBODY, "--timeout", "1"], f"answered at {NOBODY} within 1 s"),
     (["submit", "ok.toml", "--connect", NOBODY, "--timeout", "1"], f"answered at {NOBODY} within 1 s"),
+    (["sweep", "ok.toml", "--vary", "runs=1,2", "--connect", NOBODY, "--timeout", "1"], f"at {NOBODY} within 1 s"),
+    (["reproduce", "6.2", "--runs", "1", "--connect", NOBODY, "--timeout", "1"], f"at {NOBODY} within 1 s"),
     (["status", "--zenoh-config", "missing.json5", "--timeout", "1"], "Zenoh configuration"),
     (["status", "--namespace", "a/b", "--timeout", "1"], "namespace"),
 ]
