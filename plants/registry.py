@@ -14,7 +14,7 @@ import numpy as np
 from plants import acrobot, cartpole, mountain_car, patterns, pi
 from plants.kinds import (ACTION_ARGMAX3, ACTION_BANG_BANG, ACTION_PATTERN, ACTION_PI_BITS, ACTION_PI_SERIES,
                          ACTION_REAL, PLANT_ACROBOT, PLANT_CARTPOLE, PLANT_MOUNTAIN_CAR, PLANT_PATTERN, PLANT_PI)
-from protocol.spec import AcrobotSpec, MountainCarSpec, PatternSpec, PiSpec, PoleSpec
+from protocol.spec import AcrobotSpec, GymnasiumSpec, MountainCarSpec, PatternSpec, PiSpec, PoleSpec
 
 
 # §7.3 random start ranges for a cart-pole: x (m), x' (m/s), theta (deg), theta' (deg/s, as printed).
@@ -148,6 +148,9 @@ def build_task(spec) -> Task:
         tgt = pi.binary_digits(spec.iterations)[None, :] if binary else np.zeros((0, 0))
         return Task(PLANT_PI, np.zeros(1), np.zeros((0, 4)), ACTION_PI_BITS if binary else ACTION_PI_SERIES, 0, 1,
                     not binary, spec.iterations, np.zeros(1), False, target=tgt)
+    if isinstance(spec, GymnasiumSpec):
+        from plants.gymnasium_plant import build_gym_task   # a cycle: GymTask subclasses Task
+        return build_gym_task(spec)
     raise TypeError(f"unknown plant spec {type(spec).__name__}")
 
 

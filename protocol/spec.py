@@ -9,9 +9,9 @@ import copy
 import tomllib
 from collections.abc import Iterable
 from pathlib import Path
-from typing import Annotated, Literal, Union
+from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 __all__ = ["ExperimentSpec", "load_spec", "parse_spec", "with_assignments", "PlantSpec", "ModelSpec", "SearchSpec",
            "Budget"]
@@ -78,7 +78,44 @@ class PiSpec(_Frozen):
     iterations: int = Field(32, ge=1, le=1000, description="developmental iterations (§3.3.2: 32)")
 
 
-PlantSpec = Annotated[Union[PoleSpec, AcrobotSpec, MountainCarSpec, PatternSpec, PiSpec], Field(discriminator="name")]
+class GymnasiumSpec(_Frozen):
+    """Any Gymnasium environment (plants/gymnasium_plant.py): fitness = the mean return of ``episodes`` episodes.
+    Validating makes the environment once per process (an unknown id or an unmappable space is refused here)."""
+
+    name: Literal["gymnasium"]
+    id: str = Field(min_length=1, description="registered id (CartPole-v1), module:Env-v0 or module:Class")
+    kwargs: dict[str, Any] = Field(default_factory=dict, description="keyword arguments of gymnasium.make")
+    episodes: int = Field(1, ge=1, le=1000, description="episodes per evaluation; fitness is their mean return")
+    success_return: float | None = Field(None, allow_inf_nan=False,
+                                         description="mean return that counts as solved (default: the "
+                                                     "environment's reward_threshold; none: never solved)")
+    max_episode_steps: int | None = Field(None, gt=0, description="episode step limit (default: the env's)")
+    start: Literal["random", "fixed"] = Field(
+        "random", description="random: each evaluation new reset seeds (as §7.3's random starts); fixed: the same "
+                              "reset seeds for every evaluation of a run (the same genome scores the same)")
+    obs_scale: list[Annotated[float, Field(ge=0, allow_inf_nan=False)]] | None = Field(
+        None, description="per observation dimension: s > 0 maps [-s, s] onto the input range, 0 keeps the "
+                          "space's bounds (needed where they are infinite)")
+    input_range: Literal["symmetric", "unit"] = Field("symmetric", description="inputs in [-1, 1] or [0, 1]")
+    action: Literal["argmax", "bang-bang"] = Field(
+        "argmax", description="Discrete(n): argmax of n output genes, or (n = 2) one bang-bang gene")
+
+    @field_validator("id")
+    @classmethod
+    def _known(cls, value: str) -> str:
+        from plants.gymnasium_plant import resolve   # gymnasium is optional and slow to import; plants imports us
+        resolve(value)
+        return value
+
+    @model_validator(mode="after")
+    def _buildable(self) -> "GymnasiumSpec":
+        from plants.gymnasium_plant import check_spec   # as above
+        check_spec(self)
+        return self
+
+
+PlantSpec = Annotated[Union[PoleSpec, AcrobotSpec, MountainCarSpec, PatternSpec, PiSpec, GymnasiumSpec],
+                      Field(discriminator="name")]
 
 
 class IMROSpec(_Frozen):

@@ -7,6 +7,7 @@ import numpy as np
 
 from models.registry import Model
 from plants.kinds import PLANT_CARTPOLE, STATUS_FAILED, STATUS_GOAL, STATUS_NAMES, STATUS_NAN
+from plants.gymnasium_plant import GymTask
 from plants.registry import Task
 from workers.rollout import TRACE_EXTRA, rollout, rollout_batch
 
@@ -40,6 +41,9 @@ def evaluate(task: Task, model: Model, genomes: np.ndarray, starts: np.ndarray,
     seeds = np.zeros(genomes.shape[0], dtype=np.int64) if seeds is None else np.ascontiguousarray(seeds, np.int64)
     if seeds.shape != (genomes.shape[0],) or (seeds < 0).any():
         raise ValueError(f"seeds must be int64[{genomes.shape[0]}] >= 0, got shape {seeds.shape}")
+    if isinstance(task, GymTask):   # a Gymnasium environment, stepped in Python
+        from workers.gym_rollout import evaluate_gym   # a cycle: gym_rollout builds on Evaluation
+        return evaluate_gym(task, model, genomes, starts, seeds)
     fitness, steps, status = rollout_batch(model.kind, genomes, model.dims, task.plant, task.params, task.obs_spec,
                                            task.action_mode, starts, task.max_steps, task.target, seeds)
     # a genome with NaN parameters gives NaN outputs; whatever the plant then does, the evaluation is void
@@ -70,6 +74,9 @@ def generalisation(task: Task, model: Model, genome: np.ndarray, seed: int = 0) 
 def trace(task: Task, model: Model, genome: np.ndarray, start: np.ndarray | None = None,
           max_steps: int | None = None, seed: int = 0) -> tuple[np.ndarray, float, int, int]:
     """Record one rollout: float64[steps, S + n_obs + 2] rows of (state, observation, action, reward)."""
+    if isinstance(task, GymTask):
+        from workers.gym_rollout import trace_gym   # a cycle, as in evaluate
+        return trace_gym(task, model, genome, start, max_steps, seed)
     n = max_steps or task.max_steps
     s0 = task.fixed_start if start is None else np.asarray(start, dtype=np.float64)
     buf = np.zeros((n, s0.shape[0] + task.obs_spec.shape[0] + TRACE_EXTRA))
