@@ -303,3 +303,11 @@ def test_bad_settings_are_one_line(make, match):
 def test_make_imports_the_package_on_the_way():
     env = gym.make("grn.envs:grn/MountainCar-v0")
     assert isinstance(env.unwrapped, MountainCarEnv)
+
+
+def test_non_finite_state_terminates():
+    env = SinglePoleEnv()
+    env.reset(options={"state": [0.0, 1e308, 0.0, 0.0]})  # finite, but the next position overflows
+    _, reward, terminated, truncated, info = env.step(1)
+    assert (reward, terminated, truncated, info["error"]) == (0.0, True, False, "non-finite plant state")
+    assert not np.isfinite(info["state"]).all()
