@@ -8,9 +8,8 @@ import os
 import re
 import shlex
 import sys
-from pathlib import Path
-
 from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
 
 from grn import bus_commands as bus
 from grn.specfile import fail, spec_from_file
@@ -98,9 +97,8 @@ def cmd_genome(args) -> int:
         runs, key=lambda r: (-r.best_fitness, r.run))[:1]
     if not pick:
         return fail(f"no run {args.run} in {args.experiment}")
-    r = pick[0]
-    print(json.dumps({"experiment": args.experiment, "run": r.run, "model": spec.model.model_dump(mode="json"),
-                      "plant": spec.plant.model_dump(mode="json"), "genome": r.final_genome}))
+    from grn.policy import genome_record   # with the seed and evaluation index grn.policy replays it by
+    print(json.dumps({"experiment": args.experiment, **genome_record(spec, pick[0])}))
     return 0
 
 
@@ -441,12 +439,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     rp = sub.add_parser("reproduce", help="run thesis tables and compare with the thesis's numbers")
     rp.add_argument("tables", nargs="*", help="e.g. 6.2 6.3 (default: all known)")
-    rp.add_argument("--runs", type=COUNT, metavar="N", help="runs per row (default: the row's, as in the thesis: 50 or 100)")
+    rp.add_argument("--runs", type=COUNT, metavar="N",
+                    help="runs per row (default: the row's, as in the thesis: 50 or 100)")
     _add_set_flag(rp)
     rp.add_argument("--jobs", type=NATURAL, metavar="N",
                     help="without --workers: N local processes for all rows (default: one per core)")
     rp.add_argument("--markdown", metavar="FILE", help="write the comparison as markdown to this file")
-    rp.add_argument("--list", action="store_true", help="list the rows (table, label, slug, experiment id); run nothing")
+    rp.add_argument("--list", action="store_true",
+                    help="list the rows (table, label, slug, experiment id); run nothing")
     rp.add_argument("--only", action="append", metavar="TEXT", help="rows whose slug (see --list) contains TEXT")
     rp.add_argument("--stored", action="store_true", help="compare already stored results, run nothing")
     rp.add_argument("--resume", action="store_true",
@@ -479,7 +479,7 @@ def main(argv: list[str] | None = None) -> int:
         return fail(line)
 
 
-_REFUSALS = (("coordinator.store", "StoreError"), ("grn.errors", "ClientError"), ("grn.client", "ClientError"))
+_REFUSALS = (("coordinator.store", "StoreError"), ("grn.errors", "ClientError"))
 
 
 def _refusal(exc: BaseException) -> str | None:
@@ -488,7 +488,7 @@ def _refusal(exc: BaseException) -> str | None:
     for module, name in _REFUSALS:
         cls = getattr(sys.modules.get(module), name, None)
         if isinstance(cls, type) and isinstance(exc, cls):
-            return " ".join(str(exc).split("\n")[:1]) or type(exc).__name__
+            return (str(exc).splitlines() or [type(exc).__name__])[0]
     return None
 
 
