@@ -97,9 +97,8 @@ def cmd_genome(args) -> int:
         runs, key=lambda r: (-r.best_fitness, r.run))[:1]
     if not pick:
         return fail(f"no run {args.run} in {args.experiment}")
-    r = pick[0]
-    print(json.dumps({"experiment": args.experiment, "run": r.run, "model": spec.model.model_dump(mode="json"),
-                      "plant": spec.plant.model_dump(mode="json"), "genome": r.final_genome}))
+    from grn.policy import genome_record   # with the seed and evaluation index grn.policy replays it by
+    print(json.dumps({"experiment": args.experiment, **genome_record(spec, pick[0])}))
     return 0
 
 
