@@ -11,6 +11,7 @@ from pydantic import ValidationError
 
 from grn.errors import SpecError
 from protocol.spec import ExperimentSpec, parse_spec, with_assignments
+from protocol.spec_errors import field_path, format_errors
 
 __all__ = ["SpecSource", "as_spec"]
 
@@ -44,10 +45,10 @@ def as_spec(source: SpecSource, assignments: Iterable[str] = ()) -> ExperimentSp
     try:
         return parse_spec(with_assignments(data, assignments))
     except ValidationError as exc:
-        field, message = first_error(exc, data)
+        first, error = format_errors(exc, f"invalid {origin}", assignments)[0], exc.errors()[0]
+        field = field_path(error["loc"]) + (".name" if error["type"] == "union_tag_invalid" else "")
         more = len(exc.errors()) - 1
-        raise SpecError(f"invalid {origin}: {field}: {message}" + (f" (and {more} more)" if more else ""),
-                        field) from None
+        raise SpecError(first + (f" (and {more} more)" if more else ""), field) from None
     except ValueError as exc:  # a malformed assignment
         raise SpecError(f"invalid {origin}: {exc}") from None
 
@@ -71,19 +72,3 @@ def _parse_toml(text: str, origin: str) -> dict:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(f"invalid {origin}: not TOML: {exc}") from None
-
-
-def first_error(exc: ValidationError, data: Any) -> tuple[str, str]:
-    """(dotted field, message) of the first error of ``exc`` on ``data``, without the union tags pydantic puts
-    in the location (``plant.single-pole.velocites`` is ``plant.velocites``)."""
-    error = exc.errors(include_url=False)[0]
-    parts: list[str] = []
-    node = data
-    for part in error["loc"]:
-        if isinstance(node, Mapping) and part not in node and node.get("name") == part:
-            continue  # the discriminator's value, not a field
-        parts.append(str(part))
-        node = node.get(part) if isinstance(node, Mapping) else None
-    if error["type"] == "union_tag_invalid":
-        parts.append("name")
-    return ".".join(parts) or "<spec>", error["msg"]

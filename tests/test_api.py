@@ -129,10 +129,10 @@ def test_a_spec_in_every_form_is_the_same_spec(tmp_path):
 
 
 @pytest.mark.parametrize("source, field, words", [
-    (SPEC_TOML.replace('name = "pattern"', 'name = "pattern"\npatern = 2'), "plant.patern", "Extra inputs"),
-    (SPEC_TOML.replace("evaluations = 60", "evaluations = 0"), "budget.evaluations", "greater than 0"),
+    (SPEC_TOML.replace('name = "pattern"', 'name = "pattern"\npatern = 2'), "plant.patern", "unknown field"),
+    (SPEC_TOML.replace("evaluations = 60", "evaluations = 0"), "budget.evaluations", "must be > 0, got 0"),
     (SPEC_TOML.replace('name = "pattern"', 'name = "patern"'), "plant.name", "patern"),
-    ({"model": {"name": "imro"}}, "plant", "Field required"),
+    ({"model": {"name": "imro"}}, "plant", "required"),
 ])
 def test_an_invalid_spec_is_a_one_line_error_naming_the_field(source, field, words):
     with pytest.raises(SpecError) as info:
