@@ -9,6 +9,7 @@ import argparse
 import json
 import logging
 import os
+import re
 import signal
 import sys
 import threading
@@ -29,10 +30,10 @@ def add_bus_flags(p: argparse.ArgumentParser, *, serves: bool, waits: bool = Tru
     """The shared bus flags. ``serves``: the command listens by default (router, coordinator); ``waits``: it
     waits ``--timeout`` seconds for a coordinator."""
     g = p.add_argument_group("bus (every process listens only where told: loopback unless --listen)")
-    g.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+    g.add_argument("--connect", action="append", default=[], metavar="ENDPOINT", type=_endpoint,
                    help=f"Zenoh endpoint to connect to, repeatable (default: {DEFAULT_ENDPOINT}"
                         f"{', unless this command listens' if serves else ''})")
-    g.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+    g.add_argument("--listen", action="append", default=[], metavar="ENDPOINT", type=_endpoint,
                    help=(f"endpoint to listen on, repeatable, e.g. tcp/0.0.0.0:7447 for other hosts (default: "
                          f"{DEFAULT_ENDPOINT}, or a free loopback port when --connect is given)") if serves else
                    "endpoint to listen on (default: none)")
@@ -42,11 +43,41 @@ def add_bus_flags(p: argparse.ArgumentParser, *, serves: bool, waits: bool = Tru
     g.add_argument("--namespace", default=os.environ.get("GRN_NAMESPACE", "default"), type=_namespace,
                    help="key namespace: coordinators and workers meet only within one (default: %(default)s, "
                         "env GRN_NAMESPACE)")
-    g.add_argument("--zenoh-config", metavar="FILE",
+    g.add_argument("--zenoh-config", metavar="FILE", type=_readable_file,
                    help="Zenoh JSON5 config file for TLS, user/password, access control (default: none)")
     if waits and not serves:
-        g.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S, metavar="SECONDS",
+        g.add_argument("--timeout", type=_seconds, default=DEFAULT_TIMEOUT_S, metavar="SECONDS",
                        help="wait this long for a coordinator to answer (default: %(default)g)")
+
+
+# a Zenoh locator: protocol/address, optionally ?metadata and #configuration (e.g. tcp/10.0.0.1:7447, tls/host:7447)
+_ENDPOINT = re.compile(r"^[a-z][a-z0-9+-]*/[^\s/?#][^\s]*$")
+
+
+def _endpoint(text: str) -> str:
+    """``--connect`` / ``--listen``'s type: a Zenoh endpoint, else a one-line usage error."""
+    if not _ENDPOINT.match(text):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a Zenoh endpoint (expected PROTOCOL/ADDRESS, "
+                                         f"e.g. {DEFAULT_ENDPOINT})")
+    return text
+
+
+def _readable_file(text: str) -> str:
+    """``--zenoh-config``'s type: a file that exists and can be read."""
+    if not os.path.isfile(text) or not os.access(text, os.R_OK):
+        raise argparse.ArgumentTypeError(f"{text}: no such readable file")
+    return text
+
+
+def _seconds(text: str) -> float:
+    """``--timeout``'s type: seconds >= 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seconds, got {text!r}") from None
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+    return value
 
 
 def _namespace(text: str) -> str:

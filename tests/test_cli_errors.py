@@ -122,7 +122,9 @@ CASES: list[tuple[list[str], str]] = [
     (["submit", "ok.toml", "--connect", NOBODY, "--timeout", "1"], f"answered at {NOBODY} within 1 s"),
     (["sweep", "ok.toml", "--vary", "runs=1,2", "--connect", NOBODY, "--timeout", "1"], f"at {NOBODY} within 1 s"),
     (["reproduce", "6.2", "--runs", "1", "--connect", NOBODY, "--timeout", "1"], f"at {NOBODY} within 1 s"),
-    (["status", "--zenoh-config", "missing.json5", "--timeout", "1"], "Zenoh configuration"),
+    (["status", "--zenoh-config", "missing.json5", "--timeout", "1"], "missing.json5: no such readable file"),
+    (["status", "--connect", "tcp 127.0.0.1", "--timeout", "1"], "is not a Zenoh endpoint"),
+    (["status", "--timeout", "-1"], "--timeout must be >= 0"),
     (["status", "--namespace", "a/b", "--timeout", "1"], "namespace"),
 ]
 
