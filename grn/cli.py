@@ -1,4 +1,8 @@
-"""The ``grn`` command: run experiments, report thesis tables, replay plants, draw figures."""
+"""The ``grn`` command: run experiments, report thesis tables, replay plants, draw figures.
+
+The commands import what they need inside their ``cmd_*`` function: the coordinator, the reports (scipy) and the
+rollouts (numba) take seconds to load, which ``grn --help``, ``grn list`` and the bus clients should not pay.
+"""
 from __future__ import annotations
 
 import argparse

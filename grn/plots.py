@@ -25,7 +25,11 @@ from pathlib import Path
 import numpy as np
 
 from grn.figures import figure, save_png
+from plants import mountain_car
+from plants.kinds import STATUS_GOAL
 from plants.registry import build_task
+from workers.evaluate import trace
+from workers.setup import setup
 
 __all__ = ["plot_experiment", "curve_matrix", "curves_figure", "success_threshold"]
 
@@ -144,10 +148,6 @@ def _plot_acrobot(spec, runs, path: Path) -> Path | None:
     from matplotlib.collections import LineCollection
     from matplotlib.colors import Normalize
 
-    from coordinator.experiment import setup
-    from plants.kinds import STATUS_GOAL
-    from workers.evaluate import trace
-
     runs = [r for r in runs if r.final_genome]
     if not runs:
         return None
@@ -234,7 +234,6 @@ def _mc_map(spec, matrix, xs, vs, title, label, cmap, fmt, path: Path, vmin=None
 
 
 def _plot_mountain_car(spec, runs, eid: str, out_dir: Path) -> list[Path]:
-    from plants import mountain_car
     runs = [r for r in runs if r.generalisation and r.generalisation.get("solved")]
     if not runs:
         return []

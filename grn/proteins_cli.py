@@ -22,6 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from grn.figures import figure, save_png
+from models import proteins as P
+from models.proteins import ENCODINGS
 
 __all__ = ["add_commands", "cmd_show", "cmd_stats", "parse_params"]
 
@@ -57,7 +59,6 @@ def parse_params(text: str) -> list[float]:
 
 
 def _portions(code: int, n: int, given: int | None) -> int:
-    from models import proteins as P
     if code != P.ENC_MONDRIAN:
         return 1 if given is None else given
     if given is not None:
@@ -69,7 +70,6 @@ def _portions(code: int, n: int, given: int | None) -> int:
 
 
 def _check_length(code: int, length: int) -> None:
-    from models import proteins as P
     if length != P.PIXELS and code != P.ENC_LANDSCAPE:
         raise ValueError(f"--length {length}: only landscape proteins have another length (224 in IMRO, §7.1)")
     if not 2 <= length <= P.PIXELS:
@@ -82,7 +82,6 @@ def _grid(pixels: np.ndarray) -> str:
 
 
 def _plain(code: int, params: np.ndarray, portions: int) -> list:
-    from models import proteins as P
     r = P.rules(code, portions)
     return [int(v) if r.integer[k] else float(v) for k, v in enumerate(params)]
 
@@ -98,7 +97,6 @@ def _draw(ax, pixels: np.ndarray, title: str | None = None) -> None:
 
 
 def _png_one(path: str, label: str, code: int, pixels: np.ndarray) -> None:
-    from models import proteins as P
     if code == P.ENC_LANDSCAPE:     # Fig. 5.7: the one-dimensional array and its 15 x 15 view
         fig = figure((7.0, 2.6))
         gs = fig.add_gridspec(1, 2, width_ratios=[2.4, 1])
@@ -119,7 +117,6 @@ def _png_one(path: str, label: str, code: int, pixels: np.ndarray) -> None:
 
 
 def _show_seeds(args) -> int:
-    from models import proteins as P
     if args.encoding != "fractal":
         return _fail("'seeds' exist for the fractal encoding only (§3.1.3)")
     maps = [P.bitmap("fractal", s) for s in P.FRACTAL_SEEDS]
@@ -145,7 +142,6 @@ def _show_seeds(args) -> int:
 
 
 def cmd_show(args) -> int:
-    from models import proteins as P
     if args.params.strip().lower() == "seeds":
         return _show_seeds(args)
     code = P.ENCODINGS[args.encoding]
@@ -197,7 +193,6 @@ def _stats_figures(st, label: str, out: Path) -> list[Path]:
     """Figs. 5.8-5.12: (a) a black-to-white gradient in which each shade takes a width proportional to its
     share of all pixels (Mondrian: the average protein beside it), (b) the non-black value distribution,
     (c) the distribution of black pixels per protein."""
-    from models import proteins as P
     out.mkdir(parents=True, exist_ok=True)
     files = []
     cdf = np.cumsum(st.values)
@@ -240,7 +235,6 @@ def _stats_figures(st, label: str, out: Path) -> list[Path]:
 
 
 def cmd_stats(args) -> int:
-    from models import proteins as P
     code = P.ENCODINGS[args.encoding]
     portions = args.portions if args.portions is not None else 1
     if args.samples < 1:
@@ -276,7 +270,6 @@ def cmd_stats(args) -> int:
 
 def add_commands(sub) -> None:
     """Add ``proteins show`` and ``proteins stats`` to the ``grn`` subcommands ``sub``."""
-    from models.proteins import ENCODINGS
     pr = sub.add_parser("proteins", help="show protein encodings and their statistics (§3.1.3, §5.2-5.5)",
                         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     psub = pr.add_subparsers(dest="proteins_command", required=True, parser_class=_Parser)
