@@ -196,7 +196,7 @@ class FGRNSpec(_Frozen):
     lone_protein: Literal["ppsn2012", "black-zero"] = Field(
         "ppsn2012", description="ppsn2012: a cytoplasm of one item (a protein, or the merged environmental protein) "
                                 "is that item copied, concentrations on black and masked pixels included; "
-                                "black-zero: every black pixel carries concentration 0 (sessions 2-6)")
+                                "black-zero: every black pixel carries concentration 0 (§3.1.4 as written)")
 
 
 ModelSpec = Annotated[Union[IMROSpec, RNNSpec, FGRNSpec], Field(discriminator="name")]

@@ -1,4 +1,4 @@
-"""The original code's ALPS (susano/metaheuristics ``AlpsGa``, as REFERENCE-FACTS describes it), written again
+"""The original code's ALPS (susano/metaheuristics ``AlpsGa``, from its published source), written again
 independently of ``coordinator.alps``: individuals are objects that carry a "used as a parent" tag, layers are
 lists, a pool is sorted by fitness and a tournament takes the highest of its random ranks. Same ask/tell
 interface as :class:`coordinator.alps.ALPS`, so the two can be compared statistically on the same model."""

@@ -577,7 +577,7 @@ class RNN:
 
 # ---- FGRN (§3.1, Alg. 4.1 / 3.2) ----------------------------------------------------------------------------
 def fractal_bitmap(x: float, y: float, z: float) -> list:
-    """§3.1.3 with the pixel rule of REFERENCE-FACTS.md: 15 x 15 Mandelbrot escape counts, 127 - n."""
+    """§3.1.3 with the original code's pixel rule: 15 x 15 Mandelbrot escape counts (at most 127), 127 - n."""
     out = [0] * 225
     for j in range(15):
         for i in range(15):

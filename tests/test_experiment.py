@@ -337,8 +337,8 @@ def test_experiment_id_ignores_options_left_at_their_defaults_and_names_the_part
 
 
 def test_an_option_whose_default_changed_always_counts_in_the_id():
-    """FGRN specs stored before lone_protein's default changed (session 7) have ids without it; a spec with the new
-    default must not take those ids, whether the default is written out or not."""
+    """FGRN specs stored before lone_protein's default changed (it was black-zero) have ids without it; a spec
+    with the new default must not take those ids, whether the default is written out or not."""
     import hashlib
     import json
 

@@ -21,7 +21,7 @@ SEED_BLACKS = [131, 79, 151, 86, 115, 65, 154, 144, 111, 78]
 
 
 def twin(x: float, y: float, z: float) -> list[int]:
-    """The fractal pixel rule of REFERENCE-FACTS.md in plain Python complex arithmetic."""
+    """The original code's fractal pixel rule (127 - escape count) in plain Python complex arithmetic."""
     out = [0] * 225
     for j in range(15):
         for i in range(15):
