@@ -5,6 +5,7 @@
     python benchmarks/throughput.py --json     # a JSON list of {"model", "plant", "steps_per_s",
                                                #   "python_steps_per_s", "ratio", "compile_s"} on stdout
                                                # (notes and profiles go to stderr)
+    python benchmarks/throughput.py --gym      # grn.policy act per step beside gymnasium's CartPole-v1 step
 
 Method, on one core (everything runs in this single-threaded process):
 
@@ -382,6 +383,106 @@ def profile(task, model, genomes, starts) -> dict:
     return out
 
 
+# ---- Gymnasium: the controller stepped from Python ------------------------------------------------------------
+GYM_ID = "CartPole-v1"
+GYM_PLANT = {"name": "gymnasium", "id": GYM_ID, "obs_scale": [0, 3, 0, 3]}
+TARGET_ACT_US = 5.0
+
+
+def _per_call(fn, items, min_time: float, repeats: int) -> float:
+    """Best over ``repeats`` of CPU seconds per call of ``fn(item)`` over ``items``, repeated >= ``min_time``."""
+    best = math.inf
+    for _ in range(repeats):
+        n, t0 = 0, time.thread_time()
+        while True:
+            for item in items:
+                fn(item)
+            n += len(items)
+            if time.thread_time() - t0 >= min_time:
+                break
+        best = min(best, (time.thread_time() - t0) / n)
+    return best
+
+
+def gym_section(args) -> int:
+    """``--gym``: per-step cost of ``grn.policy`` act (each model, random genomes) beside gymnasium's own step
+    of CartPole-v1, and the whole evaluation loop of workers/gym_rollout.py per step."""
+    import gymnasium as gym
+
+    from grn.policy import Policy
+    from workers.evaluate import evaluate
+    from workers.setup import setup
+
+    note = (lambda *a: print(*a, file=sys.stderr)) if args.json else print
+    env = gym.make(GYM_ID)
+    rng = np.random.default_rng(0)
+    observations, actions, seeds = [], [], []
+    for episode in range(40):                       # observations and actions of 40 random-action episodes
+        obs, _ = env.reset(seed=episode)
+        seeds.append(episode)
+        while True:
+            a = int(rng.integers(2))
+            observations.append(obs)
+            actions.append(a)
+            obs, _, terminated, truncated, _ = env.step(a)
+            if terminated or truncated:
+                break
+
+    def replay(target):
+        def run(_):
+            k = 0
+            for s in seeds:
+                target.reset(seed=s)
+                while True:
+                    _, _, terminated, truncated, _ = target.step(actions[k])
+                    k += 1
+                    if terminated or truncated:
+                        break
+        return run
+
+    step_s = _per_call(replay(env), [0], args.min_time, args.repeats) / len(actions)
+    raw_s = _per_call(replay(env.unwrapped), [0], args.min_time, args.repeats) / len(actions)
+    results = [{"part": "env", "what": f"gymnasium {GYM_ID} env.step (gym.make's wrappers)",
+                "us_per_step": 1e6 * step_s},
+               {"part": "env", "what": f"gymnasium {GYM_ID} env.step (env.unwrapped)", "us_per_step": 1e6 * raw_s}]
+    for name in args.models:
+        spec = parse_spec({"plant": GYM_PLANT, "model": MODEL_SPECS[name]})
+        task, model = setup(spec)
+        genomes = model.random(rng, 8)
+        pols = [Policy(spec.plant, spec.model, g) for g in genomes]
+        for p in pols:
+            p.act(observations[0])   # compiled (or loaded) before timing
+        act_s = np.median([_per_call(p.act, observations, args.min_time / 4, args.repeats) for p in pols])
+        n = 64
+        batch_genomes = model.random(rng, n)
+        starts = task.starts(0, 0, np.arange(n))
+        t0 = time.thread_time()
+        ev = evaluate(task, model, batch_genomes, starts, np.arange(n, dtype=np.int64))
+        loop_s = (time.thread_time() - t0) / max(int(ev.steps.sum()), 1)
+        results.append({"part": "act", "what": f"{name}: grn.policy act", "model": name, "us_per_step": 1e6 * act_s})
+        results.append({"part": "loop", "what": f"{name}: evaluation loop (act, env.step, resets)", "model": name,
+                        "us_per_step": 1e6 * loop_s, "steps": int(ev.steps.sum())})
+    if args.json:
+        print(json.dumps(results, indent=1))
+    else:
+        print(f"{'per step':52} {'CPU us':>7}")
+        print("-" * 60)
+        for r in results:
+            print(f"{r['what']:52} {r['us_per_step']:7.2f}")
+    imro = [r for r in results if r.get("model") == "imro" and r["part"] == "act"]
+    note("")
+    note(f"notes: act = grn.policy.Policy.act (scale the observation, one compiled controller step, decode the "
+         f"action) over {len(observations)} observations of {len(seeds)} random-action {GYM_ID} episodes, median "
+         f"over 8 random genomes of the best of {args.repeats} passes; the env steps replay those episodes' "
+         f"actions (resets included); the evaluation loop = workers.evaluate.evaluate over 64 random genomes, CPU "
+         f"seconds / steps.")
+    if imro:
+        ok = imro[0]["us_per_step"] <= TARGET_ACT_US
+        note(f"target act <= {TARGET_ACT_US:.0f} us per step for IMRO: {'met' if ok else 'missed'} "
+             f"({imro[0]['us_per_step']:.2f} us)")
+    return 0
+
+
 # ---- main ---------------------------------------------------------------------------------------------------
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -396,7 +497,11 @@ def main(argv=None) -> int:
     ap.add_argument("--profile", choices=("missed", "all", "none"), default="missed",
                     help="component profile for pairs missing a target (default), all pairs or none")
     ap.add_argument("--models", nargs="+", choices=MODELS, default=list(MODELS), help="models to measure")
+    ap.add_argument("--gym", action="store_true",
+                    help="only the Gymnasium section: grn.policy act per step beside gymnasium's CartPole-v1 step")
     args = ap.parse_args(argv)
+    if args.gym:
+        return gym_section(args)
     note = (lambda *a: print(*a, file=sys.stderr)) if args.json else print
     t_start = time.perf_counter()
 
