@@ -294,3 +294,23 @@ def test_same_results_without_and_over_the_bus_with_one_and_two_workers(tmp_path
     assert results["0"] == results["1"] == results["2"]
     assert [r["evaluations"] for r in results["0"]] == [r["evaluations_to_success"] or 120 for r in results["0"]]
     assert any(r["solved"] for r in results["0"])
+
+
+@pytest.mark.parametrize("thesis, env_id, n, extra", [
+    ({"name": "single-pole"}, "grn/SinglePole-v0", 300, {"action": "bang-bang"}),
+    ({"name": "double-pole"}, "grn/DoublePole-v0", 300, {"action": "bang-bang"}),
+    ({"name": "acrobot"}, "grn/Acrobot20Hz-v0", 20, {}),
+])
+def test_the_thesis_plants_as_gymnasium_envs_give_the_compiled_rollouts_fitness(thesis, env_id, n, extra):
+    """grn.envs' environments stepped through this plant (identity scaling: their observations are already the
+    controller's inputs) score every genome as the compiled rollout of the built-in plant does, to the bit."""
+    pytest.importorskip("grn.envs")
+    builtin, m = setup(as_spec({"plant": thesis, "model": {"name": "imro"}}))
+    n_obs = builtin.obs_spec.shape[0]
+    task, m2 = setup(_spec({"id": f"grn.envs:{env_id}", "obs_scale": [1] * n_obs, "start": "fixed", **extra}))
+    assert m2.layout.size == m.layout.size
+    g = m.random(np.random.default_rng(0), n)
+    expected = evaluate(builtin, m, g, builtin.starts(0, 0, np.arange(n))).fitness
+    got = evaluate(task, m2, g, task.starts(0, 0, np.arange(n))).fitness
+    np.testing.assert_array_equal(got, expected)
+    assert expected.max() > expected.min()   # the genomes differ in what they do
