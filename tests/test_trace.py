@@ -1,6 +1,8 @@
 """`grn trace`: one run generation by generation, the same run as `grn run`."""
 import json
 
+import pytest
+
 from coordinator.experiment import run_one
 from grn.cli import main
 from grn.trace import trace_run
@@ -39,5 +41,6 @@ def test_trace_command_prints_every_kth_generation(tmp_path, capsys):
     rows = [json.loads(l) for l in capsys.readouterr().out.splitlines()]
     assert [r["generation"] for r in rows[:-1]] == [4, 8, 12]
     assert rows[-1]["finished"] and rows[-1]["evaluations"] == 400
-    assert main(["trace", str(toml), "--every", "0"]) == 2
-    assert "--every" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as refused:       # a usage error, as argparse makes it
+        main(["trace", str(toml), "--every", "0"])
+    assert refused.value.code == 2 and "--every must be >= 1, got 0" in capsys.readouterr().err
