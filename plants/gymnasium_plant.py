@@ -12,14 +12,11 @@ as the thesis's pole and acrobot inputs, or [0, 1]); the range is ``[-s, s]`` fo
 -> n real output genes, the highest wins (ties to the first, as §6.3.4), or for n = 2 the thesis's single
 bang-bang gene (output > 0.5 -> action 1); Box -> one real output per dimension, [0, 1] onto [low, high].
 
-gymnasium is imported when a gymnasium plant is first used (it is an optional dependency, ~0.1 s to import).
-One environment instance per process and (id, kwargs, step limit) is made and kept (:func:`environment`).
+The environment is the one the spec's validation made and kept (:mod:`protocol.gymnasium_env`: one instance
+per process and (id, kwargs, step limit)).
 """
 from __future__ import annotations
 
-import difflib
-import importlib
-import json
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -27,10 +24,10 @@ from typing import Any
 import numpy as np
 
 from plants.registry import Task
+from protocol.gymnasium_env import action_space, environment, observation_range
 
-__all__ = ["PLANT_GYMNASIUM", "GYM_ARGMAX", "GYM_BANG_BANG", "GYM_BOX", "STATUS_ENV_ERROR", "GymTask",
-           "build_gym_task", "check_spec", "environment", "discard_environment", "resolve", "observation_rows",
-           "action_layout"]
+__all__ = ["PLANT_GYMNASIUM", "GYM_ARGMAX", "GYM_BANG_BANG", "GYM_BOX", "STATUS_ENV_ERROR", "ActionLayout",
+           "GymTask", "build_gym_task", "observation_rows", "action_layout"]
 
 # beside the codes of plants.kinds: a plant stepped in Python, never by the compiled rollout
 PLANT_GYMNASIUM = 100
@@ -39,119 +36,14 @@ GYM_BANG_BANG = 101    # Discrete(2): one boolean output, > 0.5 -> start + 1
 GYM_BOX = 102          # Box: real outputs clipped to [0, 1] -> [low, high]
 STATUS_ENV_ERROR = 5   # the environment raised: fitness -inf, the reason names the exception
 
-INFINITE = 1e30        # a bound at or beyond this magnitude counts as infinite (float32 max is used so)
 _FIXED_KEY = 2**63     # SeedSequence word of the per-run ("fixed") reset seeds: no evaluation index equals it
-_CACHE_SIZE = 8
-
-_ENVS: dict[str, Any] = {}
-
-
-def _gymnasium():
-    """The gymnasium module; a one-line ValueError when it is not installed."""
-    try:
-        return importlib.import_module("gymnasium")
-    except ImportError:
-        raise ValueError("gymnasium is not installed (pip install gymnasium, or the package's gym extra)") from None
-
-
-def resolve(env_id: str):
-    """The EnvSpec of ``env_id``: a registered id (``CartPole-v1``), ``module:Env-v0`` (the module is imported
-    first, to register it) or ``module:Class`` (an Env subclass or factory, made unregistered). ValueError in
-    one line when it names nothing."""
-    gym = _gymnasium()
-    from gymnasium.envs.registration import EnvSpec   # gymnasium is optional: imported with it
-    registry = gym.envs.registry
-    if ":" in env_id:
-        module_name, _, attr = env_id.partition(":")
-        try:
-            module = importlib.import_module(module_name)
-        except ImportError as exc:
-            raise ValueError(f"{env_id}: cannot import module {module_name!r} ({exc})") from None
-        if attr in registry:
-            return registry[attr]
-        target = getattr(module, attr, None)
-        if target is None or not callable(target):
-            raise ValueError(f"{env_id}: module {module_name!r} neither registers {attr!r} nor defines it "
-                             "(expected module:Env-v0 or module:Class)")
-        return EnvSpec(id=attr, entry_point=target)
-    if env_id in registry:
-        return registry[env_id]
-    known = list(registry)
-    match = difflib.get_close_matches(env_id, known, n=1, cutoff=0.6)
-    hint = f" (did you mean {match[0]}?)" if match else ""
-    raise ValueError(f"unknown Gymnasium environment {env_id!r}{hint}; expected a registered id such as "
-                     "CartPole-v1, module:Env-v0 to import the package that registers it, or module:Class")
-
-
-def _key(spec) -> str:
-    return json.dumps([spec.id, spec.kwargs, spec.max_episode_steps], sort_keys=True, default=str)
-
-
-def environment(spec):
-    """The process's environment instance for a :class:`protocol.spec.GymnasiumSpec` (made on first use and
-    kept; ValueError in one line when it cannot be made or has no step limit)."""
-    key = _key(spec)
-    env = _ENVS.get(key)
-    if env is None:
-        env_spec = resolve(spec.id)
-        steps = spec.max_episode_steps or env_spec.max_episode_steps
-        if not steps:
-            raise ValueError(f"{spec.id} has no episode step limit: give max_episode_steps")
-        gym = _gymnasium()
-        try:
-            env = gym.make(env_spec, max_episode_steps=steps, **spec.kwargs)
-        except Exception as exc:  # noqa: BLE001 - whatever the constructor raises, one line naming it
-            first = (str(exc).strip().splitlines() or [""])[0]
-            raise ValueError(f"{spec.id}: cannot make the environment: {type(exc).__name__}: {first}") from None
-        while len(_ENVS) >= _CACHE_SIZE:
-            _ENVS.pop(next(iter(_ENVS))).close()
-        _ENVS[key] = env
-    return env
-
-
-def discard_environment(spec) -> None:
-    """Close and forget the kept instance (after it raised: the next evaluation gets a fresh one)."""
-    env = _ENVS.pop(_key(spec), None)
-    if env is not None:
-        try:
-            env.close()
-        except Exception:  # noqa: BLE001 - a broken environment may fail to close too; it is dropped anyway
-            pass
-
-
-def _bounds(space) -> tuple[np.ndarray, np.ndarray]:
-    """Flattened (low, high) of an observation space (Box, Discrete, MultiDiscrete, MultiBinary)."""
-    from gymnasium import spaces   # gymnasium is optional: imported with it
-    if isinstance(space, spaces.Box):
-        return (np.asarray(space.low, np.float64).reshape(-1), np.asarray(space.high, np.float64).reshape(-1))
-    if isinstance(space, spaces.Discrete):
-        return np.array([float(space.start)]), np.array([float(space.start + space.n - 1)])
-    if isinstance(space, spaces.MultiDiscrete):
-        start = np.asarray(space.start, np.float64).reshape(-1)
-        return start, start + np.asarray(space.nvec, np.float64).reshape(-1) - 1
-    if isinstance(space, spaces.MultiBinary):
-        n = int(np.prod(space.shape))
-        return np.zeros(n), np.ones(n)
-    raise ValueError(f"observation space {type(space).__name__} is not supported (Box, Discrete, MultiDiscrete "
-                     "or MultiBinary are)")
 
 
 def observation_rows(space, obs_scale: list[float] | None, input_range: str, what: str = "") -> np.ndarray:
     """obs_spec rows (0, i, scale, offset) mapping each flattened observation dimension i affinely from its
-    range onto [-1, 1] (``symmetric``) or [0, 1] (``unit``). ValueError naming the dimensions without a range."""
-    low, high = _bounds(space)
-    n = low.size
-    if obs_scale is not None and len(obs_scale) != n:
-        raise ValueError(f"obs_scale has {len(obs_scale)} entries; the observation has {n} dimensions")
-    scales = np.zeros(n) if obs_scale is None else np.asarray(obs_scale, np.float64)
-    given = scales > 0
-    lo = np.where(given, -scales, low)
-    hi = np.where(given, scales, high)
-    finite = np.isfinite(lo) & np.isfinite(hi) & (np.abs(lo) < INFINITE) & (np.abs(hi) < INFINITE)
-    if not finite.all():
-        dims = ", ".join(str(i) for i in np.flatnonzero(~finite))
-        raise ValueError(f"{what}observation dimension(s) {dims} have infinite bounds: give obs_scale (one number "
-                         f"per dimension, s > 0 maps [-s, s]; 0 keeps the space's bounds)")
+    range (:func:`protocol.gymnasium_env.observation_range`) onto [-1, 1] (``symmetric``) or [0, 1] (``unit``)."""
+    lo, hi = observation_range(space, obs_scale, what)
+    n = lo.size
     span = hi - lo
     with np.errstate(divide="ignore", invalid="ignore"):
         unit = np.where(span > 0, 1.0 / span, 0.0)
@@ -177,27 +69,13 @@ class ActionLayout:
 
 
 def action_layout(space, action: str, what: str = "") -> ActionLayout:
-    """The mapping of a Discrete or Box action space (``action``: argmax or bang-bang, Discrete only)."""
-    from gymnasium import spaces   # gymnasium is optional: imported with it
-    if isinstance(space, spaces.Discrete):
-        n = int(space.n)
+    """The mapping of a Discrete or Box action space (``action``: argmax or bang-bang, Discrete(2) only)."""
+    a = action_space(space, action, what)
+    if a.discrete:
         if action == "bang-bang":
-            if n != 2:
-                raise ValueError(f"{what}action = \"bang-bang\" needs Discrete(2) actions, not Discrete({n})")
-            return ActionLayout(GYM_BANG_BANG, 1, False, int(space.start))
-        return ActionLayout(GYM_ARGMAX, n, True, int(space.start))
-    if isinstance(space, spaces.Box):
-        if action == "bang-bang":
-            raise ValueError(f"{what}action = \"bang-bang\" needs Discrete(2) actions, not a Box")
-        low = np.asarray(space.low, np.float64).reshape(-1)
-        high = np.asarray(space.high, np.float64).reshape(-1)
-        finite = np.isfinite(low) & np.isfinite(high) & (np.abs(low) < INFINITE) & (np.abs(high) < INFINITE)
-        if not finite.all():
-            dims = ", ".join(str(i) for i in np.flatnonzero(~finite))
-            raise ValueError(f"{what}action dimension(s) {dims} have infinite bounds (a Box action needs finite "
-                             "low and high)")
-        return ActionLayout(GYM_BOX, low.size, True, 0, low, high - low, tuple(space.shape), space.dtype)
-    raise ValueError(f"{what}action space {type(space).__name__} is not supported (Discrete or Box are)")
+            return ActionLayout(GYM_BANG_BANG, 1, False, a.start)
+        return ActionLayout(GYM_ARGMAX, a.n, True, a.start)
+    return ActionLayout(GYM_BOX, a.n, True, 0, a.low, a.high - a.low, a.shape, a.dtype)
 
 
 @dataclass(frozen=True, eq=False)
@@ -251,8 +129,3 @@ def build_gym_task(spec) -> GymTask:
                    layout.real_outputs, int(steps), np.zeros(spec.episodes), spec.start == "random",
                    spec=spec, layout=layout, success_return=math.inf if threshold is None else float(threshold),
                    episodes=spec.episodes, nondeterministic=bool(getattr(env_spec, "nondeterministic", False)))
-
-
-def check_spec(spec) -> None:
-    """Raise ValueError in one line if the spec's environment cannot be made or mapped (the spec's validator)."""
-    build_gym_task(spec)

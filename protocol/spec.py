@@ -13,6 +13,8 @@ from typing import Annotated, Any, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from protocol import gymnasium_env
+
 __all__ = ["ExperimentSpec", "load_spec", "parse_spec", "with_assignments", "PlantSpec", "ModelSpec", "SearchSpec",
            "Budget"]
 
@@ -80,7 +82,8 @@ class PiSpec(_Frozen):
 
 class GymnasiumSpec(_Frozen):
     """Any Gymnasium environment (plants/gymnasium_plant.py): fitness = the mean return of ``episodes`` episodes.
-    Validating makes the environment once per process (an unknown id or an unmappable space is refused here)."""
+    Validating makes the environment once per process (protocol/gymnasium_env.py): an unknown id, a missing
+    package or an unmappable space is refused here."""
 
     name: Literal["gymnasium"]
     id: str = Field(min_length=1, description="registered id (CartPole-v1), module:Env-v0 or module:Class")
@@ -103,14 +106,12 @@ class GymnasiumSpec(_Frozen):
     @field_validator("id")
     @classmethod
     def _known(cls, value: str) -> str:
-        from plants.gymnasium_plant import resolve   # gymnasium is optional and slow to import; plants imports us
-        resolve(value)
+        gymnasium_env.resolve(value)
         return value
 
     @model_validator(mode="after")
-    def _buildable(self) -> "GymnasiumSpec":
-        from plants.gymnasium_plant import check_spec   # as above
-        check_spec(self)
+    def _mappable(self) -> "GymnasiumSpec":
+        gymnasium_env.check(self)
         return self
 
 
