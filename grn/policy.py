@@ -97,7 +97,8 @@ class Policy:
             controller_reset(self.model.kind, self.genome, self.model.dims, self._work, s)
 
     def act(self, observation):
-        """The action for this step's observation (Gymnasium) or plant state (thesis plants)."""
+        """The action for this step's observation (Gymnasium) or plant state (thesis plants); ValueError for a
+        non-finite observation or a state of the wrong size."""
         if self._gym is not None:
             action = self._gym.step(observation)
             if action is None:
