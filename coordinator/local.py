@@ -11,7 +11,7 @@ from contextlib import contextmanager
 from typing import Callable, Iterator
 
 from coordinator.experiment import RunResult, run_one
-from coordinator.store import Store
+from coordinator.store import Store, experiment_id
 from protocol.spec import ExperimentSpec
 from workers.evaluate import evaluate, generalisation
 from workers.lifetime import die_with_parent
@@ -50,7 +50,10 @@ def default_jobs() -> int:
 
 
 def _begin(spec: ExperimentSpec, store: Store, resume: bool) -> tuple[str, list[RunResult], list[int]]:
-    """Register ``spec``: its id, the runs kept (when resuming) and the run indices still to run."""
+    """Register ``spec``: its id, the runs kept (when resuming) and the run indices still to run. A resume is
+    refused (ResultsVersionError) when another results version stored runs of this experiment."""
+    if resume:
+        store.check_resumable(experiment_id(spec))
     eid = store.begin(spec, keep_runs=resume)
     kept = [r for r in store.runs(eid) if r.run < spec.runs] if resume else []
     if resume:      # runs of the same spec stored with another run count (e.g. 20 runs grown to 100)
@@ -68,7 +71,7 @@ def run_experiment(spec: ExperimentSpec, store: Store, jobs: int | None = None,
                    resume: bool = False) -> tuple[str, list[RunResult]]:
     """Run all ``spec.runs`` runs with ``jobs`` processes (0 or 1 = in this process). With ``resume``, runs
     already stored for this spec are kept and only the missing ones run (a run depends only on spec, seed and
-    run index; the stored runs must come from the same code)."""
+    run index; stored runs of another results version refuse the resume)."""
     eid, results, todo = _begin(spec, store, resume)
     jobs = default_jobs() if jobs is None else jobs
     payload = spec.model_dump_json()
@@ -96,8 +99,13 @@ def run_experiment(spec: ExperimentSpec, store: Store, jobs: int | None = None,
 def run_experiments(specs: list[ExperimentSpec], store: Store, jobs: int | None = None, resume: bool = False):
     """Run several experiments through one pool of ``jobs`` processes, so that a long run of one experiment
     never leaves a core idle while another experiment has runs waiting. Yields ``(i, eid, results)`` for
-    ``specs[i]`` as each experiment completes (in completion order); results are those of run_experiment."""
+    ``specs[i]`` as each experiment completes (in completion order); results are those of run_experiment.
+    With ``resume``, every experiment is checked first: one with runs of another results version refuses the
+    whole call (ResultsVersionError) before any run starts."""
     jobs = default_jobs() if jobs is None else jobs
+    if resume:
+        for spec in specs:
+            store.check_resumable(experiment_id(spec))
     if jobs <= 1:
         for i, spec in enumerate(specs):
             yield (i, *run_experiment(spec, store, jobs=1, resume=resume))

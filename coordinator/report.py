@@ -8,6 +8,7 @@ import numpy as np
 from scipy import stats
 
 from coordinator.experiment import RunResult
+from coordinator.results_version import RESULTS_VERSION
 from protocol.spec import ExperimentSpec
 
 
@@ -126,9 +127,12 @@ def format_table(title: str, summary: dict) -> str:
     return "\n".join(lines)
 
 
-def summary_object(eid: str, spec: ExperimentSpec, runs: list[RunResult]) -> dict:
-    """The summary printed by ``grn run --json`` and, last, by ``grn watch --json``."""
-    out = {"experiment": eid, "spec": spec.model_dump(mode="json"), "runs": [r.summary() for r in runs]}
+def summary_object(eid: str, spec: ExperimentSpec, runs: list[RunResult],
+                   results_version: int | None = RESULTS_VERSION) -> dict:
+    """The summary printed by ``grn run --json`` and, last, by ``grn watch --json``; ``results_version`` is that
+    of the code that stored the runs (None: runs of several versions)."""
+    out = {"experiment": eid, "results_version": results_version, "spec": spec.model_dump(mode="json"),
+           "runs": [r.summary() for r in runs]}
     out.update(summarise(runs))
     return out
 

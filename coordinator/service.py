@@ -38,6 +38,7 @@ from workers.evaluate import generalisation
 
 log = logging.getLogger("grn.coordinator")
 
+NOT_RESUMED = "not resumed; submit it without resume to start it afresh"
 
 
 @dataclass
@@ -166,6 +167,14 @@ class Coordinator:
         except (ValueError, TypeError) as exc:
             return ErrorReply(code="invalid_spec", message=f"spec cannot be built: {exc}", field="model")
         eid = experiment_id(msg.spec)
+        if msg.resume:   # refused at once, in one line: resuming would mix two codes' results in one experiment
+            store = Store(self.db_path)
+            try:
+                mixed = store.mixing(eid)
+            finally:
+                store.close()
+            if mixed is not None:
+                return ErrorReply(code="results_version", message=mixed, field="resume")
         with self._lock:
             self._accepted[eid] = msg.spec
         self._submitted.put((eid, msg.spec, msg.resume))
@@ -245,12 +254,13 @@ class Coordinator:
             if state is None:
                 return ErrorReply(code="unknown_experiment", message=f"no experiment {eid!r}", field="experiment")
             if state == "failed":
-                return ErrorReply(code="experiment_failed", message=f"experiment {eid!r} failed to start "
+                mixed = store.mixing(eid, NOT_RESUMED)   # the reason, when it was another results version's
+                return ErrorReply(code="experiment_failed", message=mixed or f"experiment {eid!r} failed to start "
                                   "(see the coordinator's log)", field="experiment")
             if state != "done":
                 return ErrorReply(code="not_ready", message=f"experiment {eid!r} is not finished", field=None)
             return Event(experiment=eid, kind="experiment_done", run=None,
-                         data=summary_object(eid, store.spec(eid), store.runs(eid)))
+                         data=summary_object(eid, store.spec(eid), store.runs(eid), store.results_version(eid)))
         finally:
             store.close()
 
@@ -274,7 +284,7 @@ class Coordinator:
         store = Store(self.db_path)
         try:
             for eid in store.unfinished() if self.resume_unfinished else ():
-                self._admit(store, eid, store.spec(eid), resume=True)
+                self._admit(store, eid, store.spec(eid), resume=True)   # not if another results version ran it
             while not self._stop.is_set():
                 self._wake.wait(0.05)
                 self._wake.clear()
@@ -285,9 +295,10 @@ class Coordinator:
                         break
                     if eid not in self.experiments or self.experiments[eid].done:
                         # a running experiment (its coordinator died) always resumes; an interrupted or finished one
-                        # only when asked, otherwise it starts afresh
+                        # only when asked, otherwise it starts afresh (so does a running one of other code, unasked)
                         state = store.status_of(eid)
-                        self._admit(store, eid, spec, resume=state == "running" or (resume and state is not None))
+                        self._admit(store, eid, spec, resume=state == "running" or (resume and state is not None),
+                                    fresh_if_mixed=not resume)
                     with self._lock:
                         self._accepted.pop(eid, None)
                 while True:
@@ -306,8 +317,20 @@ class Coordinator:
         finally:
             store.close()
 
-    def _admit(self, store: Store, eid: str, spec: ExperimentSpec, resume: bool) -> None:
-        """Start (or resume from checkpoints and stored run results) an experiment."""
+    def _admit(self, store: Store, eid: str, spec: ExperimentSpec, resume: bool, fresh_if_mixed: bool = False) -> None:
+        """Start (or resume from checkpoints and stored run results) an experiment. A resume never mixes results
+        versions: when another one stored runs or checkpoints of it, the experiment starts afresh if
+        ``fresh_if_mixed`` (nobody asked to keep them), else it fails with the reason (its rows kept)."""
+        mixed = store.mixing(eid, NOT_RESUMED) if resume else None
+        if mixed is not None and fresh_if_mixed:
+            log.info("experiment %s starts afresh: %s", eid, mixed)
+            resume = False
+        elif mixed is not None:
+            log.error("experiment %s cannot resume: %s", eid, mixed)
+            store.set_status(eid, "failed")
+            self._publish(self.keys.events(eid), Event(experiment=eid, kind="experiment_failed", run=None,
+                                                       data={"reason": mixed}))
+            return
         if not resume:
             store.begin(spec)
         elif store.status_of(eid) != "running":

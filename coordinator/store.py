@@ -12,11 +12,13 @@ import math
 import re
 import sqlite3
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
 
 from coordinator.experiment import RunResult
+from coordinator.results_version import RESULTS_VERSION, RESUME_HINT, UNRECORDED, mix_message
 from protocol.spec import ExperimentSpec, parse_spec
 
 SCHEMA = """
@@ -29,7 +31,20 @@ CREATE TABLE IF NOT EXISTS runs (
     generalisation TEXT, void_evaluations INTEGER NOT NULL DEFAULT 0, PRIMARY KEY (experiment, run));
 CREATE TABLE IF NOT EXISTS checkpoints (
     experiment TEXT NOT NULL, run INTEGER NOT NULL, state TEXT NOT NULL, PRIMARY KEY (experiment, run));
+CREATE TABLE IF NOT EXISTS run_versions (
+    experiment TEXT NOT NULL, run INTEGER NOT NULL, version INTEGER NOT NULL, PRIMARY KEY (experiment, run));
+CREATE TRIGGER IF NOT EXISTS run_stored_unversioned AFTER INSERT ON runs BEGIN
+    DELETE FROM run_versions WHERE experiment = NEW.experiment AND run = NEW.run; END;
+CREATE TRIGGER IF NOT EXISTS run_deleted AFTER DELETE ON runs BEGIN
+    DELETE FROM run_versions WHERE experiment = OLD.experiment AND run = OLD.run; END;
 """
+# The results version of each stored run (coordinator.results_version) is a row of run_versions, written with the
+# run; a run without one is version 0 (unrecorded). A separate table, not a column of runs, so that opening an
+# older database adds a table and alters none, and code that predates versions still writes its runs (its
+# positional inserts keep their column count): the trigger then drops any version row left for the run it
+# replaced, so that such a run reads as unrecorded, never as this code's. A checkpoint carries its version in its
+# JSON state (VERSION_KEY; none = 0), which older code ignores.
+VERSION_KEY = "results_version"
 
 
 def dumps_state(state) -> str:
@@ -113,6 +128,10 @@ class StoreError(Exception):
     """A results database that cannot be used: missing (when reading), not SQLite, unreadable. One line."""
 
 
+class ResultsVersionError(StoreError):
+    """Stored runs or checkpoints of another results version where this code's would be mixed with them."""
+
+
 class Store:
     """Thin wrapper over one SQLite file.
 
@@ -122,6 +141,7 @@ class Store:
 
     def __init__(self, path: str | Path, *, create: bool = True) -> None:
         self.path = Path(path)
+        self._versioned = True
         exists = self.path.exists()
         if exists:
             _check_header(self.path)
@@ -142,6 +162,8 @@ class Store:
                     self.db.close()
                     raise StoreError(f"{self.path} is an SQLite database but not a grn results database "
                                      f"(no experiments table)")
+                # a database no code with results versions has opened: every run in it is unrecorded
+                self._versioned = "run_versions" in tables
         except sqlite3.DatabaseError as exc:
             raise StoreError(f"{self.path}: cannot use it as the results database ({exc})") from None
         except OSError as exc:
@@ -167,12 +189,16 @@ class Store:
         return eid
 
     def add_run(self, eid: str, r: RunResult) -> None:
+        """Store a run of this code (its results version recorded with it)."""
         with self.db:
             self.db.execute(
-                "INSERT OR REPLACE INTO runs VALUES (?,?,?,?,?,?,?,?,?,?,?,?)",
+                "INSERT OR REPLACE INTO runs (experiment, run, solved, evaluations_to_success, evaluations, "
+                "best_fitness, best_steps, curve, final_genome, final_is_success, generalisation, void_evaluations) "
+                "VALUES (?,?,?,?,?,?,?,?,?,?,?,?)",
                 (eid, r.run, int(r.solved), r.evaluations_to_success, r.evaluations, r.best_fitness, r.best_steps,
                  json.dumps(r.curve), json.dumps(r.final_genome), int(r.final_is_success),
                  json.dumps(r.generalisation) if r.generalisation is not None else None, r.void_evaluations))
+            self.db.execute("INSERT OR REPLACE INTO run_versions VALUES (?, ?, ?)", (eid, r.run, RESULTS_VERSION))
 
     def finish(self, eid: str, status: str = "done") -> None:
         with self.db:
@@ -185,13 +211,54 @@ class Store:
             self.db.execute("UPDATE experiments SET status = ? WHERE id = ?", (status, eid))
 
     def save_checkpoint(self, eid: str, run: int, state: dict) -> None:
-        """Replace a run's checkpoint (a RunDriver state between generations)."""
+        """Replace a run's checkpoint (a RunDriver state between generations), marked with this code's version."""
+        text = dumps_state({**state, VERSION_KEY: RESULTS_VERSION})
         with self.db:
-            self.db.execute("INSERT OR REPLACE INTO checkpoints VALUES (?, ?, ?)", (eid, run, dumps_state(state)))
+            self.db.execute("INSERT OR REPLACE INTO checkpoints VALUES (?, ?, ?)", (eid, run, text))
 
     def checkpoints(self, eid: str) -> dict[int, dict]:
+        """The experiment's checkpoints, run -> RunDriver state (without its version mark)."""
         rows = self.db.execute("SELECT run, state FROM checkpoints WHERE experiment = ?", (eid,)).fetchall()
-        return {r[0]: loads_state(r[1]) for r in rows}
+        out = {r[0]: loads_state(r[1]) for r in rows}
+        for state in out.values():
+            state.pop(VERSION_KEY, None)
+        return out
+
+    # ---- results versions (coordinator.results_version) ----------------------------------------------------
+    def run_versions(self, eid: str) -> dict[int, int]:
+        """Run index -> the results version that stored it (0: unrecorded), for every stored run of ``eid``."""
+        if not self._versioned:
+            return {r[0]: UNRECORDED for r in self.db.execute("SELECT run FROM runs WHERE experiment = ?", (eid,))}
+        return dict(self.db.execute(
+            "SELECT r.run, COALESCE(v.version, 0) FROM runs r LEFT JOIN run_versions v "
+            "ON v.experiment = r.experiment AND v.run = r.run WHERE r.experiment = ? ORDER BY r.run", (eid,)))
+
+    def versions(self, eid: str) -> list[int]:
+        """The distinct results versions of ``eid``'s stored runs, ascending (one, unless older code mixed them)."""
+        return sorted(set(self.run_versions(eid).values()))
+
+    def results_version(self, eid: str) -> int | None:
+        """The results version of ``eid``'s stored runs; None when there are none, or runs of several."""
+        found = self.versions(eid)
+        return found[0] if len(found) == 1 else None
+
+    def checkpoint_versions(self, eid: str) -> dict[int, int]:
+        """Run index -> the results version that wrote its checkpoint (0: unrecorded)."""
+        rows = self.db.execute("SELECT run, state FROM checkpoints WHERE experiment = ?", (eid,)).fetchall()
+        return {run: int(json.loads(text).get(VERSION_KEY, UNRECORDED)) for run, text in rows}
+
+    def mixing(self, eid: str, hint: str = RESUME_HINT) -> str | None:
+        """One line saying which stored runs and checkpoints of ``eid`` another results version wrote (with
+        ``hint``, what to do), or None when all are this code's."""
+        return mix_message(eid, Counter(self.run_versions(eid).values()),
+                           Counter(self.checkpoint_versions(eid).values()), hint)
+
+    def check_resumable(self, eid: str, hint: str = RESUME_HINT) -> None:
+        """Refuse (:class:`ResultsVersionError`) to resume ``eid`` when another results version stored any of its
+        runs or checkpoints: resuming would mix two codes' results in one experiment."""
+        line = self.mixing(eid, hint)
+        if line is not None:
+            raise ResultsVersionError(line)
 
     def unfinished(self) -> list[str]:
         """Experiments left running by a coordinator that stopped or died: resume these."""
@@ -220,7 +287,8 @@ class Store:
 
     def runs_of_same_spec(self, spec: ExperimentSpec) -> list[RunResult]:
         """Runs stored under ``spec`` with another run count (a run depends on spec, seed and index only, not on
-        how many runs there are): the runs below ``spec.runs``, by index, from the experiments that have them."""
+        how many runs there are): the runs below ``spec.runs``, by index, from the experiments that have them.
+        Only runs of this code's results version count."""
         same = spec.model_dump(mode="json", exclude={"runs"})
         own = experiment_id(spec)
         found: dict[int, RunResult] = {}
@@ -232,11 +300,14 @@ class Store:
             except ValueError:      # a spec stored by older code that no longer parses
                 continue
             if other.model_dump(mode="json", exclude={"runs"}) == same:
-                found.update({r.run: r for r in self.runs(eid) if r.run < spec.runs and r.run not in found})
+                versions = self.run_versions(eid)
+                found.update({r.run: r for r in self.runs(eid) if r.run < spec.runs and r.run not in found
+                              and versions.get(r.run) == RESULTS_VERSION})
         return [found[k] for k in sorted(found)]
 
     def overview(self) -> list[dict]:
-        """Per stored experiment, newest first: id, status, title, runs stored, of how many, solved."""
+        """Per stored experiment, newest first: id, status, title, runs stored, of how many, solved, and the
+        results versions of its stored runs (``results_versions``, ascending; empty without runs)."""
         rows = self.db.execute(
             "SELECT e.id, e.status, e.spec, COUNT(r.run), COALESCE(SUM(r.solved), 0) FROM experiments e "
             "LEFT JOIN runs r ON r.experiment = e.id GROUP BY e.id ORDER BY e.created DESC").fetchall()
@@ -244,7 +315,8 @@ class Store:
         for eid, status, text, stored, solved in rows:
             spec = json.loads(text)
             out.append({"experiment": eid, "status": status, "title": spec.get("title", ""),
-                        "runs": int(spec["runs"]), "stored": stored, "solved": solved})
+                        "runs": int(spec["runs"]), "stored": stored, "solved": solved,
+                        "results_versions": self.versions(eid)})
         return out
 
     def latest(self) -> str:

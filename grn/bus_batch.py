@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 import time
 
+from coordinator.results_version import RESULTS_VERSION, RESUME_HINT, UNRECORDED, label
 from coordinator.store import experiment_id
 from grn.bus_commands import bus_options
 from grn.client import Client, ClientError
@@ -28,7 +29,10 @@ def run_specs_on_bus(args, specs: list[ExperimentSpec], labels: list[str], emit,
             eid = experiment_id(spec)
             try:
                 finished = _finished_summary(client, eid) if args.resume else None
-                if finished is not None:
+                if finished is not None and finished.get("results_version", UNRECORDED) != RESULTS_VERSION:
+                    print(f"{labels[i]}: {stored_elsewhere(eid, finished)}", file=sys.stderr)
+                    failed += 1
+                elif finished is not None:
                     emit(i, eid, finished, ", stored")
                 else:
                     client.submit(spec, retries=20)
@@ -61,6 +65,14 @@ def run_specs_on_bus(args, specs: list[ExperimentSpec], labels: list[str], emit,
     with LocalBus(args.workers, args.db) as bus:
         bus.wait_for_workers()
         return serve(bus.client)
+
+
+def stored_elsewhere(eid: str, summary: dict) -> str:
+    """The refusal of a finished experiment's summary from another results version (a --resume takes it whole)."""
+    version = summary.get("results_version", UNRECORDED)     # None: several; absent: a coordinator without versions
+    by = label(version) if isinstance(version, int) else "several results versions"
+    return (f"{eid}: {summary.get('run_count', '?')} runs stored by {by}, this code is version {RESULTS_VERSION}; "
+            f"{RESUME_HINT}")
 
 
 def _finished_summary(client, eid: str) -> dict | None:

@@ -54,7 +54,7 @@ def cmd_report(args) -> int:
     except KeyError as exc:
         return fail(str(exc.args[0]))
     if args.json:
-        print(json.dumps(summary_object(eid, spec, runs)))
+        print(json.dumps(summary_object(eid, spec, runs, store.results_version(eid))))
     else:
         print(format_table(f"{eid}  ({spec.title})", summarise(runs)))
     return 0
@@ -66,7 +66,10 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_compare(args) -> int:
+    """Two experiments side by side. Experiments of different results versions (different code) are compared
+    all the same, since measuring a change of code is a use of it, after one warning line on stderr."""
     from coordinator.report import compare, format_comparison
+    from coordinator.results_version import versions_warning
     from coordinator.store import Store
     store = Store(args.db, create=False)
     try:
@@ -74,11 +77,17 @@ def cmd_compare(args) -> int:
     except KeyError as exc:
         return fail(str(exc.args[0]))
     result = compare(*sides)
+    result["results_versions"] = {"baseline": store.versions(args.baseline), "variant": store.versions(args.variant)}
+    warning = versions_warning(args.baseline, result["results_versions"]["baseline"], args.variant,
+                               result["results_versions"]["variant"])
+    if warning:
+        print(warning, file=sys.stderr)
     print(json.dumps(result) if args.json else format_comparison(result))
     return 0
 
 
 def cmd_list(args) -> int:
+    from coordinator.results_version import versions_cell
     from coordinator.store import Store
     rows = Store(args.db, create=False).overview()
     if args.json:
@@ -86,7 +95,8 @@ def cmd_list(args) -> int:
         return 0
     for r in rows:
         rate = f"{100 * r['solved'] / r['stored']:.0f}% solved" if r["stored"] else "-"
-        print(f"{r['experiment']}\t{r['status']}\t{r['stored']}/{r['runs']} runs\t{rate}\t{r['title']}")
+        print(f"{r['experiment']}\t{r['status']}\t{r['stored']}/{r['runs']} runs\t{rate}\t"
+              f"{versions_cell(r['results_versions'])}\t{r['title']}")
     return 0
 
 

@@ -5,11 +5,13 @@ from __future__ import annotations
 
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 from coordinator.local import run_experiments
 from coordinator.report import Stat, describe, fisher_p, format_p, pooled, summarise, welch_p
-from coordinator.store import Store, StoreError, experiment_id
+from coordinator.results_version import mix_message
+from coordinator.store import ResultsVersionError, Store, StoreError, experiment_id
 from grn.bus_batch import run_specs_on_bus
 from grn.thesis_tables import ROWS, Row, pole_length_siblings
 from protocol.spec import ExperimentSpec, parse_spec, with_assignments
@@ -153,6 +155,23 @@ def _specs(rows: list[Row], args) -> list[ExperimentSpec]:
     return specs
 
 
+STORED_HINT = "run the rows again without --stored (or pass the --db holding this version's runs)"
+
+
+def check_versions(store: Store, specs: list[ExperimentSpec], *, stored: bool) -> None:
+    """Refuse (ResultsVersionError, the first row's line) a table that would mix results versions: with
+    ``stored``, any row's runs stored by other code than this; otherwise (resuming) any row's runs or
+    checkpoints, as :meth:`Store.check_resumable`. Checked for every row before anything is printed or run."""
+    for spec in specs:
+        eid = experiment_id(spec)
+        if not stored:
+            store.check_resumable(eid)
+            continue
+        line = mix_message(eid, Counter(store.run_versions(eid).values()), {}, STORED_HINT)
+        if line is not None:
+            raise ResultsVersionError(line)
+
+
 def _fail(msg: str) -> int:
     print(msg, file=sys.stderr)
     return 2
@@ -174,6 +193,8 @@ def main(args) -> int:
         return 0
     try:   # --stored reads: it neither creates a database nor adds tables to one; --connect stores remotely
         store = Store.open_existing(args.db) if args.stored else None if args.connect else Store(args.db)
+        if store is not None and (args.stored or args.resume):
+            check_versions(store, specs, stored=args.stored)
     except StoreError as exc:
         return _fail(str(exc))
     print(HEADER, flush=True)

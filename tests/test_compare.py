@@ -135,6 +135,7 @@ def test_grn_sweep_on_local_workers_over_zenoh_gives_the_pool_numbers(tmp_path):
 
 def test_grn_list_counts_stored_and_solved_runs(tmp_path, capsys):
     from coordinator.local import run_experiment
+    from coordinator.results_version import RESULTS_VERSION
     from coordinator.store import Store
     from grn.cli import main
     db = str(tmp_path / "l.sqlite")
@@ -142,6 +143,6 @@ def test_grn_list_counts_stored_and_solved_runs(tmp_path, capsys):
     assert main(["--db", db, "list", "--json"]) == 0
     (row,) = json.loads(capsys.readouterr().out)
     assert row == {"experiment": eid, "status": "done", "title": "", "runs": 3, "stored": 3,
-                   "solved": sum(r.solved for r in runs)}
+                   "solved": sum(r.solved for r in runs), "results_versions": [RESULTS_VERSION]}
     assert main(["--db", db, "list"]) == 0
     assert capsys.readouterr().out.startswith(f"{eid}\tdone\t3/3 runs\t")
