@@ -177,6 +177,10 @@ class Batch(_ArrayMessage):
     experiment's seed: with ``run`` and ``indices`` it gives every evaluation its random stream
     (:func:`plants.registry.evaluation_seeds`). ``runs`` int64 [B] >= 0, if given, is the run of each row (a
     batch may gather several runs' rows of one experiment; ``run`` is then the first row's).
+    ``kind`` "grid": the rows are generalisation-grid states of run ``run``'s final controller (§7.3, §7.4),
+    rolled out for ``max_steps`` steps (the task's grid steps) with the random-stream seeds ``seeds`` int64
+    [B] >= 0 (``seed + k`` for grid state k); both are given for a grid batch and only for one, whose rows
+    belong to one run (no ``runs``).
     The batch must be answered within ``lease_s`` seconds, else it is re-issued.
     """
 
@@ -193,6 +197,9 @@ class Batch(_ArrayMessage):
     lease_s: float = Field(gt=0, allow_inf_nan=False)
     seed: int = Field(0, ge=0, lt=2**63)
     runs: I64Vector | None = None
+    kind: Literal["evaluate", "grid"] = "evaluate"
+    max_steps: int | None = Field(None, ge=1, lt=2**63)
+    seeds: I64Vector | None = None
 
     @field_validator("genomes")
     @classmethod
@@ -225,6 +232,26 @@ class Batch(_ArrayMessage):
             if v.size and v.min() < 0:
                 raise ValueError("runs must be >= 0")
         return v
+
+    @field_validator("seeds")
+    @classmethod
+    def _seeds(cls, v: np.ndarray | None, info: ValidationInfo) -> np.ndarray | None:
+        if v is not None:
+            _rows("seeds", v, info, "genomes")
+            if v.size and v.min() < 0:
+                raise ValueError("seeds must be >= 0")
+        return v
+
+    @model_validator(mode="after")
+    def _grid(self) -> "Batch":
+        if self.kind == "grid":
+            if self.max_steps is None or self.seeds is None:
+                raise ValueError("a grid batch needs max_steps and seeds")
+            if self.runs is not None:
+                raise ValueError("a grid batch holds one run's rows (no runs)")
+        elif self.max_steps is not None or self.seeds is not None:
+            raise ValueError('max_steps and seeds are for kind "grid" only')
+        return self
 
     @property
     def size(self) -> int:

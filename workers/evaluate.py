@@ -11,7 +11,8 @@ from plants.gymnasium_plant import GymTask
 from plants.registry import Task
 from workers.rollout import TRACE_EXTRA, rollout, rollout_batch
 
-__all__ = ["Evaluation", "evaluate", "generalisation", "trace"]
+__all__ = ["Evaluation", "evaluate", "generalisation", "grid_inputs", "grid_rows", "grid_solved",
+           "grid_summary", "trace"]
 
 
 @dataclass(frozen=True)
@@ -53,22 +54,69 @@ def evaluate(task: Task, model: Model, genomes: np.ndarray, starts: np.ndarray,
     return Evaluation(fitness, steps, status, task.solved(fitness))
 
 
-def generalisation(task: Task, model: Model, genome: np.ndarray, seed: int = 0) -> dict:
-    """Run the task's generalisation grid (§7.3: 625 states x 1,000 steps; §7.4: 10 x 10 states x 1,000
-    steps). Score = number of grid states solved (balanced for all steps / goal reached). A stochastic model
-    draws grid state k's stream from ``seed + k``."""
+def grid_inputs(task: Task, genome: np.ndarray, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The rows of the task's generalisation grid for one controller: genomes float64[N, G] (``genome`` on every
+    row), starts float64[N, S] (the grid states) and random-stream seeds int64[N] (``seed + k`` for state k)."""
     if task.grid is None:
         raise ValueError("this task has no generalisation grid")
-    grid = task.grid
-    genomes = np.repeat(genome[None, :], grid.shape[0], axis=0)
-    seeds = seed + np.arange(grid.shape[0], dtype=np.int64)
+    n = task.grid.shape[0]
+    genomes = np.repeat(np.asarray(genome, dtype=np.float64)[None, :], n, axis=0)
+    return genomes, np.array(task.grid, dtype=np.float64), seed + np.arange(n, dtype=np.int64)
+
+
+def grid_rows(task: Task, model: Model, genomes: np.ndarray, starts: np.ndarray, seeds: np.ndarray,
+              max_steps: int | None = None) -> Evaluation:
+    """Rollouts of generalisation-grid rows (any subset of :func:`grid_inputs`' rows) for ``max_steps`` steps
+    (default the task's ``grid_steps``); ``success`` is the grid's test (:func:`grid_solved`). A worker runs
+    these for a grid work item. Raises ValueError on bad shapes or a task without a grid."""
+    if task.grid is None:
+        raise ValueError("this task has no generalisation grid")
+    genomes = np.ascontiguousarray(genomes, dtype=np.float64)
+    starts = np.ascontiguousarray(starts, dtype=np.float64)
+    seeds = np.ascontiguousarray(seeds, dtype=np.int64)
+    b = genomes.shape[0]
+    if genomes.ndim != 2 or genomes.shape[1] != model.layout.size:
+        raise ValueError(f"genomes must be float64[B, {model.layout.size}], got {genomes.shape}")
+    if starts.shape != (b, task.grid.shape[1]):
+        raise ValueError(f"starts must be float64[{b}, {task.grid.shape[1]}], got {starts.shape}")
+    if seeds.shape != (b,) or (seeds < 0).any():
+        raise ValueError(f"seeds must be int64[{b}] >= 0, got shape {seeds.shape}")
+    steps_cap = task.grid_steps if max_steps is None else int(max_steps)
     fitness, steps, status = rollout_batch(model.kind, genomes, model.dims, task.plant, task.params, task.obs_spec,
-                                           task.action_mode, grid, task.grid_steps, task.target, seeds)
-    solved = steps >= task.grid_steps if task.plant == PLANT_CARTPOLE else status == STATUS_GOAL
+                                           task.action_mode, starts, steps_cap, task.target, seeds)
+    return Evaluation(fitness, steps, status, grid_solved(task, steps, status))
+
+
+def grid_solved(task: Task, steps: np.ndarray, status: np.ndarray) -> np.ndarray:
+    """bool[N]: which grid rows pass the grid's test (balanced for ``grid_steps`` steps / goal reached)."""
+    steps, status = np.asarray(steps), np.asarray(status)
+    return steps >= task.grid_steps if task.plant == PLANT_CARTPOLE else status == STATUS_GOAL
+
+
+def grid_summary(task: Task, steps: np.ndarray, status: np.ndarray) -> dict:
+    """The generalisation record of a controller from its grid rows' steps and status (all N rows, in grid
+    order): score = states solved, states, mean_length (of the solved states' rollouts; None if none), and per
+    state solved (0/1) and steps. Pure: the same dict in-process and from a worker's rows."""
+    if task.grid is None:
+        raise ValueError("this task has no generalisation grid")
+    steps, status = np.asarray(steps, dtype=np.int64), np.asarray(status, dtype=np.int64)
+    if steps.shape != (task.grid.shape[0],) or status.shape != steps.shape:
+        raise ValueError(f"a grid summary needs the {task.grid.shape[0]} rows' steps and status, got shapes "
+                         f"{steps.shape} and {status.shape}")
+    solved = grid_solved(task, steps, status)
     lengths = steps[solved]
-    return {"score": int(solved.sum()), "states": int(grid.shape[0]),
+    return {"score": int(solved.sum()), "states": int(task.grid.shape[0]),
             "mean_length": float(lengths.mean()) if lengths.size else None,
             "solved": solved.astype(int).tolist(), "steps": steps.tolist()}
+
+
+def generalisation(task: Task, model: Model, genome: np.ndarray, seed: int = 0) -> dict:
+    """Run the task's generalisation grid (§7.3: 625 states x 1,000 steps; §7.4: 10 x 10 states x 1,000
+    steps) in this process: :func:`grid_summary` of :func:`grid_rows` of :func:`grid_inputs`. Score = number
+    of grid states solved. A stochastic model draws grid state k's stream from ``seed + k``."""
+    genomes, starts, seeds = grid_inputs(task, genome, seed)
+    ev = grid_rows(task, model, genomes, starts, seeds)
+    return grid_summary(task, ev.steps, ev.status)
 
 
 def trace(task: Task, model: Model, genome: np.ndarray, start: np.ndarray | None = None,

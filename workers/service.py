@@ -29,7 +29,7 @@ from protocol.keys import Keys
 from protocol.session import open_session
 from protocol.messages import Ack, Batch, NoWork, PullRequest, Result
 from protocol.spec import ExperimentSpec
-from workers.evaluate import evaluate
+from workers.evaluate import evaluate, grid_rows
 from workers.lifetime import die_with_parent
 from workers.setup import setup
 
@@ -54,17 +54,21 @@ class _Setups:
 
 
 def evaluate_batch(batch: Batch, setups: _Setups, worker: str) -> Result:
-    """Evaluate every row; a bad batch gets -inf rows with the reason instead of an exception."""
+    """Evaluate every row (a grid batch's rows with :func:`grid_rows`, for its max_steps and seeds); a bad batch
+    gets -inf rows with the reason instead of an exception."""
     n = batch.genomes.shape[0]
     t0 = time.perf_counter()
     try:
         task, model = setups.get(batch.plant, batch.model)
-        runs = batch.row_runs()
-        seeds = np.empty(n, dtype=np.int64)
-        for run in np.unique(runs):
-            rows = runs == run
-            seeds[rows] = evaluation_seeds(batch.seed, int(run), batch.indices[rows])
-        ev = evaluate(task, model, batch.genomes, batch.starts, seeds)
+        if batch.kind == "grid":
+            ev = grid_rows(task, model, batch.genomes, batch.starts, batch.seeds, batch.max_steps)
+        else:
+            runs = batch.row_runs()
+            seeds = np.empty(n, dtype=np.int64)
+            for run in np.unique(runs):
+                rows = runs == run
+                seeds[rows] = evaluation_seeds(batch.seed, int(run), batch.indices[rows])
+            ev = evaluate(task, model, batch.genomes, batch.starts, seeds)
         return Result(batch=batch.batch, worker=worker, fitness=ev.fitness, steps=ev.steps.astype(np.int64),
                       status=ev.status.astype(np.int64), reasons=ev.reasons(),
                       compute_s=time.perf_counter() - t0)
