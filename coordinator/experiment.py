@@ -177,14 +177,26 @@ class RunDriver:
             self._gen = None
 
     # ---- outcome -----------------------------------------------------------------------------------------
+    @property
+    def controller(self) -> np.ndarray:
+        """The run's final controller: the last successful genome, else the best one."""
+        return np.asarray(self.final if self.final is not None else self.best_genome, dtype=np.float64)
+
+    @property
+    def has_grid(self) -> bool:
+        """The task has a generalisation grid: the finished run's controller is tested on it."""
+        return self.task.grid is not None
+
     def result(self, generalise: Callable | None = None) -> RunResult:
-        final = self.final if self.final is not None else self.best_genome
+        """The run's record. Its ``generalisation`` is ``generalise(task, model, controller)`` when given and
+        the task has a grid (in-process runs); the coordinator fills it in from a worker's grid rows instead."""
+        final = self.controller
         res = RunResult(run=self.run, solved=self.solved_at is not None, evaluations_to_success=self.solved_at,
                         evaluations=self.used, best_fitness=self.best, best_steps=self.best_steps,
                         curve=list(self.curve), final_genome=[float(v) for v in final],
                         final_is_success=self.final is not None, void_evaluations=self.void)
-        if self.task.grid is not None and generalise is not None:
-            res.generalisation = generalise(self.task, self.model, np.asarray(final))
+        if self.has_grid and generalise is not None:
+            res.generalisation = generalise(self.task, self.model, final)
         return res
 
     # ---- checkpoints (only between generations) ----------------------------------------------------------

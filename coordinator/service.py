@@ -5,9 +5,15 @@ Zenoh callbacks (which run on Zenoh threads, one query at a time per queryable) 
 the thread-safe :class:`Dispatcher` and hand finished work to the loop through a queue. Every callback
 answers (reply or reply_err): an exception inside a Zenoh callback would otherwise be swallowed.
 
+The coordinator runs no rollouts: a finished run whose task has a generalisation grid (§7.3, §7.4) hands its
+controller's grid to the workers as one more work item (leased, re-queued and deduplicated like a generation's
+rows) and is stored when the grid's rows come back, summarised by :func:`workers.evaluate.grid_summary` as an
+in-process run's are.
+
 Each run is checkpointed in SQLite after every generation; a restarted coordinator resumes the experiments
 it finds running from their last checkpoints and, runs being pure functions of (spec, run), reaches the same
-results.
+results. A run whose grid was out when the coordinator stopped is not stored yet: it is resumed from its last
+checkpoint like any unfinished run, evolves again to the same final controller, and hands out its grid again.
 """
 from __future__ import annotations
 
@@ -27,6 +33,7 @@ from coordinator.dispatch import Dispatcher, WorkItem
 from coordinator.experiment import RunDriver, RunResult, setup
 from coordinator.report import summary_object
 from coordinator.store import Store, experiment_id
+from plants.kinds import STATUS_REFUSED
 from protocol import codec
 from protocol.bus import BusOptions
 from protocol.keys import Keys
@@ -34,7 +41,7 @@ from protocol.messages import (Ack, Batch, ErrorReply, Event, ExperimentStatus, 
                                Result, StatusReply, StatusRequest, SubmitReply, SubmitRequest)
 from protocol.session import open_session
 from protocol.spec import ExperimentSpec
-from workers.evaluate import generalisation
+from workers.evaluate import grid_inputs, grid_summary
 
 log = logging.getLogger("grn.coordinator")
 
@@ -53,6 +60,8 @@ class _Experiment:
     simulated: int = 0                                             # rows delivered since this coordinator started
     checkpointed: dict[int, float] = field(default_factory=dict)   # run -> monotonic time of its last checkpoint
     items: dict[tuple, list[tuple[int, int, int]]] = field(default_factory=dict)  # item key -> (run, offset, n)
+    pending: dict[int, RunDriver] = field(default_factory=dict)   # runs evolved, their grid out
+    grids: dict[tuple, int] = field(default_factory=dict)         # grid item key -> run
 
     @property
     def done(self) -> bool:
@@ -63,7 +72,7 @@ class Coordinator:
     """Serves experiments to workers over Zenoh. ``start()`` returns at once; ``stop()`` ends it."""
 
     def __init__(self, opts: BusOptions, db_path: str, *, lease_s: float = 30.0, max_batch: int = 256,
-                 generalise=None, checkpoint_interval_s: float = 1.0, batch_target_s: float = 0.05,
+                 generalise: bool = True, checkpoint_interval_s: float = 1.0, batch_target_s: float = 0.05,
                  resume_unfinished: bool = True) -> None:
         self.opts = opts
         # a site's coordinator resumes what its database left running; a private one (``grn run``) only what
@@ -82,6 +91,8 @@ class Coordinator:
         self.db_path = db_path
         self.dispatcher = Dispatcher(lease_s=lease_s, max_batch=max_batch)
         self.max_batch = max_batch
+        # a finished run of a task with a generalisation grid has its grid evaluated by the workers (False: the
+        # run is stored without it)
         self.generalise = generalise
         self.experiments: dict[str, _Experiment] = {}
         self._lock = threading.Lock()             # guards self.experiments for status replies
@@ -198,7 +209,8 @@ class Coordinator:
     def _status_row(self, e: _Experiment) -> ExperimentStatus:
         """Counters from the runs themselves (stored and in progress), so they survive a restart and agree with
         what a watcher sees: a run counts as solved as soon as it reaches success."""
-        drivers = list(e.drivers.values())   # the loop thread may change the dict; a copy is consistent enough
+        # the loop thread may change the dicts; a copy is consistent enough (runs whose grid is out count here)
+        drivers = list(e.drivers.values()) + list(e.pending.values())
         return ExperimentStatus(
             experiment=e.eid, title=e.spec.title, state="done" if e.done else "running", runs=e.spec.runs,
             runs_done=len(e.results),
@@ -221,11 +233,15 @@ class Coordinator:
         if lease is None:
             return NoWork(retry_after_s=0.02)
         runs = np.asarray(lease.runs)
+        p = lease.payload
+        grid = p.get("kind") == "grid"   # a run's generalisation grid: its rows' seeds travel with them
         return Batch(batch=lease.batch_id, experiment=lease.key[0], run=int(runs[0]),
-                     generation=int(lease.payload["generation"]), plant=lease.payload["plant"],
-                     model=lease.payload["model"], genomes=np.asarray(lease.genomes), starts=np.asarray(lease.starts),
-                     indices=np.asarray(lease.indices), lease_s=self.dispatcher.lease_s,
-                     seed=int(lease.payload["seed"]), runs=None if (runs == runs[0]).all() else runs)
+                     generation=int(p["generation"]), plant=p["plant"], model=p["model"],
+                     genomes=np.asarray(lease.genomes), starts=np.asarray(lease.starts),
+                     indices=np.asarray(lease.indices), lease_s=self.dispatcher.lease_s, seed=int(p["seed"]),
+                     runs=None if (runs == runs[0]).all() else runs, kind="grid" if grid else "evaluate",
+                     max_steps=int(p["max_steps"]) if grid else None,
+                     seeds=p["seeds"][lease.offset:lease.offset + lease.size] if grid else None)
 
     def _on_result(self, payload: bytes, key: str):
         msg = codec.decode(payload, Result)
@@ -393,18 +409,37 @@ class Coordinator:
             segments.append((run, offset, len(req.genomes)))
             offset += len(req.genomes)
         exp.items[key] = segments
-        payload = {"plant": exp.spec.plant.model_dump(mode="json"), "model": exp.spec.model.model_dump(mode="json"),
-                   "generation": wave[0][2], "seed": exp.spec.seed}
         self.dispatcher.submit(WorkItem(
             key=key, genomes=np.concatenate([r.genomes for _, r, _ in wave]),
             starts=np.concatenate([r.starts for _, r, _ in wave]),
             indices=np.concatenate([r.indices for _, r, _ in wave]),
             runs=np.concatenate([np.full(len(r.genomes), run, dtype=np.int64) for run, r, _ in wave]),
-            payload=payload, priority=exp.seq))
+            payload=_payload(exp.spec, wave[0][2]), priority=exp.seq))
+
+    def _submit_grid(self, exp: _Experiment, run: int, driver: RunDriver) -> None:
+        """The work item of a finished run's generalisation grid: its controller from every grid state, with the
+        grid's steps and per-state seeds (:func:`workers.evaluate.grid_inputs`, as an in-process run has them)."""
+        genomes, starts, seeds = grid_inputs(driver.task, driver.controller)
+        key = (exp.eid, "grid", run)
+        seeds.setflags(write=False)
+        payload = {**_payload(exp.spec, driver.generations), "kind": "grid", "max_steps": driver.task.grid_steps,
+                   "seeds": seeds}
+        exp.pending[run] = driver
+        exp.grids[key] = run
+        try:
+            self.dispatcher.submit(WorkItem(key=key, genomes=genomes, starts=starts,
+                                            indices=np.arange(len(genomes), dtype=np.int64),
+                                            runs=np.full(len(genomes), run, dtype=np.int64), payload=payload,
+                                            priority=exp.seq))
+        except ValueError:   # the same grid is out already: its result is delivered once, to this run
+            log.info("the grid of run %d of %s is out already", run, exp.eid)
 
     def _deliver(self, store: Store, fin) -> None:
         eid = fin.key[0]
         exp = self.experiments.get(eid)
+        if exp is not None and fin.key in exp.grids:
+            self._deliver_grid(store, exp, exp.grids.pop(fin.key), fin)
+            return
         segments = exp.items.pop(fin.key, None) if exp is not None else None
         if segments is None:
             return
@@ -429,14 +464,34 @@ class Coordinator:
                 layers=driver.search.summary()))
 
     def _finish_run(self, store: Store, exp: _Experiment, run: int) -> None:
+        """A run has evolved to its end: store it now, or, if its task has a grid, once the workers ran it."""
         driver = exp.drivers.pop(run)
-        res = driver.result(self.generalise)
-        store.add_run(exp.eid, res)
-        exp.results[run] = res
         self._publish(self.keys.progress(exp.eid), Progress(
             experiment=exp.eid, run=run, generation=driver.generations, evaluations=driver.used,
-            best_fitness=float(driver.best), solved=res.solved, layers=driver.search.summary()))
-        self._publish(self.keys.events(exp.eid), Event(experiment=exp.eid, kind="run_done", run=run,
+            best_fitness=float(driver.best), solved=driver.solved_at is not None, layers=driver.search.summary()))
+        if self.generalise and driver.has_grid:
+            self._submit_grid(exp, run, driver)
+        else:
+            self._store_run(store, exp, driver.result())
+
+    def _deliver_grid(self, store: Store, exp: _Experiment, run: int, fin) -> None:
+        """A run's grid rows are back: its generalisation record, then the run is stored."""
+        driver = exp.pending.pop(run, None)
+        if driver is None:
+            return
+        exp.simulated += len(fin.steps)
+        refused = [r for r, s in zip(fin.reasons, fin.status) if s == STATUS_REFUSED]
+        if refused:
+            log.warning("run %d of %s: %d grid states were refused by a worker and count as not solved (%s)", run,
+                        exp.eid, len(refused), refused[0])
+        res = driver.result()
+        res.generalisation = grid_summary(driver.task, fin.steps, fin.status)
+        self._store_run(store, exp, res)
+
+    def _store_run(self, store: Store, exp: _Experiment, res: RunResult) -> None:
+        store.add_run(exp.eid, res)
+        exp.results[res.run] = res
+        self._publish(self.keys.events(exp.eid), Event(experiment=exp.eid, kind="run_done", run=res.run,
                                                        data=res.summary()))
         if exp.done:
             self._close(store, exp)
@@ -449,10 +504,18 @@ class Coordinator:
         log.info("experiment %s done", exp.eid)
 
     def _publish(self, key: str, msg) -> None:
+        if self.session is None:   # not on a bus (a coordinator driven by tests): nobody to tell
+            return
         try:
             self.session.put(key, codec.encode(msg))
         except Exception:  # noqa: BLE001 - progress is best effort; results are in the store
             log.exception("publish on %s", key)
+
+
+def _payload(spec: ExperimentSpec, generation: int) -> dict:
+    """What every batch of an experiment's work item carries besides its rows."""
+    return {"plant": spec.plant.model_dump(mode="json"), "model": spec.model.model_dump(mode="json"),
+            "generation": generation, "seed": spec.seed}
 
 
 def describe_endpoints(opts: BusOptions) -> str:
@@ -471,7 +534,7 @@ def serve(opts: BusOptions, db_path: str, lease_s: float = 30.0) -> None:
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
-    coord = Coordinator(opts, db_path, lease_s=lease_s, generalise=generalisation)
+    coord = Coordinator(opts, db_path, lease_s=lease_s)
     delay = 0.5
     while True:
         try:

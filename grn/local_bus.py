@@ -22,7 +22,6 @@ from grn.live_view import follow
 from plants.numba_cache import kernels_cached
 from protocol.bus import BusOptions
 from protocol.spec import ExperimentSpec
-from workers.evaluate import generalisation
 from workers.lifetime import die_with_parent
 from workers.service import warm_up
 
@@ -55,7 +54,7 @@ class LocalBus:
         self.namespace = f"run-{uuid.uuid4().hex[:8]}"
         self.console = console or Console(stderr=True)
         self.coordinator = Coordinator(BusOptions(listen=(self.endpoint,), namespace=self.namespace), db,
-                                       generalise=generalisation, resume_unfinished=False)
+                                       resume_unfinished=False)
         self.n_workers = workers
         self.stop_timeout_s = stop_timeout_s
         self.procs: list[subprocess.Popen] = []
