@@ -462,7 +462,8 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--list", action="store_true",
                     help="list the rows (table, label, slug, experiment id); run nothing")
     rp.add_argument("--only", action="append", metavar="TEXT", help="rows whose slug (see --list) contains TEXT")
-    rp.add_argument("--stored", action="store_true", help="compare already stored results, run nothing")
+    rp.add_argument("--stored", action="store_true",
+                    help="compare already stored results (of this code's results version), run nothing")
     rp.add_argument("--resume", action="store_true",
                     help="keep the runs already stored for a row's spec (also under another --runs: 20 runs "
                          "grow to 100 by running 80) and run only the missing ones")
