@@ -205,6 +205,8 @@ def test_readme_explains_scaling_other_hosts_and_security():
             continue
         argv = shlex.split(m.group(1).split("  #")[0])[1:]
         argv = [a.replace("EXP", "exp-1").replace("SPEC.toml", "spec.toml") for a in argv]
+        # --zenoh-config must name a readable file: the README's container paths stand for the files in compose/
+        argv = [str(COMPOSE / Path(a).name) if a.endswith(".json5") else a for a in argv]
         parse(argv)
 
 

@@ -53,6 +53,14 @@ def _stored_runs(db: Path) -> int:
         return 0
 
 
+def _progressed(db: Path) -> bool:
+    """A run stored or a generation checkpointed in ``db``: its workers are up and evaluating."""
+    try:
+        return _stored_runs(db) + query_store(db, "SELECT count(*) FROM checkpoints")[0][0] >= 1
+    except Exception:  # noqa: BLE001 - not created yet
+        return False
+
+
 def _alive(procs: list[psutil.Process]) -> list[psutil.Process]:
     out = []
     for p in procs:
@@ -131,9 +139,10 @@ def _non_loopback(found: dict[str, list[str]]) -> dict[str, list[str]]:
 
 
 def test_no_process_listens_beyond_loopback_unless_told(bus):
-    router_port, coord_port, open_port = free_ports(3)
+    router_port, open_port = free_ports(2)
     spec = bus.dir / "long.toml"
-    spec.write_text(LONG_SPEC)
+    # minutes of work, so that every process is still up when its sockets are read (all are killed at the end)
+    spec.write_text(LONG_SPEC.replace("runs = 10", "runs = 50").replace("evaluations = 3000", "evaluations = 10000"))
     # a site's processes with default listening: a router, a coordinator connected to it, a worker, a watcher
     router = bus.start("router", "router", "--listen", endpoint(router_port))
     bus.wait_listening(router)
@@ -150,10 +159,10 @@ def test_no_process_listens_beyond_loopback_unless_told(bus):
     try:
         procs = [psutil.Process(p.pid) for p in (router, coordinator, worker, watcher, plain, told)]
         procs.append(psutil.Process(run.pid))
-        wait_for(lambda: "progress" in watcher.stdout() and len(psutil.Process(run.pid).children()) == 1
-                 and f"127.0.0.1:7447" in str(_listeners(procs)) and f":{open_port}" in str(_listeners(procs)),
-                 120, "every process to be up", diagnostics=bus.diagnostics)
-        time.sleep(1.0)     # the run's worker has announced itself and its client session is open
+        wait_for(lambda: "progress" in watcher.stdout() and _progressed(bus.dir / "run.sqlite")
+                 and "127.0.0.1:7447" in str(_listeners(procs)) and f":{open_port}" in str(_listeners(procs)),
+                 240, "every process to be up (the run checkpointed a generation)", diagnostics=bus.diagnostics)
+        assert run.poll() is None and psutil.Process(run.pid).children(), "the run ended before its sockets were read"
         found = _listeners(procs)
     finally:
         run.kill()
