@@ -87,7 +87,8 @@ def summarise(runs: list[RunResult]) -> dict:
         "success_rate": len(solved) / len(runs) if runs else 0.0,
         "evaluations_to_success": ets.as_dict(),
         "final_fitness": final.as_dict(),
-        "best_trajectory": describe([r.best_steps for r in runs if r.solved]).as_dict(),
+        # a plant whose steps are not known from its fitness (a Gymnasium return) records 0: no trajectory row
+        "best_trajectory": describe([r.best_steps for r in runs if r.solved and r.best_steps > 0]).as_dict(),
     }
     gens = [r.generalisation for r in runs if r.generalisation is not None]
     if gens:

@@ -16,9 +16,9 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 from grn import bus_commands as bus
+from grn.defaults import DEFAULT_DB
 from grn.specfile import fail, spec_from_file
 
-DEFAULT_DB = os.environ.get("GRN_DB", "results/grn.sqlite")
 DB_HELP = (f"results database, an SQLite file (default: {DEFAULT_DB}"
            + (", from GRN_DB)" if "GRN_DB" in os.environ else "; set GRN_DB to change it)"))
 

@@ -30,6 +30,7 @@ import numpy as np
 from numba import njit
 from pydantic import ValidationError
 
+from grn.defaults import DEFAULT_DB
 from models.registry import build_model
 from plants import cartpole
 from plants.gymnasium_plant import GymTask
@@ -144,7 +145,6 @@ def genome_record(spec, result) -> dict:
 def _from_store(eid: str, run: int | None, db: str | Path | None) -> dict:
     from coordinator.store import Store   # the store is only needed for an experiment id
     if db is None:
-        from grn.cli import DEFAULT_DB    # the CLI's default database (importing the CLI costs ~0.4 s)
         db = DEFAULT_DB
     store = Store(db, create=False)
     try:

@@ -23,7 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from plants.registry import Task
+from plants.kinds import STATUS_ENV_ERROR
+from plants.task import Task
 from protocol.gymnasium_env import action_space, environment, observation_range
 
 __all__ = ["PLANT_GYMNASIUM", "GYM_ARGMAX", "GYM_BANG_BANG", "GYM_BOX", "STATUS_ENV_ERROR", "ActionLayout",
@@ -34,7 +35,6 @@ PLANT_GYMNASIUM = 100
 GYM_ARGMAX = 100       # Discrete(n): argmax of n real outputs -> start + k
 GYM_BANG_BANG = 101    # Discrete(2): one boolean output, > 0.5 -> start + 1
 GYM_BOX = 102          # Box: real outputs clipped to [0, 1] -> [low, high]
-STATUS_ENV_ERROR = 5   # the environment raised: fitness -inf, the reason names the exception
 
 _FIXED_KEY = 2**63     # SeedSequence word of the per-run ("fixed") reset seeds: no evaluation index equals it
 

@@ -18,6 +18,8 @@ STATUS_FAILED = 1      # the plant failed (pole fell, cart left the track)
 STATUS_GOAL = 2        # goal reached (acrobot, mountain car, whole pattern matched)
 STATUS_NAN = 3         # non-finite state: fitness -inf
 STATUS_REFUSED = 4     # the worker could not evaluate the batch at all (its reason says why): fitness -inf
+STATUS_ENV_ERROR = 5   # a Gymnasium environment raised: fitness -inf, the reason names the exception
 
 STATUS_NAMES = {STATUS_TIMEOUT: "timeout", STATUS_FAILED: "failed", STATUS_GOAL: "goal",
-                STATUS_NAN: "non-finite plant state", STATUS_REFUSED: "batch refused"}
+                STATUS_NAN: "non-finite plant state", STATUS_REFUSED: "batch refused",
+                STATUS_ENV_ERROR: "environment raised"}

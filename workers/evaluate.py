@@ -1,32 +1,18 @@
 """evaluate(...) -> fitness: the pure, bus-free side of a worker (compiled rollouts over a batch)."""
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from models.registry import Model
-from plants.kinds import PLANT_CARTPOLE, STATUS_FAILED, STATUS_GOAL, STATUS_NAMES, STATUS_NAN
+from plants.kinds import PLANT_CARTPOLE, STATUS_FAILED, STATUS_GOAL, STATUS_NAN
 from plants.gymnasium_plant import GymTask
 from plants.registry import Task
+from workers.evaluation import Evaluation
+from workers.gym_rollout import evaluate_gym, trace_gym
 from workers.rollout import TRACE_EXTRA, rollout, rollout_batch
 
 __all__ = ["Evaluation", "evaluate", "generalisation", "grid_inputs", "grid_rows", "grid_solved",
            "grid_summary", "trace"]
-
-
-@dataclass(frozen=True)
-class Evaluation:
-    """Per genome: fitness (maximised; -inf on a non-finite state), steps run, status code, success."""
-
-    fitness: np.ndarray
-    steps: np.ndarray
-    status: np.ndarray
-    success: np.ndarray
-
-    def reasons(self) -> list[str | None]:
-        """Why an evaluation was void (None where it was not)."""
-        return [STATUS_NAMES[s] if s == STATUS_NAN else None for s in self.status]
 
 
 def evaluate(task: Task, model: Model, genomes: np.ndarray, starts: np.ndarray,
@@ -43,7 +29,6 @@ def evaluate(task: Task, model: Model, genomes: np.ndarray, starts: np.ndarray,
     if seeds.shape != (genomes.shape[0],) or (seeds < 0).any():
         raise ValueError(f"seeds must be int64[{genomes.shape[0]}] >= 0, got shape {seeds.shape}")
     if isinstance(task, GymTask):   # a Gymnasium environment, stepped in Python
-        from workers.gym_rollout import evaluate_gym   # a cycle: gym_rollout builds on Evaluation
         return evaluate_gym(task, model, genomes, starts, seeds)
     fitness, steps, status = rollout_batch(model.kind, genomes, model.dims, task.plant, task.params, task.obs_spec,
                                            task.action_mode, starts, task.max_steps, task.target, seeds)
@@ -123,7 +108,6 @@ def trace(task: Task, model: Model, genome: np.ndarray, start: np.ndarray | None
           max_steps: int | None = None, seed: int = 0) -> tuple[np.ndarray, float, int, int]:
     """Record one rollout: float64[steps, S + n_obs + 2] rows of (state, observation, action, reward)."""
     if isinstance(task, GymTask):
-        from workers.gym_rollout import trace_gym   # a cycle, as in evaluate
         return trace_gym(task, model, genome, start, max_steps, seed)
     n = max_steps or task.max_steps
     s0 = task.fixed_start if start is None else np.asarray(start, dtype=np.float64)

@@ -18,10 +18,10 @@ from models.registry import Model
 from plants.gymnasium_plant import GYM_ARGMAX, GYM_BANG_BANG, STATUS_ENV_ERROR, GymTask
 from plants.kinds import STATUS_NAN, STATUS_TIMEOUT
 from protocol.gymnasium_env import discard_environment
-from workers.evaluate import Evaluation
+from workers.evaluation import Evaluation
 from workers.rollout import TRACE_EXTRA, controller_reset, controller_step, observe, output_size, work_size
 
-__all__ = ["GymEvaluation", "Controller", "evaluate_gym", "trace_gym", "gym_act", "as_raw"]
+__all__ = ["GymEvaluation", "Controller", "evaluate_gym", "trace_gym", "gym_act", "as_raw", "warm_up_gym"]
 
 _SEED_MASK = (1 << 63) - 1
 
@@ -48,6 +48,22 @@ def gym_act(model: int, genome: np.ndarray, dims: np.ndarray, work: np.ndarray, 
     for k in range(n_act):
         action[k] = low[k] + min(max(outputs[k], 0.0), 1.0) * span[k]
     return 0
+
+
+def warm_up_gym(model: Model, genome: np.ndarray, n_obs: int) -> None:
+    """Compile (or load) the per-step functions the Gymnasium loop calls, for float64 and float32 observations
+    (Gymnasium's classic-control environments return float32), so a worker's first gymnasium batch does not
+    stall on compilation."""
+    g = np.ascontiguousarray(genome, dtype=np.float64)
+    work = np.zeros(max(int(work_size(model.kind, g, model.dims)), 1))
+    outputs = np.zeros(output_size(model.kind, model.dims))
+    obs_spec = np.zeros((n_obs, 4))
+    obs_spec[:, 1] = np.arange(n_obs)
+    obs_spec[:, 2] = 1.0
+    controller_reset(model.kind, g, model.dims, work, 0)
+    for dtype in (np.float64, np.float32):
+        gym_act(model.kind, g, model.dims, work, np.zeros(n_obs, dtype=dtype), obs_spec, np.zeros(n_obs), outputs,
+                GYM_ARGMAX, 2, np.zeros(2), np.ones(2), np.zeros(0))
 
 
 def as_raw(observation) -> np.ndarray:

@@ -30,6 +30,7 @@ from protocol.session import open_session
 from protocol.messages import Ack, Batch, NoWork, PullRequest, Result
 from protocol.spec import ExperimentSpec
 from workers.evaluate import evaluate, grid_rows
+from workers.gym_rollout import warm_up_gym
 from workers.lifetime import die_with_parent
 from workers.setup import setup
 
@@ -85,6 +86,7 @@ def warm_up() -> float:
     task, model = setup(ExperimentSpec.model_validate({"plant": {"name": "pattern"}, "model": {"name": "imro"}}))
     g = model.random(np.random.default_rng(0), 1)
     evaluate(task, model, g, task.starts(0, 0, np.arange(1)))
+    warm_up_gym(model, g[0], task.obs_spec.shape[0])
     return time.perf_counter() - t0
 
 
