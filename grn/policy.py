@@ -31,7 +31,6 @@ from numba import njit
 from pydantic import ValidationError
 
 from grn.defaults import DEFAULT_DB
-from models.registry import build_model
 from plants import cartpole
 from plants.gymnasium_plant import GymTask
 from plants.kinds import ACTION_PATTERN, ACTION_PI_BITS, ACTION_PI_SERIES, PLANT_CARTPOLE
@@ -183,6 +182,17 @@ def _record(source, run: int | None, db) -> tuple[dict, str]:
     return _from_store(text, run, db), text
 
 
+def parse_genome(value: Any, what: str) -> np.ndarray:
+    """The ``genome`` of a ``grn genome`` record as float64[G]; ValueError in one line naming ``what``."""
+    try:
+        genome = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what}: \"genome\" must be a list of numbers") from None
+    if genome.ndim != 1 or not np.isfinite(genome).all():
+        raise ValueError(f"{what}: \"genome\" must be a flat list of finite numbers")
+    return genome
+
+
 def load(source: str | Path | Mapping, run: int | None = None, db: str | Path | None = None) -> Policy:
     """A :class:`Policy` from ``grn genome`` output (a dict, JSON text or a .json file) or from an experiment id
     in the results database ``db`` (default: the CLI's), run ``run`` (default: the best). ValueError in one line
@@ -194,12 +204,7 @@ def load(source: str | Path | Mapping, run: int | None = None, db: str | Path | 
         spec = parse_spec({"plant": data["plant"], "model": data["model"]})
     except ValidationError as exc:
         raise ValueError(format_errors(exc, what)[0]) from None
-    try:
-        genome = np.asarray(data["genome"], dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"{what}: \"genome\" must be a list of numbers") from None
-    if genome.ndim != 1 or not np.isfinite(genome).all():
-        raise ValueError(f"{what}: \"genome\" must be a flat list of finite numbers")
+    genome = parse_genome(data["genome"], what)
     try:
         return Policy(spec.plant, spec.model, genome, data.get("experiment"), data.get("run"), data.get("seed"),
                       data.get("evaluation"))

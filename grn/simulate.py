@@ -9,6 +9,7 @@ from typing import Iterator
 import numpy as np
 from pydantic import ValidationError
 
+from grn.policy import parse_genome
 from plants import acrobot, cartpole, mountain_car
 from plants.kinds import PLANT_ACROBOT, PLANT_CARTPOLE, PLANT_MOUNTAIN_CAR, STATUS_FAILED, STATUS_GOAL
 from plants.registry import Task, build_task
@@ -148,10 +149,5 @@ def load_controller(path: str):
         model = parse_spec({"plant": {"name": "acrobot"}, "model": data["model"]}).model
     except ValidationError as exc:
         raise ValueError(format_errors(exc, what)[0]) from None
-    try:
-        genome = np.asarray(data["genome"], dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"{what}: \"genome\" must be a list of numbers") from None
-    if genome.ndim != 1 or not np.isfinite(genome).all():
-        raise ValueError(f"{what}: \"genome\" must be a flat list of finite numbers")
+    genome = parse_genome(data["genome"], what)
     return model, genome
