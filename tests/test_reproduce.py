@@ -157,7 +157,7 @@ def test_reproduce_writes_nothing_into_the_source_tree(tmp_path):
     lines = out.stdout.splitlines()
     assert "| 7.1 | IMRO(Landscape) pattern 1 (`table-7-1-imro-landscape-pattern-1-" in out.stdout
     written = json.loads(lines[-1])
-    assert [p for p in written if p.startswith(str(REPO.resolve()))] == []
+    assert [p for p in written if Path(p).is_relative_to(REPO.resolve())] == []   # not a prefix: /repo-cache
     assert {str(Path(db).resolve()), str(Path(md).resolve())} <= set(written)   # the hook sees writes
 
 
