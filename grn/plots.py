@@ -80,6 +80,8 @@ def success_threshold(spec) -> tuple[float, str] | None:
         return float(task.target.size), f"success: all {task.target.size} activations matched"
     if plant == "pi" and task.target.size:
         return float(task.target.size), f"success: all {task.target.size} bits of pi"
+    if plant == "gymnasium" and math.isfinite(task.success_return):
+        return float(task.success_return), f"success: mean return >= {task.success_return:g}"
     return None
 
 
@@ -91,6 +93,8 @@ def _ylabel(spec) -> str:
         return "Fitness (time steps balanced)"
     if plant == "pi":
         return "Fitness (correct bits of pi)" if spec.plant.mode == "binary" else "Fitness (minus the error |p - pi|)"
+    if plant == "gymnasium":
+        return f"Fitness (mean return of {spec.plant.episodes} episode{'s' if spec.plant.episodes > 1 else ''})"
     return "Fitness (matching activations)"
 
 

@@ -186,3 +186,14 @@ def test_cli_plot_unknown_experiment_fails(experiments, tmp_path):
                            "--out", str(tmp_path)], capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert proc.returncode == 2
     assert "no-such-exp" in proc.stderr
+
+
+def test_a_gymnasium_plant_succeeds_at_its_success_return():
+    spec, runs = _hand_made({"name": "gymnasium", "id": "CartPole-v1", "episodes": 3,
+                             "obs_scale": [0, 3, 0, 3]})
+    assert success_threshold(spec) == (475.0, "success: mean return >= 475")   # CartPole-v1's reward_threshold
+    ax = curves_figure(spec, runs).axes[0]
+    assert _threshold_lines(ax) == [475.0] and ax.get_ylabel() == "Fitness (mean return of 3 episodes)"
+    spec, _ = _hand_made({"name": "gymnasium", "id": "CartPole-v1", "obs_scale": [0, 3, 0, 3],
+                          "success_return": 200})
+    assert success_threshold(spec) == (200.0, "success: mean return >= 200")
