@@ -1,0 +1,203 @@
+"""Each recovery path of the coordinator on its own, without a bus: a lost worker's liveliness token re-queues
+its batches at once; with no token event the loop's lease expiry does; a late result of re-queued rows counts
+once; a resumed experiment reaches an uninterrupted run's results. Workers are played through the wire path
+(PullRequest -> ``_on_work`` -> Batch -> ``evaluate_batch`` -> Result -> ``_on_result``)."""
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import zenoh
+
+from coordinator.dispatch import Dispatcher
+from coordinator.experiment import run_one
+from coordinator.service import Coordinator
+from coordinator.store import Store, experiment_id
+from protocol import codec
+from protocol.bus import BusOptions
+from protocol.messages import Ack, Batch, PullRequest, SubmitRequest
+from protocol.spec import ExperimentSpec
+from workers.evaluate import evaluate
+from workers.service import _Setups, evaluate_batch
+
+SPEC = ExperimentSpec.model_validate({"plant": {"name": "single-pole"}, "model": {"name": "imro"},
+                                      "budget": {"evaluations": 120}, "runs": 2})
+
+
+@dataclass
+class Sample:
+    """What a liveliness subscriber hands ``_on_worker``: the token's key and PUT / DELETE."""
+
+    key_expr: str
+    kind: zenoh.SampleKind
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.t = 1000.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+class Harness:
+    """A coordinator without a bus; the loop's steps by hand (``tick``) unless the real loop runs."""
+
+    def __init__(self, db, lease_s: float = 1000.0, clock=None) -> None:
+        self.coord = Coordinator(BusOptions(namespace="t"), str(db), lease_s=lease_s, generalise=False,
+                                 checkpoint_interval_s=0.0)
+        if clock is not None:
+            self.coord.dispatcher = Dispatcher(lease_s=lease_s, clock=clock, max_batch=self.coord.max_batch)
+        self.store = Store(db)
+        self.setups = _Setups()
+
+    def admit(self, spec=SPEC, resume: bool = False) -> str:
+        eid = experiment_id(spec)
+        self.coord._admit(self.store, eid, spec, resume=resume)
+        return eid
+
+    def token(self, worker: str, kind: zenoh.SampleKind) -> None:
+        self.coord._on_worker(Sample(f"grn/t/workers/{worker}", kind))
+
+    def tick(self) -> None:
+        """The loop's steps without its lease expiry: deliver finished items, feed idle runs."""
+        while True:
+            try:
+                fin = self.coord._finished.get_nowait()
+            except queue.Empty:
+                break
+            self.coord._deliver(self.store, fin)
+        self.coord._feed(self.store)
+
+    def pull(self, worker: str, capacity: int = 256) -> Batch | None:
+        reply = self.coord._on_work(codec.encode(PullRequest(worker=worker, capacity=capacity)), "grn/t/work")
+        msg = codec.decode(codec.encode(reply))
+        return msg if isinstance(msg, Batch) else None
+
+    def answer(self, batch: Batch, worker: str) -> Ack:
+        result = evaluate_batch(batch, self.setups, worker)
+        return codec.decode(codec.encode(self.coord._on_result(codec.encode(result), "grn/t/result")))
+
+    def work(self, until, worker: str = "w", limit: int = 5_000) -> None:
+        for _ in range(limit):
+            self.tick()
+            if until():
+                return
+            batch = self.pull(worker)
+            if batch is not None:
+                assert self.answer(batch, worker).accepted
+        raise AssertionError("the experiment did not get there")
+
+
+def references(spec=SPEC) -> list:
+    return [run_one(spec, r, evaluate) for r in range(spec.runs)]
+
+
+def test_a_lost_workers_liveliness_delete_requeues_its_batch_at_once_with_a_1000_s_lease(tmp_path):
+    h = Harness(tmp_path / "c.sqlite", lease_s=1000.0)
+    eid = h.admit()
+    h.token("doomed", zenoh.SampleKind.PUT)
+    h.tick()
+    held = h.pull("doomed")
+    assert held is not None and h.pull("survivor") is None          # the whole generation is leased
+    h.token("doomed", zenoh.SampleKind.DELETE)
+    assert h.coord.workers == set()
+    again = h.pull("survivor")                                       # no clock has moved, no expire ran
+    assert again is not None and again.batch != held.batch
+    np.testing.assert_array_equal(again.indices, held.indices)
+    np.testing.assert_array_equal(again.genomes, held.genomes)
+    assert h.answer(again, "survivor").accepted
+    h.work(lambda: h.coord.experiments[eid].done, worker="survivor")
+    assert h.store.runs(eid) == references()
+
+
+def test_without_a_token_event_the_loop_requeues_an_expired_lease(tmp_path):
+    """The real ``_loop`` (in a thread, no session): a hung worker keeps its token, so only the loop's
+    ``expire()`` at a fake clock past the lease gives its rows to another worker."""
+    clock = FakeClock()
+    h = Harness(tmp_path / "c.sqlite", lease_s=30.0, clock=clock)
+    h.coord.resume_unfinished = False
+    loop = threading.Thread(target=h.coord._loop, daemon=True)
+    loop.start()
+    try:
+        assert h.coord._on_submit(codec.encode(SubmitRequest(spec=SPEC)), "grn/t/submit").experiment
+        eid = experiment_id(SPEC)
+        h.token("hung", zenoh.SampleKind.PUT)
+        held = wait_for(lambda: h.pull("hung"))
+        for _ in range(5):                                           # several loop passes within the lease
+            time.sleep(0.06)
+            assert h.pull("other") is None
+        clock.t += 30.0                                              # the lease's deadline
+        again = wait_for(lambda: h.pull("other"))
+        assert again.batch != held.batch and again.indices.tolist() == held.indices.tolist()
+        assert h.answer(again, "other").accepted
+        assert not h.answer(held, "hung").accepted                   # the hung worker's late copy
+        exp = wait_for(lambda: h.coord.experiments.get(eid))
+        while not exp.done:
+            batch = wait_for(lambda: h.pull("other") or (exp.done and "done"))
+            if isinstance(batch, Batch):
+                assert h.answer(batch, "other").accepted
+    finally:
+        h.coord._stop.set()
+        loop.join(10)
+    assert h.store.runs(eid) == references()
+
+
+def wait_for(get, timeout: float = 10.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        value = get()
+        if value:
+            return value
+        time.sleep(0.01)
+    raise AssertionError("timed out")
+
+
+def test_a_late_result_of_requeued_rows_counts_once_whichever_copy_comes_first(tmp_path):
+    plain = Harness(tmp_path / "plain.sqlite")                       # the same experiment, nothing lost
+    plain_exp = plain.coord.experiments[plain.admit()]
+    plain.work(lambda: plain_exp.done)
+    rows = plain_exp.simulated
+    for late_first in (False, True):
+        h = Harness(tmp_path / f"c{late_first}.sqlite")
+        eid = h.admit()
+        h.tick()
+        held = h.pull("slow")
+        h.token("slow", zenoh.SampleKind.DELETE)
+        part = h.pull("fast", capacity=len(held.indices) // 2)      # half of its rows, under a new id
+        if late_first:
+            assert h.answer(held, "slow").accepted                  # the lost lease's result, first: it wins
+            assert not h.answer(part, "fast").accepted
+        else:
+            assert h.answer(part, "fast").accepted
+            late = h.answer(held, "slow")                            # overlaps rows that have results
+            assert not late.accepted and "already have results" in late.reason
+        exp = h.coord.experiments[eid]
+        h.work(lambda: exp.done, worker="fast")
+        assert h.store.runs(eid) == references()
+        assert exp.simulated == rows                                # every row delivered once
+        assert h.coord.dispatcher.idle and h.coord.dispatcher.rejected_duplicates == 1
+
+
+def test_a_resumed_experiment_from_its_checkpoints_gives_the_uninterrupted_results(tmp_path):
+    db = tmp_path / "c.sqlite"
+    first = Harness(db)
+    eid = first.admit()
+    exp = first.coord.experiments[eid]
+    first.work(lambda: 0 in exp.results and 1 in exp.drivers and exp.drivers[1].generations >= 2)
+    saved = first.store.checkpoints(eid)
+    assert 0 in exp.results and 1 in saved and saved[1]["generations"] >= 2
+    first.store.close()                                              # the coordinator dies mid-run
+
+    second = Harness(db)
+    second.admit(resume=True)
+    exp2 = second.coord.experiments[eid]
+    assert sorted(exp2.results) == [0] and sorted(exp2.drivers) == [1]   # the stored run is not run again
+    assert exp2.drivers[1].generations == saved[1]["generations"]    # run 1 goes on from its checkpoint
+    assert exp2.drivers[1].used == saved[1]["used"] > 0
+    second.work(lambda: exp2.done)
+    assert second.store.runs(eid) == references()
+    assert exp2.simulated < sum(r.evaluations for r in references())
