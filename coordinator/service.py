@@ -304,34 +304,46 @@ class Coordinator:
             while not self._stop.is_set():
                 self._wake.wait(0.05)
                 self._wake.clear()
-                while True:
-                    try:
-                        eid, spec, resume = self._submitted.get_nowait()
-                    except queue.Empty:
-                        break
-                    if eid not in self.experiments or self.experiments[eid].done:
-                        # a running experiment (its coordinator died) always resumes; an interrupted or finished one
-                        # only when asked, otherwise it starts afresh (so does a running one of other code, unasked)
-                        state = store.status_of(eid)
-                        self._admit(store, eid, spec, resume=state == "running" or (resume and state is not None),
-                                    fresh_if_mixed=not resume)
-                    with self._lock:
-                        self._accepted.pop(eid, None)
-                while True:
-                    try:
-                        fin = self._finished.get_nowait()
-                    except queue.Empty:
-                        break
-                    self._deliver(store, fin)
-                late = self.dispatcher.expire()
-                if late:
-                    log.info("%d batches re-queued: their leases expired (%s)", len(late), ", ".join(late[:3]))
+                self._admit_submitted(store)
+                self._deliver_finished(store)
+                self._expire_leases()
                 self._feed(store)
         except Exception:  # noqa: BLE001
             log.exception("coordinator loop crashed")
             raise
         finally:
             store.close()
+
+    def _admit_submitted(self, store: Store) -> None:
+        """Admit every experiment submitted since the last pass."""
+        while True:
+            try:
+                eid, spec, resume = self._submitted.get_nowait()
+            except queue.Empty:
+                return
+            if eid not in self.experiments or self.experiments[eid].done:
+                # a running experiment (its coordinator died) always resumes; an interrupted or finished one
+                # only when asked, otherwise it starts afresh (so does a running one of other code, unasked)
+                state = store.status_of(eid)
+                self._admit(store, eid, spec, resume=state == "running" or (resume and state is not None),
+                            fresh_if_mixed=not resume)
+            with self._lock:
+                self._accepted.pop(eid, None)
+
+    def _deliver_finished(self, store: Store) -> None:
+        """Hand every work item whose rows are all back to its runs."""
+        while True:
+            try:
+                fin = self._finished.get_nowait()
+            except queue.Empty:
+                return
+            self._deliver(store, fin)
+
+    def _expire_leases(self) -> None:
+        """Re-queue the batches whose leases ran out (a hung worker's, or one whose token went unnoticed)."""
+        late = self.dispatcher.expire()
+        if late:
+            log.info("%d batches re-queued: their leases expired (%s)", len(late), ", ".join(late[:3]))
 
     def _admit(self, store: Store, eid: str, spec: ExperimentSpec, resume: bool, fresh_if_mixed: bool = False) -> None:
         """Start (or resume from checkpoints and stored run results) an experiment. A resume never mixes results

@@ -8,7 +8,6 @@ Result -> ``_on_result``). While the coordinator's steps run, every rollout entr
 from __future__ import annotations
 
 import contextlib
-import queue
 
 import msgpack
 import numpy as np
@@ -70,13 +69,8 @@ class Harness:
     def tick(self) -> None:
         """One pass of the coordinator's loop after admissions: deliver finished items, expire, feed."""
         with no_rollouts():
-            while True:
-                try:
-                    fin = self.coord._finished.get_nowait()
-                except queue.Empty:
-                    break
-                self.coord._deliver(self.store, fin)
-            self.coord.dispatcher.expire()
+            self.coord._deliver_finished(self.store)
+            self.coord._expire_leases()
             self.coord._feed(self.store)
 
     def pull(self, worker: str = "w", capacity: int = 256) -> Batch | None:

@@ -4,7 +4,6 @@ once; a resumed experiment reaches an uninterrupted run's results. Workers are p
 (PullRequest -> ``_on_work`` -> Batch -> ``evaluate_batch`` -> Result -> ``_on_result``)."""
 from __future__ import annotations
 
-import queue
 import threading
 import time
 from dataclasses import dataclass
@@ -64,12 +63,7 @@ class Harness:
 
     def tick(self) -> None:
         """The loop's steps without its lease expiry: deliver finished items, feed idle runs."""
-        while True:
-            try:
-                fin = self.coord._finished.get_nowait()
-            except queue.Empty:
-                break
-            self.coord._deliver(self.store, fin)
+        self.coord._deliver_finished(self.store)
         self.coord._feed(self.store)
 
     def pull(self, worker: str, capacity: int = 256) -> Batch | None:
