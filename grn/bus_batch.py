@@ -7,8 +7,8 @@ import time
 
 from coordinator.results_version import RESULTS_VERSION, RESUME_HINT, UNRECORDED, label
 from coordinator.store import experiment_id
-from grn.bus_commands import bus_options
-from grn.client import Client, ClientError
+from grn.bus_commands import client_for
+from grn.client import ClientError
 from grn.local_bus import LocalBus
 from protocol.spec import ExperimentSpec
 
@@ -60,7 +60,7 @@ def run_specs_on_bus(args, specs: list[ExperimentSpec], labels: list[str], emit,
         return 1 if failed else 0
 
     if args.connect:
-        with Client(bus_options(args, serves=False), wait_s=args.timeout) as client:
+        with client_for(args) as client:
             return serve(client)
     with LocalBus(args.workers, args.db) as bus:
         bus.wait_for_workers()

@@ -145,14 +145,15 @@ def cmd_worker(args: argparse.Namespace) -> int:
     return 0
 
 
-def _client(args: argparse.Namespace) -> Client:
+def client_for(args: argparse.Namespace) -> Client:
+    """A client of the coordinator the command's bus flags name, waiting ``--timeout`` for it."""
     return Client(bus_options(args, serves=False), wait_s=args.timeout)
 
 
 def cmd_submit(args: argparse.Namespace) -> int:
     spec = spec_from_file(args.spec, args.runs, args.seed, args.set)
     try:
-        with _client(args) as c:
+        with client_for(args) as c:
             print(c.submit(spec))
     except ClientError as exc:
         print(f"submit refused ({exc.code}{', field ' + exc.field if exc.field else ''}): {exc}", file=sys.stderr)
@@ -162,7 +163,7 @@ def cmd_submit(args: argparse.Namespace) -> int:
 
 def cmd_status(args: argparse.Namespace) -> int:
     try:
-        with _client(args) as c:
+        with client_for(args) as c:
             reply = c.status(args.experiment)
     except ClientError as exc:
         print(str(exc), file=sys.stderr)
@@ -185,7 +186,7 @@ def watch(client: Client, eid: str, *, as_json: bool) -> dict | None:
 
 def cmd_watch(args: argparse.Namespace) -> int:
     try:
-        with _client(args) as c:
+        with client_for(args) as c:
             summary = watch(c, args.experiment, as_json=args.json)
     except ClientError as exc:
         print(str(exc), file=sys.stderr)
