@@ -19,7 +19,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from coordinator.local import run_experiment
-from coordinator.report import format_table, summarise, summary_object
+from coordinator.report import format_table, summary_object
 from coordinator.store import Store, experiment_id
 from grn.local_bus import evaluate_on_bus
 from protocol.spec import ExperimentSpec
