@@ -451,25 +451,6 @@ def compose_argv(service: str, router_port: int, db: Path | None = None) -> list
     return out
 
 
-def make_certificates(d: Path, password: str = "change-me") -> Path:
-    """A CA, a router certificate for localhost/127.0.0.1 and a credentials file (as compose/README.md makes
-    them), in ``d``; skips the test without openssl."""
-    import shutil
-    if shutil.which("openssl") is None:
-        pytest.skip("openssl is needed to make test certificates")
-    d.mkdir(parents=True, exist_ok=True)
-    ec = ["-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes"]
-    (d / "san.cnf").write_text("subjectAltName=DNS:localhost,IP:127.0.0.1\nbasicConstraints=CA:FALSE\n"
-                               "extendedKeyUsage=serverAuth\n")
-    for argv in (["req", "-x509", *ec, "-days", "2", "-keyout", "ca-key.pem", "-out", "ca.pem", "-subj", "/CN=test CA"],
-                 ["req", *ec, "-keyout", "router-key.pem", "-out", "router.csr", "-subj", "/CN=localhost"],
-                 ["x509", "-req", "-in", "router.csr", "-CA", "ca.pem", "-CAkey", "ca-key.pem", "-CAcreateserial",
-                  "-days", "2", "-extfile", "san.cnf", "-out", "router-cert.pem"]):
-        subprocess.run(["openssl", *argv], cwd=d, check=True, capture_output=True, timeout=60)
-    (d / "credentials.txt").write_text(f"grn:{password}\n")
-    return d
-
-
 def json5_for(name: str, certs: Path, out: Path, **replace: str) -> Path:
     """compose/``name`` with its /certs/ paths pointed at ``certs`` (and any other text replaced)."""
     text = (REPO / "compose" / name).read_text().replace("/certs/", f"{certs}/")

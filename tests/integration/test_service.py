@@ -14,8 +14,9 @@ import time
 
 import pytest
 
-from tests.integration.conftest import (compose_argv, endpoint, free_ports, json5_for, make_certificates, query_store,
-                                        store_evaluations, store_status, wait_for)
+from tests.integration.certificates import make_certificates
+from tests.integration.conftest import (compose_argv, endpoint, free_ports, json5_for, query_store, store_evaluations,
+                                        store_status, wait_for)
 
 pytestmark = pytest.mark.integration
 
