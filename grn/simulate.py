@@ -10,13 +10,18 @@ import numpy as np
 from pydantic import ValidationError
 
 from grn.policy import parse_genome
-from plants import acrobot, cartpole, mountain_car
-from plants.kinds import PLANT_ACROBOT, PLANT_CARTPOLE, PLANT_MOUNTAIN_CAR, STATUS_FAILED, STATUS_GOAL
+from models.registry import build_model
+from plants import dispatch
+from plants.kinds import (ACTION_PATTERN, ACTION_PI_BITS, ACTION_PI_SERIES, STATUS_FAILED, STATUS_GOAL,
+                          STATUS_TIMEOUT)
 from plants.registry import Task, build_task
 from protocol.spec import parse_spec
 from protocol.spec_errors import format_errors
+from workers.evaluate import trace
+from workers.rollout import observe
 
-PLANT_NAMES = ("single-pole", "double-pole", "acrobot", "mountain-car", "pattern-1", "pattern-2", "pattern-3")
+PLANT_NAMES = ("single-pole", "double-pole", "acrobot", "mountain-car", "pendulum", "pattern-1", "pattern-2",
+               "pattern-3")
 
 
 def plant_spec(name: str, options: dict[str, str]) -> tuple[dict, np.ndarray | None]:
@@ -74,35 +79,29 @@ def task_for(spec: dict) -> Task:
 
 
 def replay_actions(task: Task, actions: list[float], start: np.ndarray | None = None) -> Iterator[dict]:
-    """Step the plant with raw actions (force in N for poles, torque / push in {-1, 0, 1} otherwise)."""
-    if task.plant not in (PLANT_CARTPOLE, PLANT_ACROBOT, PLANT_MOUNTAIN_CAR):
-        raise ValueError("pattern tasks have no plant to drive; use --controller")
+    """Step the plant with raw actions (force in N for poles, torque / push otherwise) through the compiled
+    plant's own step and check (plants/dispatch.py), as the rollout does."""
+    if task.action_mode in (ACTION_PATTERN, ACTION_PI_BITS, ACTION_PI_SERIES):
+        raise ValueError("developmental tasks have no plant to drive; use --controller")
     state = (task.fixed_start if start is None else start).astype(np.float64).copy()
     if state.shape != task.fixed_start.shape:
         raise ValueError(f"start must have {task.fixed_start.shape[0]} values, got {state.shape[0]}")
-    work = np.zeros((5, state.shape[0]))
+    dim = state.shape[0]
+    scratch = np.zeros((5, dim))
     obs = np.zeros(task.obs_spec.shape[0])
-    from workers.rollout import observe
+    kernel = dispatch.kernel_for(task.plant, task.params, dim)
+    consts = dispatch.consts(kernel, task.params)
     for t, a in enumerate(actions):
         observe(state, task.obs_spec, obs)
         o = obs.tolist()
-        if task.plant == PLANT_CARTPOLE:
-            cartpole.step(state, task.params, float(a), work)
-            done = bool(cartpole.failed(state, task.params))
-            reward = 0.0 if done else 1.0
-        elif task.plant == PLANT_ACROBOT:
-            acrobot.step(state, task.params, float(a), work)
-            done = bool(acrobot.goal_reached(state))
-            reward = 0.0 if done else -1.0
-        else:
-            mountain_car.step(state, float(a))
-            done = bool(mountain_car.goal_reached(state))
-            reward = 0.0 if done else -1.0
+        dispatch.step(kernel, state, 0, float(a), consts, task.params, scratch)
         if not np.isfinite(state).all():
             yield {"step": t + 1, "state": state.tolist(), "observation": o, "action": float(a), "reward": None,
                    "done": True, "error": "non-finite plant state"}
             return
-        yield {"step": t + 1, "state": state.tolist(), "observation": o, "action": float(a), "reward": reward,
+        status, reward = dispatch.check(task.plant, state, 0, dim, task.params)
+        done = status != STATUS_TIMEOUT
+        yield {"step": t + 1, "state": state.tolist(), "observation": o, "action": float(a), "reward": float(reward),
                "done": done}
         if done:
             return
@@ -111,8 +110,6 @@ def replay_actions(task: Task, actions: list[float], start: np.ndarray | None = 
 def replay_controller(task: Task, genome_file: str, start: np.ndarray | None = None,
                       max_steps: int | None = None) -> Iterator[dict]:
     """Run a stored controller (``grn genome EXP`` output) and yield its steps."""
-    from models.registry import build_model
-    from workers.evaluate import trace
     model_spec, genome = load_controller(genome_file)
     model = build_model(model_spec, task.n_inputs, task.n_outputs, task.real_outputs)
     if genome.shape != (model.layout.size,):

@@ -26,14 +26,31 @@ output order of the original code).
 from __future__ import annotations
 
 import math
+from typing import Literal
 
 import numpy as np
 from numba import njit
+from pydantic import Field
+
+from plants.interface import Rules, fixed_start, goal_fitness, goal_solved, goal_steps, one_kernel, pad, unit_scale
+from plants.kinds import ACTION_ARGMAX3, PLANT_ACROBOT, STATUS_GOAL, STATUS_TIMEOUT
+from plants.task import Task
+from protocol.spec_base import FrozenSpec
+
+CODE = PLANT_ACROBOT
+NAME = "acrobot"
 
 P_M1, P_M2, P_L1, P_LC1, P_LC2, P_I1, P_I2, P_G, P_DT, P_SUBSTEPS, P_V1MAX, P_V2MAX = range(12)
 CONTROL_DT = 0.05  # s (20 Hz)
 SUBSTEPS = 2
 MAX_STEPS = 4000
+
+
+class AcrobotSpec(FrozenSpec):
+    """Acrobot swing-up at 20 Hz (§2.1.3)."""
+
+    name: Literal["acrobot"]
+    max_steps: int = Field(MAX_STEPS, gt=0)
 
 
 def make_params() -> np.ndarray:
@@ -125,12 +142,50 @@ def rk4(t1, t2, w1, w2, tau, c):
     return t1, t2, w1, w2
 
 
-@njit(cache=True)
+# ---- the plant interface (plants/interface.py) --------------------------------------------------------------
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _consts(params: np.ndarray):
+    return pad(consts(params))
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _step(state, s0, act, c, params, scratch) -> None:
+    (state[s0], state[s0 + 1], state[s0 + 2],
+     state[s0 + 3]) = rk4(state[s0], state[s0 + 1], state[s0 + 2], state[s0 + 3], act, c)
+
+
+KERNELS = ((_consts, _step),)
+kernel_for = one_kernel
+fitness = goal_fitness
+action_scale = unit_scale
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def check(state: np.ndarray, s0: int, dim: int, params: np.ndarray):
+    """Goal: the tip more than one link length (1 m) above the bar; -1 for every step before it."""
+    if -(math.cos(state[s0]) + math.cos(state[s0] + state[s0 + 1])) > 1.0:
+        return STATUS_GOAL, 0.0
+    return STATUS_TIMEOUT, -1.0
+
+
 def goal_reached(state: np.ndarray) -> bool:
     """Tip more than one link length (1 m) above the bar."""
-    return -(math.cos(state[0]) + math.cos(state[0] + state[1])) > 1.0
+    return check(state, 0, 4, np.zeros(1))[0] == STATUS_GOAL
+
+
+def build_task(spec: AcrobotSpec) -> Task:
+    """Inputs [sin t1, cos t1, sin t2, cos t2, t1'/(4 pi), t2'/(9 pi)]; three outputs, argmax -> [0, -1, +1]."""
+    obs = np.array([[1, 0, 0, 0], [2, 0, 0, 0], [1, 1, 0, 0], [2, 1, 0, 0],
+                    [0, 2, 1 / (4 * math.pi), 0], [0, 3, 1 / (9 * math.pi), 0]], dtype=np.float64)
+    return Task(CODE, make_params(), obs, ACTION_ARGMAX3, 6, 3, True, spec.max_steps, np.zeros(4), False,
+                rules=RULES)
+
+
+RULES = Rules(fixed_start, goal_solved, goal_steps)
 
 
 def tip_height(state: np.ndarray) -> float:
     """Height of the tip above the bar (m), for plots."""
     return float(-(math.cos(state[0]) + math.cos(state[0] + state[1])))
+
+Spec = AcrobotSpec   # the [plant] model of this module (plants/interface.py)

@@ -31,9 +31,19 @@ fitness = steps balanced; success at 100,000 steps (120,000 for random starts, �
 from __future__ import annotations
 
 import math
+from typing import Literal
 
 import numpy as np
 from numba import njit
+from pydantic import Field, model_validator
+
+from plants.interface import Rules, pad
+from plants.kinds import ACTION_BANG_BANG, ACTION_REAL, PLANT_CARTPOLE, STATUS_FAILED, STATUS_TIMEOUT
+from plants.task import Task
+from protocol.spec_base import FrozenSpec
+
+CODE = PLANT_CARTPOLE
+NAME = "cart-pole"
 
 # Layout of the float64 parameter vector.
 P_NPOLES = 0      # number of poles N
@@ -56,6 +66,34 @@ FORCE = 10.0              # N
 CONTROL_DT = 0.02         # s, 50 Hz control
 SUBSTEPS = 2              # two RK4 steps of 0.01 s
 TRACK_LIMIT = 2.4         # m
+
+# §7.3 random start ranges: x (m), x' (m/s), theta (deg), theta' (deg/s, as printed).
+RANDOM_START_RANGES = ((-2.4, 2.4), (-1.0, 1.0), (-12.0, 12.0), (-1.5, 1.5))
+WHITLEY_FRACTIONS = (0.05, 0.275, 0.5, 0.725, 0.95)
+GENERALISATION_STEPS = 1000
+
+
+class PoleSpec(FrozenSpec):
+    """Pole balancing (§2.1.2): single pole of full length ``pole_length``, or the double-pole system."""
+
+    name: Literal["single-pole", "double-pole"]
+    pole_length: float = Field(1.0, gt=0, le=10, description="full length (m) of the (long) pole")
+    velocities: bool = True
+    output: Literal["bang-bang", "real"] = "bang-bang"
+    start: Literal["fixed", "random"] = "fixed"
+    input_range: Literal["symmetric", "unit"] = "symmetric"
+    success_steps: int | None = Field(None, gt=0, description="default 100,000 (120,000 with random starts)")
+    generalisation: bool = Field(False, description="run Whitley's 625-state test (§7.3) on the final controller")
+
+    @model_validator(mode="after")
+    def _check(self) -> "PoleSpec":
+        if self.name == "double-pole" and self.pole_length != 1.0:
+            raise ValueError("double-pole: pole_length is fixed at 1.0 m (with the 0.1 m short pole)")
+        return self
+
+    @property
+    def steps(self) -> int:
+        return self.success_steps or (120_000 if self.start == "random" else 100_000)
 
 
 def make_params(pole_lengths: tuple[float, ...], pole_masses: tuple[float, ...], angle_limit_deg: float) -> np.ndarray:
@@ -286,16 +324,146 @@ def rk4_2(x, xd, t1, w1, t2, w2, force, c):
     return x, xd, t1, w1, t2, w2
 
 
-@njit(cache=True)
-def failed(state: np.ndarray, params: np.ndarray) -> bool:
-    """True once the cart leaves the track or a pole passes the failure angle."""
-    if abs(state[0]) > params[P_TRACK]:
-        return True
+# ---- the plant interface (plants/interface.py) --------------------------------------------------------------
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _consts1(params: np.ndarray):
+    return pad(consts1(params))
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _consts2(params: np.ndarray):
+    return pad(consts2(params))
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _no_consts(params: np.ndarray):
+    return pad((0.0,))
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _step1(state, s0, act, c, params, scratch) -> None:
+    (state[s0], state[s0 + 1], state[s0 + 2],
+     state[s0 + 3]) = rk4_1(state[s0], state[s0 + 1], state[s0 + 2], state[s0 + 3], act, c)
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _step2(state, s0, act, c, params, scratch) -> None:
+    (state[s0], state[s0 + 1], state[s0 + 2], state[s0 + 3], state[s0 + 4],
+     state[s0 + 5]) = rk4_2(state[s0], state[s0 + 1], state[s0 + 2], state[s0 + 3], state[s0 + 4], state[s0 + 5],
+                            act, c)
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _step_n(state, s0, act, c, params, scratch) -> None:
+    step_generic(state[s0:s0 + scratch.shape[1]], params, act, scratch)
+
+
+KERNELS = ((_consts1, _step1), (_consts2, _step2), (_no_consts, _step_n))
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def kernel_for(params: np.ndarray, dim: int) -> int:
+    """The register kernels for one and two poles; any other number through :func:`step_generic`."""
+    n = int(params[P_NPOLES])
+    if n == 1 and dim == 4:
+        return 0
+    if n == 2 and dim == 6:
+        return 1
+    return 2
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def check(state: np.ndarray, s0: int, dim: int, params: np.ndarray):
+    """Failure once the cart leaves the track or a pole passes the failure angle; else +1 for the step."""
+    if abs(state[s0]) > params[P_TRACK]:
+        return STATUS_FAILED, 0.0
     lim = params[P_ANGLE]
     for i in range(int(params[P_NPOLES])):
-        if abs(state[2 + 2 * i]) > lim:
-            return True
-    return False
+        if abs(state[s0 + 2 + 2 * i]) > lim:
+            return STATUS_FAILED, 0.0
+    return STATUS_TIMEOUT, 1.0
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def fitness(status: int, steps: int, matches: float, ret: float, target: np.ndarray):
+    """Fitness = steps balanced (§2.1.2)."""
+    return float(steps), status
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def action_scale(params: np.ndarray) -> float:
+    """The force magnitude (N)."""
+    return params[P_FORCE]
+
+
+def failed(state: np.ndarray, params: np.ndarray) -> bool:
+    """True once the cart leaves the track or a pole passes the failure angle."""
+    return check(state, 0, state.shape[0], params)[0] == STATUS_FAILED
+
+
+def whitley_grid(n_poles: int) -> np.ndarray:
+    """The 625 start states of §7.3 (values at 0.05 .. 0.95 of each random-start range)."""
+    axes = []
+    for lo, hi in RANDOM_START_RANGES:
+        axes.append([lo + f * (hi - lo) for f in WHITLEY_FRACTIONS])
+    rows = []
+    for x in axes[0]:
+        for v in axes[1]:
+            for t in axes[2]:
+                for w in axes[3]:
+                    s = np.zeros(2 + 2 * n_poles)
+                    s[:4] = (x, v, math.radians(t), math.radians(w))
+                    rows.append(s)
+    return np.array(rows)
+
+
+def build_task(spec: PoleSpec) -> Task:
+    """Single pole (0.1 kg, failure at 12 deg) or double pole (1 m / 0.1 kg and 0.1 m / 0.01 kg, 36 deg)."""
+    if spec.name == "single-pole":
+        lengths, masses, limit = (spec.pole_length,), (0.1,), 12.0
+    else:
+        lengths, masses, limit = (1.0, 0.1), (0.1, 0.01), 36.0
+    params = make_params(lengths, masses, limit)
+    idx, scale = observation_scales(len(lengths), spec.velocities, limit)
+    a, b = (1.0, 0.0) if spec.input_range == "symmetric" else (0.5, 0.5)
+    obs = np.stack([np.zeros_like(idx), idx, scale * a, np.full_like(idx, b)], axis=1)
+    start = np.zeros(2 + 2 * len(lengths))
+    if spec.name == "double-pole":
+        start[2] = math.radians(4.0)  # the long pole starts at 4 degrees (§2.1.2)
+    mode = ACTION_REAL if spec.output == "real" else ACTION_BANG_BANG
+    grid = whitley_grid(len(lengths)) if spec.generalisation else None
+    return Task(CODE, params, obs, mode, len(idx), 1, spec.output == "real", spec.steps, start,
+                spec.start == "random", grid=grid, grid_steps=GENERALISATION_STEPS, rules=RULES)
+
+
+def draw_start(task: Task, rng: np.random.Generator) -> np.ndarray:
+    """§7.3: x, x', theta, theta' uniform over :data:`RANDOM_START_RANGES` (drawn in that order); the short
+    pole keeps its fixed start."""
+    s = task.fixed_start.copy()
+    (x0, x1), (v0, v1), (t0, t1), (w0, w1) = RANDOM_START_RANGES
+    s[0] = rng.uniform(x0, x1)
+    s[1] = rng.uniform(v0, v1)
+    s[2] = math.radians(rng.uniform(t0, t1))
+    s[3] = math.radians(rng.uniform(w0, w1))
+    return s
+
+
+def solved(task: Task, fitness: np.ndarray) -> np.ndarray:
+    """Balanced ``max_steps`` steps."""
+    return fitness >= task.max_steps
+
+
+def steps_of(task: Task, fitness: np.ndarray) -> np.ndarray:
+    """The fitness is the number of steps."""
+    return np.where(np.isfinite(fitness), fitness, 0).astype(np.int64)
+
+
+def grid_solved(task: Task, steps: np.ndarray, status: np.ndarray) -> np.ndarray:
+    """A grid state is solved when balanced for the grid's 1,000 steps (§7.3)."""
+    return steps >= task.grid_steps
+
+
+RULES = Rules(draw_start, solved, steps_of, grid_solved)
 
 
 def observation_scales(n_poles: int, velocities: bool, angle_limit_deg: float) -> tuple[np.ndarray, np.ndarray]:
@@ -313,3 +481,5 @@ def observation_scales(n_poles: int, velocities: bool, angle_limit_deg: float) -
             idx.append(3 + 2 * i)
             scale.append(1.0 / 6.0 if i == 0 else 1.0 / 24.0)
     return np.array(idx, dtype=np.float64), np.array(scale)
+
+Spec = PoleSpec   # the [plant] model of this module (plants/interface.py)

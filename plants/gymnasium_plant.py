@@ -19,15 +19,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
+from pydantic import Field, field_validator, model_validator
 
 from plants.kinds import STATUS_ENV_ERROR
 from plants.task import Task
+from protocol import gymnasium_env
 from protocol.gymnasium_env import action_space, environment, observation_range
+from protocol.spec_base import FrozenSpec
 
-__all__ = ["PLANT_GYMNASIUM", "GYM_ARGMAX", "GYM_BANG_BANG", "GYM_BOX", "STATUS_ENV_ERROR", "ActionLayout",
+__all__ = ["PLANT_GYMNASIUM", "GymnasiumSpec", "GYM_ARGMAX", "GYM_BANG_BANG", "GYM_BOX", "STATUS_ENV_ERROR", "ActionLayout",
            "GymTask", "build_gym_task", "observation_rows", "action_layout"]
 
 # beside the codes of plants.kinds: a plant stepped in Python, never by the compiled rollout
@@ -37,6 +40,43 @@ GYM_BANG_BANG = 101    # Discrete(2): one boolean output, > 0.5 -> start + 1
 GYM_BOX = 102          # Box: real outputs clipped to [0, 1] -> [low, high]
 
 _FIXED_KEY = 2**63     # SeedSequence word of the per-run ("fixed") reset seeds: no evaluation index equals it
+CODE = PLANT_GYMNASIUM
+NAME = "gymnasium"
+
+
+class GymnasiumSpec(FrozenSpec):
+    """Any Gymnasium environment (plants/gymnasium_plant.py): fitness = the mean return of ``episodes`` episodes.
+    Validating makes the environment once per process (protocol/gymnasium_env.py): an unknown id, a missing
+    package or an unmappable space is refused here."""
+
+    name: Literal["gymnasium"]
+    id: str = Field(min_length=1, description="registered id (CartPole-v1), module:Env-v0 or module:Class")
+    kwargs: dict[str, Any] = Field(default_factory=dict, description="keyword arguments of gymnasium.make")
+    episodes: int = Field(1, ge=1, le=1000, description="episodes per evaluation; fitness is their mean return")
+    success_return: float | None = Field(None, allow_inf_nan=False,
+                                         description="mean return that counts as solved (default: the "
+                                                     "environment's reward_threshold; none: never solved)")
+    max_episode_steps: int | None = Field(None, gt=0, description="episode step limit (default: the env's)")
+    start: Literal["random", "fixed"] = Field(
+        "random", description="random: each evaluation new reset seeds (as §7.3's random starts); fixed: the same "
+                              "reset seeds for every evaluation of a run (the same genome scores the same)")
+    obs_scale: list[Annotated[float, Field(ge=0, allow_inf_nan=False)]] | None = Field(
+        None, description="per observation dimension: s > 0 maps [-s, s] onto the input range, 0 keeps the "
+                          "space's bounds (needed where they are infinite)")
+    input_range: Literal["symmetric", "unit"] = Field("symmetric", description="inputs in [-1, 1] or [0, 1]")
+    action: Literal["argmax", "bang-bang"] = Field(
+        "argmax", description="Discrete(n): argmax of n output genes, or (n = 2) one bang-bang gene")
+
+    @field_validator("id")
+    @classmethod
+    def _known(cls, value: str) -> str:
+        gymnasium_env.resolve(value)
+        return value
+
+    @model_validator(mode="after")
+    def _mappable(self) -> "GymnasiumSpec":
+        gymnasium_env.check(self)
+        return self
 
 
 def observation_rows(space, obs_scale: list[float] | None, input_range: str, what: str = "") -> np.ndarray:
@@ -82,7 +122,7 @@ def action_layout(space, action: str, what: str = "") -> ActionLayout:
 class GymTask(Task):
     """A Task whose plant is a Gymnasium environment; ``fixed_start`` has one entry per episode (reset seeds)."""
 
-    spec: Any = None                 # protocol.spec.GymnasiumSpec
+    spec: Any = None                 # GymnasiumSpec
     layout: ActionLayout | None = None
     success_return: float = math.inf
     episodes: int = 1
@@ -116,8 +156,8 @@ class GymTask(Task):
         return np.zeros(np.shape(fitness), dtype=np.int64)
 
 
-def build_gym_task(spec) -> GymTask:
-    """The task of a :class:`protocol.spec.GymnasiumSpec` (makes or re-uses the process's environment)."""
+def build_gym_task(spec: GymnasiumSpec) -> GymTask:
+    """The task of a :class:`GymnasiumSpec` (makes or re-uses the process's environment)."""
     env = environment(spec)
     rows = observation_rows(env.observation_space, spec.obs_scale, spec.input_range, f"{spec.id}: ")
     layout = action_layout(env.action_space, spec.action, f"{spec.id}: ")
@@ -129,3 +169,7 @@ def build_gym_task(spec) -> GymTask:
                    layout.real_outputs, int(steps), np.zeros(spec.episodes), spec.start == "random",
                    spec=spec, layout=layout, success_return=math.inf if threshold is None else float(threshold),
                    episodes=spec.episodes, nondeterministic=bool(getattr(env_spec, "nondeterministic", False)))
+
+
+Spec = GymnasiumSpec      # the [plant] model of this module (plants/interface.py)
+build_task = build_gym_task

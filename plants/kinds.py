@@ -1,10 +1,12 @@
-"""Integer codes shared by the plant registry and the compiled rollout loop."""
+"""Integer codes shared by the plant modules and the compiled rollout loop (plant codes travel in batches: a
+code, once given, keeps its meaning)."""
 
 PLANT_CARTPOLE = 0
 PLANT_ACROBOT = 1
 PLANT_MOUNTAIN_CAR = 2
 PLANT_PATTERN = 3
 PLANT_PI = 4            # the developmental pi tasks (§3.3)
+PLANT_PENDULUM = 5      # Gymnasium's Pendulum-v1, compiled (not a thesis task)
 
 ACTION_BANG_BANG = 0   # boolean output -> +F / -F
 ACTION_REAL = 1        # real output clipped to [0, 1] -> [-F, +F] (§7.2)

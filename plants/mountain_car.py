@@ -15,13 +15,32 @@ Generalisation grid (§7.4): 10 x 10 start states at 0.05, 0.15, ..., 0.95 of ea
 from __future__ import annotations
 
 import math
+from typing import Literal
 
 import numpy as np
 from numba import njit
+from pydantic import Field
+
+from plants.interface import (Rules, goal_fitness, goal_grid_solved, goal_solved, goal_steps, no_consts, one_kernel,
+                              pad, unit_scale)
+from plants.kinds import ACTION_ARGMAX3, PLANT_MOUNTAIN_CAR, STATUS_GOAL, STATUS_TIMEOUT
+from plants.task import Task
+from protocol.spec_base import FrozenSpec
+
+CODE = PLANT_MOUNTAIN_CAR
+NAME = "mountain car"
 
 X_MIN, X_MAX = -1.2, 0.5
 V_MAX = 0.07
 MAX_STEPS = 1000
+
+
+class MountainCarSpec(FrozenSpec):
+    """Mountain car (§2.1.4) from a random start; optional 10 x 10 generalisation grid (§7.4)."""
+
+    name: Literal["mountain-car"]
+    max_steps: int = Field(MAX_STEPS, gt=0)
+    generalisation: bool = False
 
 
 @njit(cache=True)
@@ -46,9 +65,50 @@ def step_at(state: np.ndarray, s0: int, action: float) -> None:
     state[s0 + 1] = v
 
 
-@njit(cache=True)
+# ---- the plant interface (plants/interface.py) --------------------------------------------------------------
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _consts(params: np.ndarray):
+    return pad(no_consts(params))
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _step(state, s0, act, c, params, scratch) -> None:
+    step_at(state, s0, act)
+
+
+KERNELS = ((_consts, _step),)
+kernel_for = one_kernel
+fitness = goal_fitness
+action_scale = unit_scale
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def check(state: np.ndarray, s0: int, dim: int, params: np.ndarray):
+    """Goal: x >= 0.5; -1 for every step before it."""
+    if state[s0] >= X_MAX:
+        return STATUS_GOAL, 0.0
+    return STATUS_TIMEOUT, -1.0
+
+
 def goal_reached(state: np.ndarray) -> bool:
-    return state[0] >= X_MAX
+    return check(state, 0, 2, np.zeros(1))[0] == STATUS_GOAL
+
+
+def build_task(spec: MountainCarSpec) -> Task:
+    """Inputs [(x + 1.2) / 1.7, (v + 0.07) / 0.14]; three outputs, argmax -> [0, -1, +1]; random starts."""
+    span = X_MAX - X_MIN
+    obs = np.array([[0, 0, 1 / span, -X_MIN / span], [0, 1, 1 / (2 * V_MAX), 0.5]])
+    grid = grid_states() if spec.generalisation else None
+    return Task(CODE, np.zeros(1), obs, ACTION_ARGMAX3, 2, 3, True, spec.max_steps, np.zeros(2), True, grid=grid,
+                grid_steps=spec.max_steps, rules=RULES)
+
+
+def draw_start(task: Task, rng: np.random.Generator) -> np.ndarray:
+    """x then v, uniform over their full ranges."""
+    return np.array([rng.uniform(X_MIN, X_MAX), rng.uniform(-V_MAX, V_MAX)])
+
+
+RULES = Rules(draw_start, goal_solved, goal_steps, goal_grid_solved)
 
 
 def grid_states(n: int = 10) -> np.ndarray:
@@ -57,3 +117,5 @@ def grid_states(n: int = 10) -> np.ndarray:
     xs = X_MIN + fr * (X_MAX - X_MIN)
     vs = -V_MAX + fr * 2 * V_MAX
     return np.array([[x, v] for x in xs for v in vs])
+
+Spec = MountainCarSpec   # the [plant] model of this module (plants/interface.py)

@@ -8,7 +8,18 @@ Fitness = number of matching activations; success = every activation matches.
 """
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
+from numba import njit
+
+from plants.interface import Rules, fixed_start, full_length, no_consts, no_step, one_kernel, pad, unit_scale
+from plants.kinds import ACTION_PATTERN, PLANT_PATTERN, STATUS_GOAL, STATUS_TIMEOUT
+from plants.task import Task
+from protocol.spec_base import FrozenSpec
+
+CODE = PLANT_PATTERN
+NAME = "activation pattern"
 
 PATTERNS: dict[int, tuple[str, ...]] = {
     1: ("+-+-+", "-+-+-"),
@@ -21,3 +32,52 @@ def target(pattern: int) -> np.ndarray:
     """float64[n_outputs, length] of 0/1 activations."""
     rows = PATTERNS[pattern]
     return np.array([[1.0 if c == "+" else 0.0 for c in row] for row in rows])
+
+
+class PatternSpec(FrozenSpec):
+    """Activation patterns 1-3 (Fig. 6.5, Figs. 3.8-3.9), no inputs; fitness = matching activations."""
+
+    name: Literal["pattern"]
+    pattern: Literal[1, 2, 3] = 1
+
+
+# ---- the plant interface (plants/interface.py): no dynamics; the rollout counts the matching activations ----
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _consts(params: np.ndarray):
+    return pad(no_consts(params))
+
+
+KERNELS = ((_consts, no_step),)
+kernel_for = one_kernel
+action_scale = unit_scale
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def check(state: np.ndarray, s0: int, dim: int, params: np.ndarray):
+    """Nothing ends a pattern early; the step's reward is its matches (counted by the rollout)."""
+    return STATUS_TIMEOUT, 0.0
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def fitness(status: int, steps: int, matches: float, ret: float, target: np.ndarray):
+    """The number of matching activations; the goal when every one matches."""
+    if matches == target.shape[0] * target.shape[1]:
+        status = STATUS_GOAL
+    return matches, status
+
+
+def build_task(spec: PatternSpec) -> Task:
+    """No inputs, one output per pattern row, one developmental iteration per column."""
+    tgt = target(spec.pattern)
+    return Task(CODE, np.zeros(1), np.zeros((0, 4)), ACTION_PATTERN, 0, tgt.shape[0], False, tgt.shape[1],
+                np.zeros(1), False, target=tgt, rules=RULES)
+
+
+def solved(task: Task, fitness: np.ndarray) -> np.ndarray:
+    """Every activation matched."""
+    return fitness >= task.target.size
+
+
+RULES = Rules(fixed_start, solved, full_length)
+
+Spec = PatternSpec   # the [plant] model of this module (plants/interface.py)

@@ -17,9 +17,19 @@ from __future__ import annotations
 
 import math
 from fractions import Fraction
+from typing import Literal
 
 import numpy as np
 from numba import njit
+from pydantic import Field
+
+from plants.interface import Rules, fixed_start, full_length, no_consts, no_step, one_kernel, pad, unit_scale
+from plants.kinds import ACTION_PI_BITS, ACTION_PI_SERIES, PLANT_PI, STATUS_GOAL, STATUS_TIMEOUT
+from plants.task import Task
+from protocol.spec_base import FrozenSpec
+
+CODE = PLANT_PI
+NAME = "pi"
 
 # pi = PI_HI + PI_LO to double-double precision
 PI_HI = 3.141592653589793
@@ -136,3 +146,56 @@ def correct_decimals(fitness: float) -> int:
     if err == 0.0:
         return 32
     return max(0, int(math.floor(-math.log10(err))))
+
+
+class PiSpec(FrozenSpec):
+    """Developmental pi tasks (§3.3.2), no inputs. ``binary``: the first behavioural gene's activation series
+    spells pi's binary expansion (fitness = correct bits before the first error); ``series``: the real outputs
+    build the approximation p of §3.3.2 (fitness = -|p - pi|, in double-double precision)."""
+
+    name: Literal["pi"]
+    mode: Literal["binary", "series"] = "binary"
+    iterations: int = Field(32, ge=1, le=1000, description="developmental iterations (§3.3.2: 32)")
+
+
+# ---- the plant interface (plants/interface.py): no dynamics; the rollout spells the bits or sums the series ---
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _consts(params: np.ndarray):
+    return pad(no_consts(params))
+
+
+KERNELS = ((_consts, no_step),)
+kernel_for = one_kernel
+action_scale = unit_scale
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def check(state: np.ndarray, s0: int, dim: int, params: np.ndarray):
+    """The rollout ends the binary task at its first wrong bit; nothing else ends it early."""
+    return STATUS_TIMEOUT, 0.0
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def fitness(status: int, steps: int, matches: float, ret: float, target: np.ndarray):
+    """Binary: the correct bits (the goal when all are right). (The series' fitness is :func:`series_fitness`.)"""
+    if matches == target.shape[0] * target.shape[1]:
+        status = STATUS_GOAL
+    return matches, status
+
+
+def build_task(spec: PiSpec) -> Task:
+    """No inputs; one output (binary) or the real behavioural outputs (series); ``iterations`` steps."""
+    binary = spec.mode == "binary"
+    tgt = binary_digits(spec.iterations)[None, :] if binary else np.zeros((0, 0))
+    return Task(CODE, np.zeros(1), np.zeros((0, 4)), ACTION_PI_BITS if binary else ACTION_PI_SERIES, 0, 1,
+                not binary, spec.iterations, np.zeros(1), False, target=tgt, rules=RULES)
+
+
+def solved(task: Task, fitness: np.ndarray) -> np.ndarray:
+    """All bits right; the series never "succeeds" (it is minimised to the end of the budget)."""
+    return fitness >= (task.target.size if task.action_mode == ACTION_PI_BITS else np.inf)
+
+
+RULES = Rules(fixed_start, solved, full_length)
+
+Spec = PiSpec   # the [plant] model of this module (plants/interface.py)

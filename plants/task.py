@@ -1,22 +1,17 @@
 """The task a rollout runs: the plant's arrays, its start states, and success as a function of fitness."""
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from plants import mountain_car
-from plants.kinds import ACTION_PI_BITS, PLANT_CARTPOLE, PLANT_MOUNTAIN_CAR, PLANT_PATTERN, PLANT_PI
-
-
-# §7.3 random start ranges for a cart-pole: x (m), x' (m/s), theta (deg), theta' (deg/s, as printed).
-RANDOM_START_RANGES = ((-2.4, 2.4), (-1.0, 1.0), (-12.0, 12.0), (-1.5, 1.5))
+from plants.interface import Rules
 
 
 @dataclass(frozen=True, eq=False)
 class Task:
-    """Everything a worker needs to evaluate genomes on one plant configuration."""
+    """Everything a worker needs to evaluate genomes on one plant configuration (built by the plant module's
+    ``build_task``; ``rules`` are its start-state and success rules)."""
 
     plant: int
     params: np.ndarray
@@ -31,6 +26,7 @@ class Task:
     target: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     grid: np.ndarray | None = None
     grid_steps: int = 0
+    rules: Rules | None = None
 
     @property
     def deterministic(self) -> bool:
@@ -38,44 +34,25 @@ class Task:
         return not self.random_start
 
     def starts(self, seed: int, run: int, indices: np.ndarray) -> np.ndarray:
-        """Start states float64[len(indices), S] for the given evaluation indices."""
+        """Start states float64[len(indices), S] for the given evaluation indices: a pure function of (seed,
+        run, evaluation index), each random one drawn from ``SeedSequence([seed, run, index])``."""
         out = np.repeat(self.fixed_start[None, :], len(indices), axis=0)
         if self.random_start:
             for row, idx in enumerate(indices):
                 rng = np.random.default_rng(np.random.SeedSequence([seed, run, int(idx)]))
-                out[row] = self._draw(rng)
+                out[row] = self.rules.draw_start(self, rng)
         return out
 
-    def _draw(self, rng: np.random.Generator) -> np.ndarray:
-        if self.plant == PLANT_MOUNTAIN_CAR:
-            return np.array([rng.uniform(mountain_car.X_MIN, mountain_car.X_MAX),
-                             rng.uniform(-mountain_car.V_MAX, mountain_car.V_MAX)])
-        s = self.fixed_start.copy()
-        (x0, x1), (v0, v1), (t0, t1), (w0, w1) = RANDOM_START_RANGES
-        s[0] = rng.uniform(x0, x1)
-        s[1] = rng.uniform(v0, v1)
-        s[2] = math.radians(rng.uniform(t0, t1))
-        s[3] = math.radians(rng.uniform(w0, w1))
-        return s
-
     def solved(self, fitness: np.ndarray) -> np.ndarray:
-        """Success is a function of fitness alone: balanced ``max_steps`` steps; every pattern activation
-        matched; goal reached (fitness -(k - 1) for a goal at step k, -max_steps when never reached)."""
-        fitness = np.asarray(fitness, dtype=np.float64)
-        if self.plant == PLANT_CARTPOLE:
-            return fitness >= self.max_steps
-        if self.plant == PLANT_PATTERN:
-            return fitness >= self.target.size
-        if self.plant == PLANT_PI:  # all bits right; the series never "succeeds" (it is minimised to the end)
-            return fitness >= (self.target.size if self.action_mode == ACTION_PI_BITS else np.inf)
-        return np.isfinite(fitness) & (fitness > -self.max_steps)
+        """bool[N]: which evaluations solve the task (a function of fitness alone; see the plant module)."""
+        return self.rules.solved(self, np.asarray(fitness, dtype=np.float64))
 
     def steps_of(self, fitness: np.ndarray) -> np.ndarray:
         """Control steps of an evaluation with this fitness (the trajectory length for goal tasks)."""
-        fitness = np.asarray(fitness, dtype=np.float64)
-        if self.plant == PLANT_CARTPOLE:
-            return np.where(np.isfinite(fitness), fitness, 0).astype(np.int64)
-        if self.plant == PLANT_PATTERN or self.plant == PLANT_PI:
-            return np.full(fitness.shape, self.max_steps, dtype=np.int64)
-        return np.where(self.solved(fitness), 1 - np.where(np.isfinite(fitness), fitness, 0),
-                        self.max_steps).astype(np.int64)
+        return self.rules.steps_of(self, np.asarray(fitness, dtype=np.float64))
+
+    def grid_solved(self, steps: np.ndarray, status: np.ndarray) -> np.ndarray:
+        """bool[N]: which generalisation-grid rows pass the plant's grid test."""
+        if self.rules is None or self.rules.grid_solved is None:
+            raise ValueError("this task has no generalisation grid")
+        return self.rules.grid_solved(self, np.asarray(steps), np.asarray(status))

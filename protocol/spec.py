@@ -9,117 +9,32 @@ import copy
 import tomllib
 from collections.abc import Iterable
 from pathlib import Path
-from typing import Annotated, Any, Literal, Union
+from typing import Annotated, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import Field, model_validator
 
-from protocol import gymnasium_env
+from plants.acrobot import AcrobotSpec
+from plants.cartpole import PoleSpec
+from plants.gymnasium_plant import GymnasiumSpec
+from plants.mountain_car import MountainCarSpec
+from plants.patterns import PatternSpec
+from plants.pendulum import PendulumSpec
+from plants.pi import PiSpec
+from plants.registry import plant_specs
+from protocol.spec_base import FrozenSpec
 
 __all__ = ["ExperimentSpec", "load_spec", "parse_spec", "with_assignments", "PlantSpec", "ModelSpec", "SearchSpec",
-           "Budget"]
+           "Budget", "AcrobotSpec", "GymnasiumSpec", "MountainCarSpec", "PatternSpec", "PendulumSpec", "PiSpec",
+           "PoleSpec"]
 
 SCHEMA_VERSION = 1
 
 
-class _Frozen(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
+# the [plant] models of the plant modules listed in plants/registry.py (re-exported here by name)
+PlantSpec = Annotated[Union[plant_specs()], Field(discriminator="name")]
 
 
-class PoleSpec(_Frozen):
-    """Pole balancing (§2.1.2): single pole of full length ``pole_length``, or the double-pole system."""
-
-    name: Literal["single-pole", "double-pole"]
-    pole_length: float = Field(1.0, gt=0, le=10, description="full length (m) of the (long) pole")
-    velocities: bool = True
-    output: Literal["bang-bang", "real"] = "bang-bang"
-    start: Literal["fixed", "random"] = "fixed"
-    input_range: Literal["symmetric", "unit"] = "symmetric"
-    success_steps: int | None = Field(None, gt=0, description="default 100,000 (120,000 with random starts)")
-    generalisation: bool = Field(False, description="run Whitley's 625-state test (§7.3) on the final controller")
-
-    @model_validator(mode="after")
-    def _check(self) -> "PoleSpec":
-        if self.name == "double-pole" and self.pole_length != 1.0:
-            raise ValueError("double-pole: pole_length is fixed at 1.0 m (with the 0.1 m short pole)")
-        return self
-
-    @property
-    def steps(self) -> int:
-        return self.success_steps or (120_000 if self.start == "random" else 100_000)
-
-
-class AcrobotSpec(_Frozen):
-    """Acrobot swing-up at 20 Hz (§2.1.3)."""
-
-    name: Literal["acrobot"]
-    max_steps: int = Field(4000, gt=0)
-
-
-class MountainCarSpec(_Frozen):
-    """Mountain car (§2.1.4) from a random start; optional 10 x 10 generalisation grid (§7.4)."""
-
-    name: Literal["mountain-car"]
-    max_steps: int = Field(1000, gt=0)
-    generalisation: bool = False
-
-
-class PatternSpec(_Frozen):
-    """Activation patterns 1-3 (Fig. 6.5, Figs. 3.8-3.9), no inputs; fitness = matching activations."""
-
-    name: Literal["pattern"]
-    pattern: Literal[1, 2, 3] = 1
-
-
-class PiSpec(_Frozen):
-    """Developmental pi tasks (§3.3.2), no inputs. ``binary``: the first behavioural gene's activation series
-    spells pi's binary expansion (fitness = correct bits before the first error); ``series``: the real outputs
-    build the approximation p of §3.3.2 (fitness = -|p - pi|, in double-double precision)."""
-
-    name: Literal["pi"]
-    mode: Literal["binary", "series"] = "binary"
-    iterations: int = Field(32, ge=1, le=1000, description="developmental iterations (§3.3.2: 32)")
-
-
-class GymnasiumSpec(_Frozen):
-    """Any Gymnasium environment (plants/gymnasium_plant.py): fitness = the mean return of ``episodes`` episodes.
-    Validating makes the environment once per process (protocol/gymnasium_env.py): an unknown id, a missing
-    package or an unmappable space is refused here."""
-
-    name: Literal["gymnasium"]
-    id: str = Field(min_length=1, description="registered id (CartPole-v1), module:Env-v0 or module:Class")
-    kwargs: dict[str, Any] = Field(default_factory=dict, description="keyword arguments of gymnasium.make")
-    episodes: int = Field(1, ge=1, le=1000, description="episodes per evaluation; fitness is their mean return")
-    success_return: float | None = Field(None, allow_inf_nan=False,
-                                         description="mean return that counts as solved (default: the "
-                                                     "environment's reward_threshold; none: never solved)")
-    max_episode_steps: int | None = Field(None, gt=0, description="episode step limit (default: the env's)")
-    start: Literal["random", "fixed"] = Field(
-        "random", description="random: each evaluation new reset seeds (as §7.3's random starts); fixed: the same "
-                              "reset seeds for every evaluation of a run (the same genome scores the same)")
-    obs_scale: list[Annotated[float, Field(ge=0, allow_inf_nan=False)]] | None = Field(
-        None, description="per observation dimension: s > 0 maps [-s, s] onto the input range, 0 keeps the "
-                          "space's bounds (needed where they are infinite)")
-    input_range: Literal["symmetric", "unit"] = Field("symmetric", description="inputs in [-1, 1] or [0, 1]")
-    action: Literal["argmax", "bang-bang"] = Field(
-        "argmax", description="Discrete(n): argmax of n output genes, or (n = 2) one bang-bang gene")
-
-    @field_validator("id")
-    @classmethod
-    def _known(cls, value: str) -> str:
-        gymnasium_env.resolve(value)
-        return value
-
-    @model_validator(mode="after")
-    def _mappable(self) -> "GymnasiumSpec":
-        gymnasium_env.check(self)
-        return self
-
-
-PlantSpec = Annotated[Union[PoleSpec, AcrobotSpec, MountainCarSpec, PatternSpec, PiSpec, GymnasiumSpec],
-                      Field(discriminator="name")]
-
-
-class IMROSpec(_Frozen):
+class IMROSpec(FrozenSpec):
     """IMRO (§6.1-6.3) with the §6.4 constants."""
 
     name: Literal["imro"]
@@ -149,7 +64,7 @@ class IMROSpec(_Frozen):
         "direct", description="direct: level arrays (§6.3.3); landscape: IMRO(Landscape) of §7.1")
 
 
-class RNNSpec(_Frozen):
+class RNNSpec(FrozenSpec):
     """Fully recurrent tanh network baseline (§4.6)."""
 
     name: Literal["rnn"]
@@ -157,7 +72,7 @@ class RNNSpec(_Frozen):
     mutation_rate: float = Field(0.1, ge=0, le=1)
 
 
-class FGRNSpec(_Frozen):
+class FGRNSpec(FrozenSpec):
     """Bentley's fractal GRN (§3.1, Alg. 3.2 / 4.1) with any protein encoding (§5.2-5.4) and the §4.4-4.5
     variants. Defaults are the §4.2 system (inputs in [0, 1], no behavioural CT check, fractal proteins)."""
 
@@ -203,7 +118,7 @@ class FGRNSpec(_Frozen):
 ModelSpec = Annotated[Union[IMROSpec, RNNSpec, FGRNSpec], Field(discriminator="name")]
 
 
-class ALPSSpec(_Frozen):
+class ALPSSpec(FrozenSpec):
     """ALPS (Hornby 2006) as in §4.3.1 / §6.4. The §4.3 experiments (and the RNN, Table 4.11) use
     elitism 4 with plain tournaments; §6.4 uses elitism 3 and parents from each layer's top 40%."""
 
@@ -227,7 +142,7 @@ class ALPSSpec(_Frozen):
         return self
 
 
-class FGASpec(_Frozen):
+class FGASpec(FrozenSpec):
     """Bentley's GA (§3.1.2, Alg. 3.1, Table 3.2, Algs. A.1-A.3): the fittest ``population - children`` are
     carried over (and evaluated again), children come from the top ``parent_fraction`` or, with
     ``random_parent_probability``, from anyone; a genome lives at most ``maximum_age`` generations."""
@@ -249,7 +164,7 @@ class FGASpec(_Frozen):
 SearchSpec = Annotated[Union[ALPSSpec, FGASpec], Field(discriminator="name")]
 
 
-class Budget(_Frozen):
+class Budget(FrozenSpec):
     """When a run ends: first success (plus ``after_success`` evaluations, Table 7.6) or the budget."""
 
     evaluations: int = Field(10_000, gt=0)
@@ -257,7 +172,7 @@ class Budget(_Frozen):
     after_success: int = Field(0, ge=0)
 
 
-class ExperimentSpec(_Frozen):
+class ExperimentSpec(FrozenSpec):
     """R independent runs of one (plant, model, search) triple; results depend only on this and ``seed``."""
 
     schema_version: Literal[1] = SCHEMA_VERSION

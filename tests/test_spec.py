@@ -277,7 +277,7 @@ def problems(data: dict, assignments=()) -> list[str]:
     return format_errors(info.value, "spec.toml", assignments)
 
 
-ALL_PLANTS = "single-pole, double-pole, acrobot, mountain-car, pattern, pi, gymnasium"
+ALL_PLANTS = "single-pole, double-pole, acrobot, mountain-car, pattern, pi, pendulum, gymnasium"
 
 
 @pytest.mark.parametrize("data, line", [

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from models.registry import Model
-from plants.kinds import PLANT_CARTPOLE, STATUS_FAILED, STATUS_GOAL, STATUS_NAN
+from plants.kinds import STATUS_FAILED, STATUS_NAN
 from plants.gymnasium_plant import GymTask
 from plants.registry import Task
 from workers.evaluation import Evaluation
@@ -73,9 +73,8 @@ def grid_rows(task: Task, model: Model, genomes: np.ndarray, starts: np.ndarray,
 
 
 def grid_solved(task: Task, steps: np.ndarray, status: np.ndarray) -> np.ndarray:
-    """bool[N]: which grid rows pass the grid's test (balanced for ``grid_steps`` steps / goal reached)."""
-    steps, status = np.asarray(steps), np.asarray(status)
-    return steps >= task.grid_steps if task.plant == PLANT_CARTPOLE else status == STATUS_GOAL
+    """bool[N]: which grid rows pass the plant's grid test (balanced for ``grid_steps`` steps / goal reached)."""
+    return task.grid_solved(steps, status)
 
 
 def grid_summary(task: Task, steps: np.ndarray, status: np.ndarray) -> dict:

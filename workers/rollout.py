@@ -4,14 +4,15 @@ Everything here runs under numba: no Python call and no allocation per step. A r
 plain arrays so that it can be built from a batch received over the bus:
 
 - ``model`` (MODEL_*), ``genome`` float64[G], ``dims`` int64[...] (see each model module);
-- ``plant`` (PLANT_*), ``params`` float64[...] (the plant module's parameter vector);
+- ``plant`` (PLANT_*), ``params`` float64[...] (the plant module's parameter vector); the plant's step,
+  check and fitness are its module's (plants/interface.py), reached through plants/dispatch.py;
 - ``obs_spec`` float64[n_obs, 4]: rows (kind, state index, scale, offset); kind 0 = state*scale+offset,
   1 = sin(state), 2 = cos(state);
 - ``action_mode`` (ACTION_*), ``start`` float64[S], ``max_steps``;
 - ``target`` float64[n_out, T] for the activation-pattern tasks (empty otherwise).
 
 Returns (fitness, steps, status) with status STATUS_*. A non-finite plant state ends the evaluation with
-fitness -inf and STATUS_NAN.
+fitness -inf and STATUS_NAN (before the plant's check is asked); a failing step (STATUS_FAILED) is not counted.
 
 Speed (see benchmarks/throughput.py), with every result the same bits as the plain loops:
 
@@ -19,8 +20,8 @@ Speed (see benchmarks/throughput.py), with every result the same bits as the pla
   ``error_model="numpy"`` (no raise path; no division here can be by zero for valid parameters): no reference
   counting, whose atomic updates numba otherwise leaves around calls and array views and which also stall the
   out-of-order overlap of the serial RK4 chain;
-- the plant constants and the observation rows are decoded once per batch; the plant's kind is a predictable
-  branch; a sin row followed by the cos row of the same state value is one sincos (glibc's sincos gives the
+- the plant constants and the observation rows are decoded once per batch; the plant's kernel is a
+  predictable branch; a sin row followed by the cos row of the same state value is one sincos (glibc's sincos gives the
   bits of sin and cos);
 - the 1- and 2-pole cart and the acrobot step through register kernels (plants/cartpole.py,
   plants/acrobot.py); IMRO runs a per-genome plan built at reset (models/imro.py) and the RNN column-wise
@@ -35,19 +36,11 @@ from numba import njit
 
 from models import fgrn, imro, imro_landscape, rnn
 from models.registry import MODEL_FGRN, MODEL_IMRO, MODEL_IMRO_LANDSCAPE
-from plants import acrobot, cartpole, mountain_car, pi
-from plants.kinds import (ACTION_BANG_BANG, ACTION_PATTERN, ACTION_PI_BITS, ACTION_PI_SERIES,
-                         ACTION_REAL, PLANT_ACROBOT, PLANT_CARTPOLE, PLANT_MOUNTAIN_CAR, PLANT_PATTERN, PLANT_PI,
-                         STATUS_FAILED, STATUS_GOAL, STATUS_NAN, STATUS_TIMEOUT)
+from plants import dispatch, pi
+from plants.kinds import (ACTION_BANG_BANG, ACTION_PATTERN, ACTION_PI_BITS, ACTION_PI_SERIES, ACTION_REAL,
+                         STATUS_FAILED, STATUS_NAN, STATUS_TIMEOUT)
 
 TRACE_EXTRA = 2        # trace row: state, observation, action, reward
-
-# plant kernels (internal)
-_K_CART1 = 0           # one pole: plants.cartpole.rk4_1
-_K_CART2 = 1           # two poles: plants.cartpole.rk4_2
-_K_CARTN = 2           # any other number: plants.cartpole.step_generic
-_K_ACROBOT = 3
-_K_MOUNTAIN_CAR = 4    # also what a non-pattern action on any other plant drives (as the plain loop did)
 
 # observation row kinds (internal)
 _O_LINEAR = 0
@@ -144,36 +137,6 @@ def _work_bound(model: int, genomes: np.ndarray, g0: int, dims: np.ndarray) -> i
     return rnn.work_size(genomes, dims)
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
-def _plant_kernel(plant: int, params: np.ndarray, dim: int) -> int:
-    if plant == PLANT_CARTPOLE:
-        n = int(params[cartpole.P_NPOLES])
-        if n == 1 and dim == 4:
-            return _K_CART1
-        if n == 2 and dim == 6:
-            return _K_CART2
-        return _K_CARTN
-    if plant == PLANT_ACROBOT:
-        return _K_ACROBOT
-    return _K_MOUNTAIN_CAR
-
-
-@njit(cache=True, error_model="numpy", _nrt=False)
-def _consts(kernel: int, params: np.ndarray):
-    """The kernels' constant tuples (zeros for the kernels not used, so that the types agree)."""
-    z = 0.0
-    c1 = (z, z, z, z, z, z, z, z, z, z)
-    c2 = (z, z, z, z, z, z, z, z, z, z, z, z, z, z, z)
-    ca = (z, z, z, z, z, z, z, z, z, z, z, z, z, z, z, z, z)
-    if kernel == _K_CART1:
-        c1 = cartpole.consts1(params)
-    elif kernel == _K_CART2:
-        c2 = cartpole.consts2(params)
-    elif kernel == _K_ACROBOT:
-        ca = acrobot.consts(params)
-    return c1, c2, ca
-
-
 @njit(cache=True)
 def _obs_rows(obs_spec: np.ndarray):
     """Row kinds (with sin/cos pairs of the same state value fused) and state indices as integers."""
@@ -210,68 +173,11 @@ def _observe(state, s0, obs_spec, okind, oidx, obs, o0) -> None:
         k += 1
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
-def _plant_step(kernel, state, s0, params, act, c1, c2, ca, scratch) -> None:
-    if kernel == _K_CART2:
-        (state[s0], state[s0 + 1], state[s0 + 2], state[s0 + 3], state[s0 + 4],
-         state[s0 + 5]) = cartpole.rk4_2(state[s0], state[s0 + 1], state[s0 + 2], state[s0 + 3], state[s0 + 4],
-                                         state[s0 + 5], act, c2)
-    elif kernel == _K_CART1:
-        (state[s0], state[s0 + 1], state[s0 + 2],
-         state[s0 + 3]) = cartpole.rk4_1(state[s0], state[s0 + 1], state[s0 + 2], state[s0 + 3], act, c1)
-    elif kernel == _K_ACROBOT:
-        (state[s0], state[s0 + 1], state[s0 + 2],
-         state[s0 + 3]) = acrobot.rk4(state[s0], state[s0 + 1], state[s0 + 2], state[s0 + 3], act, ca)
-    elif kernel == _K_MOUNTAIN_CAR:
-        mountain_car.step_at(state, s0, act)
-    else:
-        cartpole.step_generic(state[s0:s0 + scratch.shape[1]], params, act, scratch)
-
-
-@njit(cache=True, error_model="numpy", _nrt=False)
-def _check(plant, state, s0, dim, params):
-    """(status, reward) after a step: non-finite state, pole failure (no reward), goal (reward 0)."""
-    for j in range(s0, s0 + dim):
-        if not math.isfinite(state[j]):
-            return STATUS_NAN, 0.0
-    if plant == PLANT_CARTPOLE:
-        if abs(state[s0]) > params[cartpole.P_TRACK]:
-            return STATUS_FAILED, 0.0
-        lim = params[cartpole.P_ANGLE]
-        for i in range(int(params[cartpole.P_NPOLES])):
-            if abs(state[s0 + 2 + 2 * i]) > lim:
-                return STATUS_FAILED, 0.0
-        return STATUS_TIMEOUT, 1.0
-    if plant == PLANT_ACROBOT:
-        if -(math.cos(state[s0]) + math.cos(state[s0] + state[s0 + 1])) > 1.0:
-            return STATUS_GOAL, 0.0
-        return STATUS_TIMEOUT, -1.0
-    if plant == PLANT_MOUNTAIN_CAR:
-        if state[s0] >= mountain_car.X_MAX:
-            return STATUS_GOAL, 0.0
-        return STATUS_TIMEOUT, -1.0
-    return STATUS_TIMEOUT, 0.0
-
-
-@njit(cache=True, error_model="numpy", _nrt=False)
-def _fitness(plant, status, steps, matches, target):
-    if status == STATUS_NAN:
-        return -np.inf, status
-    if plant == PLANT_CARTPOLE:
-        return float(steps), status
-    if plant == PLANT_PATTERN or plant == PLANT_PI:
-        if matches == target.shape[0] * target.shape[1]:
-            status = STATUS_GOAL
-        return matches, status
-    # reward -1 per step before the goal, 0 on it (§2.1.3, §2.1.4)
-    return (-float(steps - 1) if status == STATUS_GOAL else -float(steps)), status
-
-
 # ---- one rollout --------------------------------------------------------------------------------------------
 @njit(cache=True, error_model="numpy", _nrt=False)
-def _episode(model, genomes, g0, dims, plant, kernel, params, c1, c2, ca, obs_spec, okind, oidx, action_mode,
-             magnitude, starts, s0, dim, max_steps, target, trace, record, state, obs, outputs, work, scratch, seed,
-             table, slots, t0):
+def _episode(model, genomes, g0, dims, plant, kernel, params, c, obs_spec, okind, oidx, action_mode, magnitude,
+             starts, s0, dim, max_steps, target, trace, record, state, obs, outputs, work, scratch, seed, table, slots,
+             t0):
     """One rollout of the genome at ``genomes[g0:]`` from the start state ``starts[s0:s0 + dim]``, in the given
     buffers, with the evaluation's random stream ``seed`` (stochastic models); a trace is written when
     ``record``. FGRN bitmaps come from the batch's ``table`` (rows ``slots[t0:]``; empty slots: built here)."""
@@ -289,6 +195,7 @@ def _episode(model, genomes, g0, dims, plant, kernel, params, c1, c2, ca, obs_sp
     steps = 0
     status = STATUS_TIMEOUT
     matches = 0.0
+    ret = 0.0
     acc = (0.0, 0.0, 1.0, 0.0)  # the pi series: (p, product of scaling factors) in double-double
     for t in range(max_steps):
         _observe(state, 0, obs_spec, okind, oidx, obs, 0)
@@ -320,14 +227,18 @@ def _episode(model, genomes, g0, dims, plant, kernel, params, c1, c2, ca, obs_sp
             acc = pi.series_term(acc, outputs, 0, n_beh)
         else:
             act = _action(action_mode, outputs, 0, magnitude)
-            _plant_step(kernel, state, 0, params, act, c1, c2, ca, scratch)
+            dispatch.step(kernel, state, 0, act, c, params, scratch)
         steps = t + 1
-        status, r = _check(plant, state, 0, dim, params)
-        if status == STATUS_FAILED:
-            steps = t  # the failing step earns no reward
-        if status != STATUS_NAN and (plant == PLANT_CARTPOLE or plant == PLANT_ACROBOT
-                                     or plant == PLANT_MOUNTAIN_CAR):
-            reward = r
+        status = STATUS_TIMEOUT
+        for j in range(dim):
+            if not math.isfinite(state[j]):
+                status = STATUS_NAN
+        if status != STATUS_NAN:
+            status, r = dispatch.check(plant, state, 0, dim, params)
+            reward += r
+            if status == STATUS_FAILED:
+                steps = t  # the failing step earns no reward
+        ret += reward
         if record:
             for j in range(dim):
                 trace[t, j] = state[j]
@@ -337,9 +248,11 @@ def _episode(model, genomes, g0, dims, plant, kernel, params, c1, c2, ca, obs_sp
             trace[t, dim + n_obs + 1] = reward
         if status != STATUS_TIMEOUT:
             break
+    if status == STATUS_NAN:
+        return -np.inf, steps, status
     if action_mode == ACTION_PI_SERIES:
         return pi.series_fitness(acc[0], acc[1]), steps, status
-    f, status = _fitness(plant, status, steps, matches, target)
+    f, status = dispatch.fitness(plant, status, steps, matches, ret, target)
     return f, steps, status
 
 
@@ -355,13 +268,13 @@ def rollout(model, genome, dims, plant, params, obs_spec, action_mode, start, ma
     work = np.zeros(work_size(model, g, dims))
     scratch = np.zeros((5, max(dim, 1)))
     record = trace.shape[0] >= max_steps and max_steps > 0
-    magnitude = params[cartpole.P_FORCE] if plant == PLANT_CARTPOLE else 1.0
-    kernel = _plant_kernel(plant, params, dim)
-    c1, c2, ca = _consts(kernel, params)
+    magnitude = dispatch.action_scale(plant, params)
+    kernel = dispatch.kernel_for(plant, params, dim)
+    c = dispatch.consts(kernel, params)
     okind, oidx = _obs_rows(obs_spec)
-    return _episode(model, g, 0, dims, plant, kernel, params, c1, c2, ca, obs_spec, okind, oidx, action_mode,
-                    magnitude, start, 0, dim, max_steps, target, trace, record, state, obs, outputs, work,
-                    scratch, seed, np.zeros(0), np.zeros(0, dtype=np.int64), 0)
+    return _episode(model, g, 0, dims, plant, kernel, params, c, obs_spec, okind, oidx, action_mode, magnitude,
+                    start, 0, dim, max_steps, target, trace, record, state, obs, outputs, work, scratch, seed,
+                    np.zeros(0), np.zeros(0, dtype=np.int64), 0)
 
 
 @njit(cache=True)
@@ -385,9 +298,9 @@ def rollout_batch(model, genomes, dims, plant, params, obs_spec, action_mode, st
     work = np.zeros(ws)
     scratch = np.zeros((5, max(dim, 1)))
     no_trace = np.zeros((0, 0))
-    magnitude = params[cartpole.P_FORCE] if plant == PLANT_CARTPOLE else 1.0
-    kernel = _plant_kernel(plant, params, dim)
-    c1, c2, ca = _consts(kernel, params)
+    magnitude = dispatch.action_scale(plant, params)
+    kernel = dispatch.kernel_for(plant, params, dim)
+    c = dispatch.consts(kernel, params)
     okind, oidx = _obs_rows(obs_spec)
     table = np.zeros(0)
     slots = np.zeros(0, dtype=np.int64)
@@ -396,9 +309,9 @@ def rollout_batch(model, genomes, dims, plant, params, obs_spec, action_mode, st
         table, slots = fgrn.protein_table(g_flat, b, n_g, dims)
         per_genome = 2 * dims[fgrn.D_MAX]
     for i in range(b):
-        f, s, st = _episode(model, g_flat, i * n_g, dims, plant, kernel, params, c1, c2, ca, obs_spec, okind,
-                            oidx, action_mode, magnitude, s_flat, i * dim, dim, max_steps, target, no_trace, False,
-                            state, obs, outputs, work, scratch, seeds[i], table, slots, i * per_genome)
+        f, s, st = _episode(model, g_flat, i * n_g, dims, plant, kernel, params, c, obs_spec, okind, oidx,
+                            action_mode, magnitude, s_flat, i * dim, dim, max_steps, target, no_trace, False, state,
+                            obs, outputs, work, scratch, seeds[i], table, slots, i * per_genome)
         fitness[i] = f
         steps[i] = s
         status[i] = st

@@ -24,8 +24,6 @@ TORQUES = (0.0, -1.0, 1.0)
 class AcrobotEnv(PlantEnv[int]):
     """The 20 Hz acrobot; an episode ends at the goal or after ``max_steps`` steps (4,000, §6.4)."""
 
-    step_reward = -1.0
-
     def __init__(self, max_steps: int = acrobot.MAX_STEPS, render_mode: str | None = None) -> None:
         super().__init__(validated(AcrobotSpec, "AcrobotEnv", name="acrobot", max_steps=max_steps),
                          spaces.Discrete(3), render_mode)
@@ -36,9 +34,3 @@ class AcrobotEnv(PlantEnv[int]):
 
     def _control(self, action: int) -> float:
         return TORQUES[discrete_index(self.action_space, action)]
-
-    def _advance(self, value: float) -> None:
-        acrobot.step(self._state, self.task.params, value, self._work)
-
-    def _ended(self) -> bool:
-        return bool(acrobot.goal_reached(self._state))

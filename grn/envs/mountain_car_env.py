@@ -24,8 +24,6 @@ PUSHES = (0.0, -1.0, 1.0)
 class MountainCarEnv(PlantEnv[int]):
     """Mountain car from a random start; an episode ends at the goal or after ``max_steps`` (1,000) steps."""
 
-    step_reward = -1.0
-
     def __init__(self, max_steps: int = mountain_car.MAX_STEPS, render_mode: str | None = None) -> None:
         super().__init__(validated(MountainCarSpec, "MountainCarEnv", name="mountain-car", max_steps=max_steps),
                          spaces.Discrete(3), render_mode)
@@ -36,9 +34,3 @@ class MountainCarEnv(PlantEnv[int]):
 
     def _control(self, action: int) -> float:
         return PUSHES[discrete_index(self.action_space, action)]
-
-    def _advance(self, value: float) -> None:
-        mountain_car.step(self._state, value)
-
-    def _ended(self) -> bool:
-        return bool(mountain_car.goal_reached(self._state))

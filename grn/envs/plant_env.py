@@ -15,6 +15,8 @@ import numpy as np
 from gymnasium import spaces
 from pydantic import BaseModel, ValidationError
 
+from plants import dispatch
+from plants.kinds import STATUS_TIMEOUT
 from plants.registry import Task, build_task
 from protocol.spec_errors import format_errors
 from workers.rollout import observe
@@ -72,15 +74,14 @@ def unit_value(action: Any) -> float:
 class PlantEnv(gym.Env[np.ndarray, ActType], ABC, Generic[ActType]):
     """One plant of the thesis as a Gymnasium environment.
 
-    Subclasses map an action to the plant's control value (:meth:`_control`), advance the plant with its
-    compiled step function (:meth:`_advance`) and say when an episode ends (:meth:`_ended`: failure or goal).
+    Subclasses map an action to the plant's control value (:meth:`_control`) and bound the states observed
+    (:meth:`_state_bounds`); the plant module's compiled step and check (through plants/dispatch.py, as in the
+    rollout) advance the plant, end the episode (failure or goal) and give each step's reward.
     ``plant`` is the validated plant spec (:mod:`protocol.spec`) and ``task`` the arrays built from it.
-    A step that does not end the episode earns ``step_reward``; the step that ends it earns 0. ``truncated``
-    comes at ``max_steps`` (the task's step limit). ``info["state"]`` is the raw plant state.
+    ``truncated`` comes at ``max_steps`` (the task's step limit). ``info["state"]`` is the raw plant state.
     """
 
     metadata: dict[str, Any] = {"render_modes": []}
-    step_reward: float = 0.0
 
     def __init__(self, plant: BaseModel, action_space: spaces.Space, render_mode: str | None = None) -> None:
         if render_mode is not None:
@@ -93,6 +94,8 @@ class PlantEnv(gym.Env[np.ndarray, ActType], ABC, Generic[ActType]):
         self.observation_space = spaces.Box(low, high, dtype=np.float64)
         self._state = self.task.fixed_start.astype(np.float64)
         self._work = np.zeros((5, self._state.shape[0]))
+        self._kernel = dispatch.kernel_for(self.task.plant, self.task.params, self._state.shape[0])
+        self._consts = dispatch.consts(self._kernel, self.task.params)
         self._steps = 0
 
     @property
@@ -110,16 +113,19 @@ class PlantEnv(gym.Env[np.ndarray, ActType], ABC, Generic[ActType]):
         return self._observation(), {"state": self._state.copy()}
 
     def step(self, action: ActType) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        self._advance(self._control(action))
+        dispatch.step(self._kernel, self._state, 0, self._control(action), self._consts, self.task.params,
+                      self._work)
         self._steps += 1
         info: dict[str, Any] = {"state": self._state.copy()}
+        reward = 0.0
         if not all(map(math.isfinite, self._state.tolist())):
             info["error"] = "non-finite plant state"
             terminated = True
         else:
-            terminated = self._ended()
+            status, reward = dispatch.check(self.task.plant, self._state, 0, self._state.shape[0], self.task.params)
+            terminated = status != STATUS_TIMEOUT
         truncated = not terminated and self._steps >= self.max_steps
-        return self._observation(), 0.0 if terminated else self.step_reward, terminated, truncated, info
+        return self._observation(), float(reward), terminated, truncated, info
 
     def _start(self, options: dict[str, Any]) -> np.ndarray:
         unknown = sorted(set(options) - {"state"})
@@ -157,11 +163,3 @@ class PlantEnv(gym.Env[np.ndarray, ActType], ABC, Generic[ActType]):
     @abstractmethod
     def _control(self, action: ActType) -> float:
         """The plant's control value (force, torque, push) for ``action``."""
-
-    @abstractmethod
-    def _advance(self, value: float) -> None:
-        """One control step of the compiled plant, in place."""
-
-    @abstractmethod
-    def _ended(self) -> bool:
-        """Failure (poles) or goal (acrobot, mountain car) after the step."""

@@ -21,8 +21,6 @@ from protocol.spec import PoleSpec
 class PoleEnv(PlantEnv[int | np.ndarray]):
     """A cart with one or two poles, configured by a :class:`protocol.spec.PoleSpec`."""
 
-    step_reward = 1.0
-
     def __init__(self, plant: PoleSpec, render_mode: str | None = None) -> None:
         action_space: spaces.Space = (spaces.Box(-1.0, 1.0, (1,), dtype=np.float64) if plant.output == "real"
                                       else spaces.Discrete(2))
@@ -40,12 +38,6 @@ class PoleEnv(PlantEnv[int | np.ndarray]):
         if isinstance(self.action_space, spaces.Discrete):
             return self.force if discrete_index(self.action_space, action) == 1 else -self.force
         return unit_value(action) * self.force
-
-    def _advance(self, value: float) -> None:
-        cartpole.step(self._state, self.task.params, value, self._work)
-
-    def _ended(self) -> bool:
-        return bool(cartpole.failed(self._state, self.task.params))
 
 
 class SinglePoleEnv(PoleEnv):

@@ -1,0 +1,9 @@
+"""The base of every spec model: frozen, and unknown fields refused (a misspelt option is an error, never a
+silently ignored setting). Plant modules define their ``[plant]`` models on it (plants/interface.py)."""
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict
+
+
+class FrozenSpec(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
