@@ -16,6 +16,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from protocol.spec import ALPSSpec
 
@@ -158,8 +159,8 @@ class ALPS:
             top = self._top(cur, 0)
             if use_below:
                 top = np.concatenate([top, self._top(below, n_cur)])
-            p1 = np.array([self._select(pool, top, -1) for _ in range(n_children)], dtype=np.int64)
-            p2 = np.array([self._select(pool, top, a) for a in p1], dtype=np.int64)
+            p1, p2 = _parents(self.rng, pool.fitness, top, n_children, spec.tournament,
+                              spec.random_parent_probability)
             genomes = self.model.offspring(self.rng, pool.genomes[p1], pool.genomes[p2])
             ages = np.maximum(pool.age[p1], pool.age[p2]) + 1
             child = Layer(genomes, np.full(n_children, np.nan), ages)
@@ -174,21 +175,6 @@ class ALPS:
         """Pool indices of the layer's best ``parent_pool_fraction`` (at least one)."""
         k = max(1, math.ceil(self.spec.parent_pool_fraction * len(layer))) if len(layer) else 0
         return layer.ranked()[:k] + offset
-
-    def _select(self, pool: Layer, top: np.ndarray, exclude: int) -> int:
-        """Tournament (with replacement) over ``top``; with a small probability a uniform pick from the
-        whole pool (§6.4). The second parent excludes the first when there is any choice."""
-        rng = self.rng
-        candidates = top if exclude < 0 or top.size < 2 else top[top != exclude]
-        if candidates.size == 0:
-            candidates = top
-        if rng.random() < self.spec.random_parent_probability:
-            everyone = np.arange(len(pool))
-            if exclude >= 0 and everyone.size > 1:
-                everyone = everyone[everyone != exclude]
-            return int(everyone[rng.integers(everyone.size)])
-        draws = candidates[rng.integers(candidates.size, size=self.spec.tournament)]
-        return int(draws[np.argmax(pool.fitness[draws])])
 
     def _insert(self, i: int, movers: Layer) -> None:
         """Move ``movers`` into layer i (created if needed); it keeps its best ``layer_size``."""
@@ -237,3 +223,60 @@ class ALPS:
         """Per layer: size, best fitness, mean age."""
         return [{"layer": i, "size": len(l), "best": float(l.fitness.max()) if len(l) else None,
                  "mean_age": float(l.age.mean()) if len(l) else None} for i, l in enumerate(self.layers)]
+
+
+# ---- parent selection (compiled: per child, the same draws from the same Generator as numpy's calls) ----------
+@njit(cache=True, nogil=True)
+def _parents(rng: np.random.Generator, fitness: np.ndarray, top: np.ndarray, n: int, tournament: int,
+             p_random: float) -> tuple[np.ndarray, np.ndarray]:
+    """First parents of ``n`` children, then their second parents, each by :func:`_select` (which see)."""
+    p1 = np.empty(n, dtype=np.int64)
+    p2 = np.empty(n, dtype=np.int64)
+    for c in range(n):
+        p1[c] = _select(rng, fitness, top, -1, tournament, p_random)
+    for c in range(n):
+        p2[c] = _select(rng, fitness, top, p1[c], tournament, p_random)
+    return p1, p2
+
+
+@njit(cache=True, nogil=True)
+def _select(rng: np.random.Generator, fitness: np.ndarray, top: np.ndarray, exclude: int, tournament: int,
+            p_random: float) -> int:
+    """One parent (§6.4): with probability ``p_random`` a uniform pick from the whole pool (``len(fitness)``),
+    else a tournament of ``tournament`` draws with replacement over ``top`` (the best of them, the first on
+    ties; a NaN fitness wins as in ``np.argmax``). A second parent (``exclude`` >= 0, the first parent) is never
+    the first one when there is any choice. The draws are those of ``rng.random()``, then
+    ``rng.integers(size)`` or ``rng.integers(size, size=tournament)``, so the stream is numpy's."""
+    n_top = top.shape[0]
+    skip = exclude >= 0 and n_top >= 2 and _contains(top, exclude)   # candidates: top without ``exclude``
+    n_cand = n_top - 1 if skip else n_top
+    if rng.random() < p_random:
+        n_pool = fitness.shape[0]
+        if exclude >= 0 and n_pool > 1:
+            k = rng.integers(0, n_pool - 1)
+            return k if k < exclude else k + 1
+        return rng.integers(0, n_pool)
+    best = -1
+    for _ in range(tournament):
+        k = rng.integers(0, n_cand)
+        if skip and k >= _position(top, exclude):
+            k += 1
+        cand = top[k]
+        if best < 0:
+            best = cand
+        elif not np.isnan(fitness[best]) and (np.isnan(fitness[cand]) or fitness[cand] > fitness[best]):
+            best = cand
+    return best
+
+
+@njit(cache=True, nogil=True)
+def _contains(values: np.ndarray, x: int) -> bool:
+    return _position(values, x) >= 0
+
+
+@njit(cache=True, nogil=True)
+def _position(values: np.ndarray, x: int) -> int:
+    for i in range(values.shape[0]):
+        if values[i] == x:
+            return i
+    return -1

@@ -1,0 +1,97 @@
+"""ALPS parent selection (coordinator.alps._parents, compiled) draws the same numbers in the same order as the
+per-child numpy selection it replaced, so every search asks the same genomes and leaves its Generator in the
+same state: checked against that selection, written out here as the reference."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from coordinator.alps import ALPS, Layer, _parents
+from protocol.spec import ALPSSpec
+from toys import ToyModel
+
+
+def reference_select(rng: np.random.Generator, pool_fitness: np.ndarray, top: np.ndarray, exclude: int,
+                     tournament: int, p_random: float) -> int:
+    """The per-child selection as numpy calls: tournament over ``top`` or, rarely, a uniform pick."""
+    candidates = top if exclude < 0 or top.size < 2 else top[top != exclude]
+    if candidates.size == 0:
+        candidates = top
+    if rng.random() < p_random:
+        everyone = np.arange(len(pool_fitness))
+        if exclude >= 0 and everyone.size > 1:
+            everyone = everyone[everyone != exclude]
+        return int(everyone[rng.integers(everyone.size)])
+    draws = candidates[rng.integers(candidates.size, size=tournament)]
+    return int(draws[np.argmax(pool_fitness[draws])])
+
+
+def reference_parents(rng, fitness, top, n, tournament, p_random):
+    p1 = np.array([reference_select(rng, fitness, top, -1, tournament, p_random) for _ in range(n)], dtype=np.int64)
+    p2 = np.array([reference_select(rng, fitness, top, a, tournament, p_random) for a in p1], dtype=np.int64)
+    return p1, p2
+
+
+class ReferenceALPS(ALPS):
+    """ALPS with the reference selection (everything else shared)."""
+
+    def _offspring(self, i: int):
+        import coordinator.alps as alps
+        saved = alps._parents
+        alps._parents = reference_parents
+        try:
+            return super()._offspring(i)
+        finally:
+            alps._parents = saved
+
+
+@pytest.mark.parametrize("pool,top_size,tournament,p_random", [
+    (50, 20, 4, 0.01), (50, 20, 4, 0.5), (3, 1, 4, 0.3), (2, 2, 1, 0.0), (2, 2, 3, 1.0), (1, 1, 2, 0.5),
+    (300, 120, 7, 0.2), (40, 40, 2, 0.05)])
+def test_parents_draw_like_the_numpy_selection(pool, top_size, tournament, p_random):
+    gen = np.random.default_rng(pool * 1000 + tournament)
+    fitness = gen.normal(size=pool)
+    fitness[gen.random(pool) < 0.2] = -np.inf
+    fitness[: pool // 3] = fitness[0]                       # ties
+    top = gen.permutation(pool)[:top_size].astype(np.int64)
+    for seed in range(20):
+        a, b = np.random.default_rng(seed), np.random.default_rng(seed)
+        got = _parents(a, fitness, top, 37, tournament, p_random)
+        want = reference_parents(b, fitness, top, 37, tournament, p_random)
+        assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+        assert a.bit_generator.state == b.bit_generator.state
+
+
+def test_a_nan_fitness_wins_a_tournament_as_in_argmax():
+    fitness = np.array([0.0, np.nan, 5.0, np.nan])
+    top = np.arange(4, dtype=np.int64)
+    for seed in range(30):
+        got = _parents(np.random.default_rng(seed), fitness, top, 5, 3, 0.0)
+        want = reference_parents(np.random.default_rng(seed), fitness, top, 5, 3, 0.0)
+        assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+
+
+@pytest.mark.parametrize("settings", [
+    {}, {"tournament": 1}, {"random_parent_probability": 0.4}, {"parents_from_layer_below": False},
+    {"layer_size": 4, "elitism": 1, "age_gap": 2, "max_layers": 4}, {"parent_pool_fraction": 1.0, "elitism": 0},
+    {"aging": "linear", "age_gap": 3, "layer_size": 9}])
+@pytest.mark.parametrize("deterministic", [True, False])
+def test_alps_asks_the_same_genomes_as_with_the_numpy_selection(settings, deterministic):
+    spec = ALPSSpec(name="alps", **settings)
+    fast = ALPS(spec, ToyModel(), np.random.default_rng(7), elitism=deterministic, deterministic=deterministic)
+    ref = ReferenceALPS(spec, ToyModel(), np.random.default_rng(7), elitism=deterministic,
+                        deterministic=deterministic)
+    noise = np.random.default_rng(1)
+    for _ in range(60):
+        g1, k1 = fast.ask()
+        g2, k2 = ref.ask()
+        assert np.array_equal(g1, g2) and np.array_equal(k1, k2, equal_nan=True)
+        fitness = np.round(g1.sum(axis=1), 1) + (0 if deterministic else noise.normal(size=len(g1)))
+        fitness[::7] = -np.inf
+        fast.tell(fitness)
+        ref.tell(fitness)
+    assert fast.rng.bit_generator.state == ref.rng.bit_generator.state
+    for a, b in zip(fast.layers, ref.layers, strict=True):
+        assert np.array_equal(a.genomes, b.genomes) and np.array_equal(a.age, b.age)
+        assert np.array_equal(a.fitness, b.fitness)
+    assert isinstance(fast.layers[0], Layer)
