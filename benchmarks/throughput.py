@@ -54,14 +54,14 @@ from numba import njit  # noqa: E402
 
 import reference as ref  # noqa: E402
 from models.registry import MODEL_FGRN, MODEL_IMRO, MODEL_IMRO_LANDSCAPE, build_model  # noqa: E402
-from plants import acrobot, cartpole  # noqa: E402
+from plants import acrobot, cartpole, dispatch  # noqa: E402
 from plants.kinds import (PLANT_ACROBOT, PLANT_CARTPOLE, PLANT_PATTERN,  # noqa: E402
                           STATUS_FAILED)
 from plants.registry import build_task  # noqa: E402
 from protocol.spec import parse_spec  # noqa: E402
 from workers.evaluate import trace  # noqa: E402
 from models import fgrn, imro, imro_landscape, proteins, rnn  # noqa: E402
-from workers.rollout import _consts, _plant_kernel, _plant_step, _work_bound, rollout_batch  # noqa: E402
+from workers.rollout import _work_bound, rollout_batch  # noqa: E402
 
 MODELS = ("imro", "rnn", "fgrn", "imro-landscape")
 # the model spec of each benchmarked model: the FGRN as in §4.5 (negative inputs, behavioural CT check)
@@ -277,18 +277,18 @@ def _plant_replay(plant, params, start, actions, reps):
     dim = start.shape[0]
     state = start.copy()
     scratch = np.zeros((5, max(dim, 1)))
-    kernel = _plant_kernel(plant, params, dim)
-    c1, c2, ca = _consts(kernel, params)
-    return _plant_loop(kernel, params, c1, c2, ca, start, state, actions, reps, scratch)
+    kernel = dispatch.kernel_for(plant, params, dim)
+    c = dispatch.consts(kernel, params)
+    return _plant_loop(kernel, params, c, start, state, actions, reps, scratch)
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
-def _plant_loop(kernel, params, c1, c2, ca, start, state, actions, reps, scratch):
+def _plant_loop(kernel, params, c, start, state, actions, reps, scratch):
     for _ in range(reps):
         for j in range(start.shape[0]):
             state[j] = start[j]
         for t in range(actions.shape[0]):
-            _plant_step(kernel, state, 0, params, actions[t], c1, c2, ca, scratch)
+            dispatch.step(kernel, state, 0, actions[t], c, params, scratch)
     return state[0]
 
 

@@ -40,8 +40,9 @@ DT = 0.05             # s
 MAX_SPEED = 8.0       # rad/s
 MAX_TORQUE = 2.0      # N m
 EPISODE_STEPS = 200   # Pendulum-v1's TimeLimit
-# The return a controller that swings up from rest and then holds the pendulum upright reaches: an energy-pumping
-# swing-up handing over to a linear-quadratic regulator scores -233 from the hanging start (tests/test_pendulum.py).
+# Success: a return a controller reaches only by swinging up soon and then holding the pendulum upright. An
+# energy-pumping swing-up (u = +-2 along theta') handing over to linear feedback near the top scores -372 from the
+# hanging start and stays up; hanging still scores -200 pi^2 = -1,974 (tests/test_pendulum.py).
 SUCCESS_RETURN = -400.0
 
 P_G, P_M, P_L, P_DT, P_MAX_SPEED, P_MAX_TORQUE, P_SUCCESS = range(7)
