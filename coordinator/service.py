@@ -10,9 +10,10 @@ controller's grid to the workers as one more work item (leased, re-queued and de
 rows) and is stored when the grid's rows come back, summarised by :func:`workers.evaluate.grid_summary` as an
 in-process run's are.
 
-Each run is checkpointed in SQLite after every generation; a restarted coordinator resumes the experiments
-it finds running from their last checkpoints and, runs being pure functions of (spec, run), reaches the same
-results. A run whose grid was out when the coordinator stopped is not stored yet: it is resumed from its last
+Each run is checkpointed in SQLite between generations, at most once a ``checkpoint_interval_s``, and the
+checkpoints taken are written together in one transaction at most as often; a restarted coordinator resumes the
+experiments it finds running from their last checkpoints and, runs being pure functions of (spec, run), reaches
+the same results. A run whose grid was out when the coordinator stopped is not stored yet: it is resumed from its last
 checkpoint like any unfinished run, evolves again to the same final controller, and hands out its grid again.
 """
 from __future__ import annotations
@@ -32,7 +33,7 @@ import zenoh
 from coordinator.dispatch import Dispatcher, WorkItem
 from coordinator.experiment import RunDriver, RunResult, setup
 from coordinator.report import summary_object
-from coordinator.store import Store, experiment_id
+from coordinator.store import Store, checkpoint_text, experiment_id
 from plants.kinds import STATUS_REFUSED
 from protocol import codec
 from protocol.bus import BusOptions
@@ -84,9 +85,12 @@ class Coordinator:
         self.batch_target_s = batch_target_s
         self._row_cost: float | None = None
         self._cost_lock = threading.Lock()
-        # a run is checkpointed at a generation boundary at most this often: a restart resumes from the last
-        # checkpoint and recomputes the generations since (the same results, RunDriver is deterministic)
+        # a run is checkpointed at a generation boundary at most this often, and the checkpoints taken are written
+        # together at most this often (one commit): a restart resumes from the last checkpoint written and
+        # recomputes the generations since (the same results, RunDriver is deterministic)
         self.checkpoint_interval_s = checkpoint_interval_s
+        self._checkpoints: dict[tuple[str, int], str] = {}   # (experiment, run) -> state taken, not yet written
+        self._written = -math.inf                             # monotonic time of the last checkpoint write
         self.keys = Keys(opts.namespace)
         self.db_path = db_path
         self.dispatcher = Dispatcher(lease_s=lease_s, max_batch=max_batch)
@@ -312,7 +316,10 @@ class Coordinator:
             log.exception("coordinator loop crashed")
             raise
         finally:
-            store.close()
+            try:
+                self._write_checkpoints(store, force=True)
+            finally:
+                store.close()
 
     def _admit_submitted(self, store: Store) -> None:
         """Admit every experiment submitted since the last pass."""
@@ -331,13 +338,23 @@ class Coordinator:
                 self._accepted.pop(eid, None)
 
     def _deliver_finished(self, store: Store) -> None:
-        """Hand every work item whose rows are all back to its runs."""
+        """Hand every work item whose rows are all back to its runs, then write the checkpoints taken if the
+        last write is ``checkpoint_interval_s`` old."""
         while True:
             try:
                 fin = self._finished.get_nowait()
             except queue.Empty:
-                return
+                break
             self._deliver(store, fin)
+        self._write_checkpoints(store)
+
+    def _write_checkpoints(self, store: Store, force: bool = False) -> None:
+        """Write every checkpoint taken since the last write in one transaction (at most once an interval)."""
+        now = time.monotonic()
+        if self._checkpoints and (force or now - self._written >= self.checkpoint_interval_s):
+            store.save_checkpoints(self._checkpoints)
+            self._checkpoints = {}
+            self._written = now
 
     def _expire_leases(self) -> None:
         """Re-queue the batches whose leases ran out (a hung worker's, or one whose token went unnoticed)."""
@@ -468,7 +485,7 @@ class Coordinator:
         if driver.at_generation_boundary and not driver.finished:
             now = time.monotonic()
             if now - exp.checkpointed.get(run, -math.inf) >= self.checkpoint_interval_s:
-                store.save_checkpoint(eid, run, driver.state())
+                self._checkpoints[(eid, run)] = checkpoint_text(driver.state())   # written by _write_checkpoints
                 exp.checkpointed[run] = now
             self._publish(self.keys.progress(eid), Progress(
                 experiment=eid, run=run, generation=driver.generations, evaluations=driver.used,
@@ -509,6 +526,7 @@ class Coordinator:
             self._close(store, exp)
 
     def _close(self, store: Store, exp: _Experiment) -> None:
+        self._checkpoints = {k: v for k, v in self._checkpoints.items() if k[0] != exp.eid}
         store.finish(exp.eid)
         runs = [exp.results[r] for r in sorted(exp.results)]
         self._publish(self.keys.events(exp.eid), Event(experiment=exp.eid, kind="experiment_done", run=None,

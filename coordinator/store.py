@@ -56,6 +56,11 @@ def loads_state(text: str):
     return _decode(json.loads(text))
 
 
+def checkpoint_text(state: dict) -> str:
+    """A run's checkpoint as stored: its RunDriver state, marked with this code's results version."""
+    return dumps_state({**state, VERSION_KEY: RESULTS_VERSION})
+
+
 def _encode(v):
     if isinstance(v, np.ndarray):
         a = np.ascontiguousarray(v)
@@ -212,9 +217,16 @@ class Store:
 
     def save_checkpoint(self, eid: str, run: int, state: dict) -> None:
         """Replace a run's checkpoint (a RunDriver state between generations), marked with this code's version."""
-        text = dumps_state({**state, VERSION_KEY: RESULTS_VERSION})
+        self.save_checkpoints({(eid, run): checkpoint_text(state)})
+
+    def save_checkpoints(self, texts: dict[tuple[str, int], str]) -> None:
+        """Replace the checkpoints of several runs, (experiment, run) -> :func:`checkpoint_text`, in one
+        transaction (one commit, whose sync is what a checkpoint costs)."""
+        if not texts:
+            return
         with self.db:
-            self.db.execute("INSERT OR REPLACE INTO checkpoints VALUES (?, ?, ?)", (eid, run, text))
+            self.db.executemany("INSERT OR REPLACE INTO checkpoints VALUES (?, ?, ?)",
+                                [(eid, run, text) for (eid, run), text in texts.items()])
 
     def checkpoints(self, eid: str) -> dict[int, dict]:
         """The experiment's checkpoints, run -> RunDriver state (without its version mark)."""
