@@ -31,9 +31,9 @@ from numba import njit
 from pydantic import ValidationError
 
 from grn.defaults import DEFAULT_DB
-from plants import cartpole
+from plants import dispatch
 from plants.gymnasium_plant import GymTask
-from plants.kinds import ACTION_PATTERN, ACTION_PI_BITS, ACTION_PI_SERIES, PLANT_CARTPOLE
+from plants.kinds import ACTION_PATTERN, ACTION_PI_BITS, ACTION_PI_SERIES
 from plants.registry import evaluation_seeds
 from protocol.spec import parse_spec
 from protocol.spec_errors import format_errors
@@ -83,7 +83,7 @@ class Policy:
             self._work = np.zeros(max(int(work_size(m.kind, self.genome, m.dims)), 1))
             self._outputs = np.zeros(output_size(m.kind, m.dims))
             self._obs = np.zeros(self.task.obs_spec.shape[0])
-            self._magnitude = float(self.task.params[cartpole.P_FORCE]) if self.task.plant == PLANT_CARTPOLE else 1.0
+            self._magnitude = float(dispatch.action_scale(self.task.plant, self.task.params))
             self._state_size = self.task.fixed_start.shape[0]
         self.reset()
 
