@@ -78,16 +78,25 @@ def _limits(max_message_bytes: int | None, max_array_elements: int | None, max_n
     return lim
 
 
+_CONTAINERS = (dict, list, tuple)
+
+
 def _check_depth(obj: Any, limit: int, leaves: tuple[type, ...] | None = None) -> None:
     """Raise CodecError if maps/lists nest deeper than ``limit``, or (if ``leaves`` is given) a value is of
-    another type than a container or one of ``leaves``. Iterative: no recursion on hostile data."""
+    another type than a container or one of ``leaves``. Iterative: no recursion on hostile data. A container
+    whose values are all leaves (a Result's per-row reasons) is checked by the set of its values' types, without
+    a Python step per value."""
     stack = [(obj, 1)]
     while stack:
         node, depth = stack.pop()
-        if isinstance(node, (dict, list, tuple)):
+        if isinstance(node, _CONTAINERS):
             if depth > limit:
                 raise CodecError(f"nested deeper than {limit} levels")
-            stack.extend((child, depth + 1) for child in (node.values() if isinstance(node, dict) else node))
+            children = node.values() if isinstance(node, dict) else node
+            if all(not issubclass(t, _CONTAINERS) and (leaves is None or issubclass(t, leaves))
+                   for t in set(map(type, children))):
+                continue
+            stack.extend((child, depth + 1) for child in children)
         elif leaves is not None and not isinstance(node, leaves):
             raise CodecError(f"unsupported msgpack value of type {type(node).__name__}")
 
