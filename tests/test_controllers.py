@@ -16,16 +16,14 @@ import pytest
 
 import reference as ref
 from models import imro, rnn
-from models.imro import IMROConfig
+from models.imro import AGEING_PPSN2012, BOOLEAN_ACTIVE, BOOLEAN_GAMMA, IMROConfig
 from models.registry import MODEL_IMRO, MODEL_RNN, build_model
 from models.rnn import RNNConfig
 from plants import kinds
 from plants.registry import build_task
-from protocol.spec import IMROSpec, parse_spec
+from protocol.spec import parse_spec
 from workers.evaluate import evaluate, trace
 from workers.rollout import rollout_batch
-
-HAS_VARIANTS = hasattr(imro, "AGEING_PPSN2012") and "protein_ageing" in IMROSpec.model_fields
 
 PLANTS = {
     "spb": {"name": "single-pole"},
@@ -40,9 +38,8 @@ PLANTS = {
     "pattern-2": {"name": "pattern", "pattern": 2},
     "pattern-3": {"name": "pattern", "pattern": 3},
 }
-MODELS = {"imro": {"name": "imro"}, "rnn": {"name": "rnn"}}
-if HAS_VARIANTS:
-    MODELS["imro-ppsn2012"] = {"name": "imro", "protein_ageing": "ppsn2012", "boolean_output": "active"}
+MODELS = {"imro": {"name": "imro"}, "rnn": {"name": "rnn"},
+          "imro-ppsn2012": {"name": "imro", "protein_ageing": "ppsn2012", "boolean_output": "active"}}
 
 # Step caps for the cross-check (the reference runs ~30-60 us per step): pole genomes that balance this long
 # end as timeouts, which covers that status too.
@@ -50,6 +47,11 @@ CAPS = {"spb": 1500, "spb-0.5-nv-real-unit": 1500, "spb-2.0-random": 1500, "dpb"
         "acrobot": 4000, "mountain-car": 1000}
 POOL = 300          # random genomes screened with the compiled code
 PER_STATUS = 2      # cross-checked per status seen in the pool
+# The pools are drawn from fixed seeds, so the statuses they reach are a fixed fact of this code. A harmless
+# change to how random genomes are drawn re-draws them; measured over 3,000 random genomes per case, a cart-pole
+# genome fails in over 99.5 % of starts, an acrobot one reaches the goal within 4,000 steps in 2.8-4.3 % (IMRO,
+# RNN) and a mountain-car one within 1,000 steps in 30-36 %. So a re-drawn pool of 300 misses a required status
+# with probability about 2e-4 per acrobot case: the test fails about 4 in 10,000 such harmless changes.
 
 
 
@@ -273,10 +275,9 @@ def test_hand_built_imro_merge_ties_levels_and_lifespans():
     assert imro.max_lifespan(genome, dims) == 2
 
 
-@pytest.mark.skipif(not HAS_VARIANTS, reason="no ppsn2012 ageing option")
 def test_hand_built_imro_ppsn2012_ageing_merges_a_protein_tau_minus_1_times():
     """Age before merging: reg1's lifespan-1 proteins are never merged; reg0's lifespan-2 ones once."""
-    cfg = IMROConfig(**MERGE_CFG, ageing=imro.AGEING_PPSN2012)
+    cfg = IMROConfig(**MERGE_CFG, ageing=AGEING_PPSN2012)
     genome = build_genome(cfg, MERGE_GENOME)
     dims = cfg.dims()
     s1 = [0.0, 2 * T1, 0.0, 0.0, 2 * TH, 2 * T1, 0.0, 0.0]
@@ -285,11 +286,10 @@ def test_hand_built_imro_ppsn2012_ageing_merges_a_protein_tau_minus_1_times():
         np.testing.assert_allclose(states, expected, rtol=1e-14, atol=1e-15)
 
 
-@pytest.mark.skipif(not HAS_VARIANTS, reason="no boolean-rule option")
 def test_boolean_active_rule_outputs_true_whenever_the_gene_is_active():
     """gamma = 0.99 would make the §6.3.4 rule false for a = 0.5; the ppsn2012 rule only needs a > 0."""
     base = dict(MERGE_GENOME, **{"out0.M": [0, 0, 0], "out0.gamma": 0.99})     # a = v(0) = 0.5
-    for rule, want in ((imro.BOOLEAN_GAMMA, 0.0), (imro.BOOLEAN_ACTIVE, 1.0)):
+    for rule, want in ((BOOLEAN_GAMMA, 0.0), (BOOLEAN_ACTIVE, 1.0)):
         cfg = IMROConfig(**dict(MERGE_CFG, output_mode=imro.OUTPUT_BOOLEAN), boolean_rule=rule)
         genome = build_genome(cfg, base)
         for _, outs in (run_compiled(genome, cfg.dims(), MERGE_INPUTS, 3),

@@ -81,7 +81,11 @@ def test_different_seed_differs():
 
 # ---- thesis results ------------------------------------------------------------------------------------
 def test_imro_single_pole_within_the_thesis_worst_case():
-    """Table 6.2: IMRO on single pole, 156 (111) evaluations, best 5, worst 589 over 50 runs."""
+    """Table 6.2: IMRO on single pole, 156 (111) evaluations, best 5, worst 589 over 50 runs.
+
+    The runs' seeds are fixed, so the outcome is a fixed fact of this code. A harmless change to its use of
+    random numbers re-draws them: over 200 runs (seeds 5 and 6, runs 0-99) 98 % solved within 589 evaluations,
+    so fewer than 4 of 5 within it happens to 0.4 % of such changes (binomial, p = 0.98)."""
     s = spec()
     results = [run_one(s, r, evaluate) for r in range(5)]
     within = [r.solved and r.evaluations_to_success <= 589 for r in results]

@@ -1,7 +1,9 @@
 """grn.plots: small real experiments (single pole, acrobot, mountain car with its generalisation grid) are run,
-stored and drawn; every figure must be a real, non-blank PNG, and `grn plot` must print the same files."""
+stored and drawn; every figure is written as a PNG, `grn plot` prints the same files, and what each figure plots
+(its lines' data, its images' arrays, its bars) is checked against the stored runs through matplotlib's objects."""
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 import sys
@@ -15,8 +17,13 @@ pytest.importorskip("matplotlib")
 from coordinator.experiment import RunResult  # noqa: E402
 from coordinator.local import run_experiment  # noqa: E402
 from coordinator.store import Store  # noqa: E402
+from grn import plots  # noqa: E402
+from grn.figures import save_png  # noqa: E402
 from grn.plots import curve_matrix, curves_figure, plot_experiment, success_threshold  # noqa: E402
+from plants import mountain_car  # noqa: E402
 from protocol.spec import parse_spec  # noqa: E402
+from workers.evaluate import trace  # noqa: E402
+from workers.setup import setup  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -49,23 +56,97 @@ def experiments(tmp_path_factory):
 
 
 def _check_png(path: Path) -> None:
+    """A PNG file of a figure's size (what it shows is checked on the figure itself)."""
     import matplotlib.image as mpimg
     assert path.is_file(), path
     assert path.read_bytes()[:8] == PNG_SIGNATURE, path
     img = mpimg.imread(path)
     assert img.ndim == 3 and img.shape[0] > 100 and img.shape[1] > 100, (path, img.shape)
-    colours = np.unique(img[..., :3].reshape(-1, 3), axis=0)
-    assert len(colours) > 1, f"{path} is a blank image"
+
+
+@pytest.fixture
+def drawn(monkeypatch) -> dict:
+    """The figures grn.plots saves, by file name (each still written by the real save_png)."""
+    figures = {}
+
+    def record(fig, path):
+        figures[Path(path).name] = fig
+        return save_png(fig, path)
+    monkeypatch.setattr(plots, "save_png", record)
+    return figures
+
+
+def _check_curves(fig, spec, runs) -> None:
+    """One step line per run through its stored curve, ending at its best; the median line over them."""
+    goal = spec.plant.name in plots.GOAL_PLANTS
+    plotted = (lambda f: 1.0 - f) if goal else (lambda f: f)
+    steps = [line for line in fig.axes[0].get_lines() if line.get_drawstyle() == "steps-post"]
+    assert len(steps) == len(runs) + 1
+    xs, values = curve_matrix(runs, (lambda f: 1.0 - f) if goal else None)
+    for line, run in zip(steps, runs):
+        x, y = np.asarray(line.get_xdata()), np.asarray(line.get_ydata())
+        for evaluation, fitness in run.curve:       # the line passes through every stored improvement
+            assert y[np.searchsorted(x, evaluation)] == plotted(fitness), (run.run, evaluation)
+        assert y[-1] == plotted(run.best_fitness) and x[-1] == xs[-1]
+        assert (np.diff(y) <= 0).all() if goal else (np.diff(y) >= 0).all()
+    median = steps[-1]
+    have = ~np.isnan(values).all(axis=0)
+    np.testing.assert_array_equal(median.get_xdata(), xs[have])
+    np.testing.assert_array_equal(median.get_ydata(), np.nanmedian(values[:, have], axis=0))
+
+
+def _check_acrobot(fig, spec, runs) -> None:
+    """The best final controller's torques (bottom) and tip positions (top) are those of its replay."""
+    best = sorted(runs, key=lambda r: (-r.best_fitness, r.run))[0]
+    task, model = setup(spec)
+    rows, _, steps, _ = trace(task, model, np.asarray(best.final_genome, dtype=np.float64))
+    torque = rows[:, task.fixed_start.shape[0] + task.obs_spec.shape[0]]
+    top, bottom = fig.axes[0], fig.axes[1]
+    (line,) = bottom.get_lines()
+    np.testing.assert_array_equal(line.get_ydata(), torque)
+    np.testing.assert_array_equal(line.get_xdata(), np.arange(1, steps + 1))
+    t1, t2 = rows[-1, 0], rows[-1, 1]
+    tips = top.collections[1].get_offsets()
+    np.testing.assert_allclose(tips[0], [0.0, -2.0], atol=1e-12)        # hanging down at the start
+    np.testing.assert_allclose(tips[-1], [math.sin(t1) + math.sin(t1 + t2), -math.cos(t1) - math.cos(t1 + t2)],
+                               rtol=1e-12, atol=1e-12)
+
+
+def _check_mountain_car(figures: dict, eid: str, runs) -> None:
+    """The maps' cells, computed here cell by cell from the stored grids: velocity rows, position columns."""
+    grid = mountain_car.grid_states()
+    n = int(round(math.sqrt(grid.shape[0])))
+    solved = [r.generalisation["solved"] for r in runs]
+    steps = [r.generalisation["steps"] for r in runs]
+    success = figures[f"{eid}-mc-success.png"].axes[0].images[0].get_array()
+    length = figures[f"{eid}-mc-length.png"].axes[0].images[0].get_array()
+    assert success.shape == length.shape == (n, n)
+    for i in range(n):              # position
+        for j in range(n):          # velocity
+            k = i * n + j
+            assert grid[k, 0] == grid[i * n, 0] and grid[k, 1] == grid[j, 1]
+            assert success[j, i] == pytest.approx(100.0 * sum(s[k] for s in solved) / len(runs))
+            solvers = [st[k] for s, st in zip(solved, steps) if s[k]]
+            if solvers:
+                assert length[j, i] == pytest.approx(sum(solvers) / len(solvers))
+            else:
+                assert np.ma.is_masked(length[j, i])
 
 
 @pytest.mark.parametrize("key", list(SPECS))
-def test_plot_experiment_writes_the_figures(experiments, tmp_path, key):
+def test_plot_experiment_draws_the_stored_runs(experiments, tmp_path, drawn, key):
     _, store, ids = experiments
     eid = ids[key]
     files = plot_experiment(store, eid, tmp_path / "figs")
     assert [Path(f).name for f in files] == [f"{eid}-{suffix}.png" for suffix in EXPECTED[key]]
     for f in files:
         _check_png(Path(f))
+    spec, runs = store.spec(eid), store.runs(eid)
+    _check_curves(drawn[f"{eid}-curves.png"], spec, runs)
+    if key == "acrobot":
+        _check_acrobot(drawn[f"{eid}-acrobot.png"], spec, runs)
+    if key == "mc":
+        _check_mountain_car(drawn, eid, runs)
 
 
 THRESHOLDS = {"pole": (100_000.0, "success: balanced 100,000 steps"),
@@ -115,7 +196,7 @@ def test_a_pattern_succeeds_at_all_its_activations_and_the_pi_series_never():
     assert success_threshold(spec) == (float(spec.plant.iterations), f"success: all {spec.plant.iterations} bits of pi")
 
 
-def test_pole_generalisation_histogram(tmp_path):
+def test_pole_generalisation_histogram(tmp_path, drawn):
     """A pole experiment with Whitley's grid gets the score histogram (runs built by hand: a random-start
     run to success takes too long for a unit test)."""
     spec = parse_spec({"title": "hand-made SPB generalisation", "runs": 3,
@@ -134,6 +215,13 @@ def test_pole_generalisation_histogram(tmp_path):
     assert [f.name for f in files] == [f"{eid}-curves.png", f"{eid}-generalisation.png"]
     for f in files:
         _check_png(f)
+    ax = drawn[f"{eid}-generalisation.png"].axes[0]
+    heights = [p.get_height() for p in ax.patches]
+    lefts = [p.get_x() for p in ax.patches]
+    assert len(heights) == 25 and sum(heights) == 3      # 25 bins of 25 states; scores 120, 300, 611
+    assert [lefts[k] for k, h in enumerate(heights) if h] == [100.0, 300.0, 600.0]
+    mean, median = (line.get_xdata()[0] for line in ax.get_lines())
+    assert mean == pytest.approx((120 + 300 + 611) / 3) and median == 300
     store.close()
 
 

@@ -421,15 +421,46 @@ def test_cli_text_and_stats(capsys):
     assert abs(obj["mean_black_fraction"] - 0.5) < 0.05
 
 
-def test_cli_png(tmp_path, capsys):
+def test_cli_png(tmp_path, capsys, monkeypatch):
+    """Each figure shows the protein's pixels: its images' arrays and its bars, read back from matplotlib."""
     pytest.importorskip("matplotlib")
+    from grn import proteins_cli
     from grn.cli import main
+    from grn.figures import save_png
+    drawn = {}
+
+    def record(fig, path):
+        drawn[Path(path).name] = fig
+        return save_png(fig, path)
+    monkeypatch.setattr(proteins_cli, "save_png", record)
     seeds = tmp_path / "seeds.png"
     assert main(["proteins", "show", "fractal", "seeds", "--png", str(seeds)]) == 0
     assert main(["proteins", "show", "landscape", "1,2,3,4,5,6", "--png", str(tmp_path / "l.png")]) == 0
     assert main(["proteins", "stats", "mondrian", "--portions", "4", "--samples", "500",
                  "--png-dir", str(tmp_path / "st")]) == 0
     files = [seeds, tmp_path / "l.png"] + sorted((tmp_path / "st").glob("*.png"))
-    assert len(files) == 5
+    assert [f.name for f in files] == ["seeds.png", "l.png", "mondrian-4-a-gradient.png", "mondrian-4-b-nonblack.png",
+                                       "mondrian-4-c-blacks.png"] == list(drawn)
     for f in files:
-        assert f.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and f.stat().st_size > 2000
+        assert f.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+    panels = drawn["seeds.png"].axes
+    assert len(panels) == 10
+    for ax, s in zip(panels, P.FRACTAL_SEEDS):
+        np.testing.assert_array_equal(ax.images[0].get_array(), P.bitmap("fractal", s).reshape(15, 15))
+
+    pixels = P.bitmap("landscape", [1, 2, 3, 4, 5, 6])
+    strip, square = drawn["l.png"].axes
+    np.testing.assert_array_equal(strip.images[0].get_array(), pixels[None, :])
+    np.testing.assert_array_equal(strip.get_lines()[0].get_ydata(), pixels)
+    np.testing.assert_array_equal(square.images[0].get_array(), pixels.reshape(15, 15))
+
+    st = P.sample_statistics("mondrian", 4, np.random.default_rng(0), 500)      # --seed 0, the default
+    average, gradient = drawn["mondrian-4-a-gradient.png"].axes
+    np.testing.assert_allclose(average.images[0].get_array(), st.mean_protein.reshape(15, 15))
+    shades = gradient.images[0].get_array()[0]
+    assert shades.size == 1000 and (np.diff(shades) >= 0).all()     # black to white, by frequency
+    assert (shades == 0).mean() == pytest.approx(st.values[0], abs=1e-3)
+    for name, want in (("mondrian-4-b-nonblack.png", st.nonblack), ("mondrian-4-c-blacks.png", st.black_counts)):
+        heights = [bar.get_height() for bar in drawn[name].axes[0].patches]
+        np.testing.assert_array_equal(heights, want)
