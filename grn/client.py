@@ -207,6 +207,16 @@ class Client:
             heard = time.monotonic()
             return done
 
+        def failed() -> bool:
+            """Whether the coordinator says the experiment failed."""
+            try:
+                poll_summary()
+            except ClientError as exc:
+                if exc.code == "experiment_failed":
+                    return True
+                raise
+            return False
+
         def on_sample(sample) -> None:
             try:
                 inbox.put(codec.decode(sample.payload.to_bytes()))
@@ -237,6 +247,8 @@ class Client:
                     if done is None:
                         continue
                     msg = Event(experiment=experiment, kind="experiment_done", run=None, data=done)
+                if isinstance(msg, Event) and msg.kind == "experiment_failed" and not failed():
+                    continue  # the same for a failure: only the coordinator's word ends the watch
                 yield msg
                 if isinstance(msg, Event) and msg.kind in ("experiment_done", "experiment_failed"):
                     return

@@ -125,7 +125,10 @@ class Worker:
                     batch = self._pull(session)
                     if batch is None:
                         continue
+                    log.info("batch %s: %d rows of run %d of %s", batch.batch, batch.genomes.shape[0], batch.run,
+                             batch.experiment)
                     result = evaluate_batch(batch, self.setups, self.id)
+                    log.info("batch %s evaluated in %.3f s; delivering", batch.batch, result.compute_s)
                     self._deliver(session, result)
                     self.batches_done += 1
             finally:

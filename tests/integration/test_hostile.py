@@ -4,6 +4,7 @@ and plays a fake coordinator handing a real worker bad batches. Every query must
 """
 from __future__ import annotations
 
+import json
 import queue
 import re
 import time
@@ -168,7 +169,9 @@ def refusal(reply) -> str | None:
 def test_hostile_payloads_get_refusals_and_the_coordinator_keeps_serving(bus, reference):
     (port,) = free_ports(1)
     db = bus.dir / "coordinator.sqlite"
-    coordinator = bus.coordinator(listen=port, db=db, lease=2)
+    # the intruder's batch comes back only when its lease runs out; a real worker's batches are sized to take
+    # 0.05 s, so a 5 s lease expires one of them only at a 100-fold slowdown (and one evaluated twice counts once)
+    coordinator = bus.coordinator(listen=port, db=db, lease=5)
     bus.wait_coordinator(port)
     s = bus.session(connect=port)
     keys = Keys(bus.namespace)
@@ -396,29 +399,74 @@ def test_a_refused_message_is_answered_at_once(bus):
     s = bus.session(connect=port)
     keys = Keys(bus.namespace)
     wait_for(lambda: ask(s, keys.status, codec.encode(StatusRequest())), 30, "the raw session to reach the coordinator")
+    # a query the coordinator does not finish waits out its whole timeout (60 s); ending in under half of it,
+    # however loaded the machine, is the coordinator's reply making the query final
     t0 = time.monotonic()
-    replies = ask(s, keys.result, pack(result_fields(fitness=f64([1.0, np.nan, 3.0]))), timeout=4)
+    replies = ask(s, keys.result, pack(result_fields(fitness=f64([1.0, np.nan, 3.0]))), timeout=60)
     took = time.monotonic() - t0
     assert [k for k, _ in replies] == ["ok"] and isinstance(replies[0][1], ErrorReply)
-    assert took < 2, f"the refusal took {took:.1f} s to be final"
+    assert took < 30, f"the refusal took {took:.1f} s to be final"
+
+
+def watch_garbage(eid: str) -> list[tuple[str, bytes]]:
+    """(key, payload) of messages any session may publish where `grn watch` listens: none may end, stop or
+    change what the watch shows. "progress" and "events" name the experiment's two keys."""
+    from protocol.messages import Event
+    forged = {"experiment": eid, "runs": [{"run": 0, "solved": True, "best_fitness": 1e9}], "forged": True}
+    progress = {"schema_version": 1, "type": "progress", "experiment": eid, "run": 0, "generation": 1,
+                "evaluations": 25, "best_fitness": 5.0, "solved": False, "layers": []}
+    out = [(key, payload) for key in ("progress", "events") for _, payload in hostile_payloads()[:12]]
+    return out + [
+        ("events", codec.encode(Event(experiment=eid, kind="experiment_done", run=None, data=forged))),
+        ("events", codec.encode(Event(experiment=eid, kind="experiment_failed", run=None, data=forged))),
+        ("events", pack({"schema_version": 1, "type": "event", "experiment": eid, "kind": "self_destruct"})),
+        ("events", codec.encode(Event(experiment="someone-else", kind="run_done", run=0, data=forged))),
+        ("events", codec.encode(StatusRequest())),
+        ("progress", pack({**progress, "best_fitness": float("nan")})),
+        ("progress", pack({**progress, "generation": -1})),
+        ("progress", pack({**progress, "experiment": "someone-else"})),
+        ("progress", codec.encode(Ack(batch="x", accepted=True))),
+    ]
 
 
 @pytest.mark.slow
-def test_watch_does_not_end_on_a_forged_experiment_done_event(bus, reference):
-    from protocol.messages import Event
+def test_watch_ignores_forged_and_garbage_messages_and_shows_the_real_progress(bus):
+    """Garbage and forged messages (an experiment_done or experiment_failed from another session) on the keys
+    `grn watch` follows: the watch goes on, prints none of them, and ends with the coordinator's real summary."""
+    from coordinator.experiment import run_one
+    from protocol.messages import Event, Progress
+    from workers.evaluate import evaluate
     (port,) = free_ports(1)
     bus.coordinator(listen=port)
     bus.wait_coordinator(port)
-    eid = bus.submit(port, reference.spec)  # no worker: it stays running
+    eid = bus.client(port).submit(SMALL_SPEC)           # no worker yet: it stays running
     watcher = bus.start("watch", "watch", eid, "--json", "--connect", endpoint(port))
     s = bus.session(connect=port)
-    pub = s.declare_publisher(Keys(bus.namespace).events(eid))
-    wait_for(lambda: pub.matching_status.matching, 30, "the watcher to subscribe", diagnostics=bus.diagnostics)
-    forged = {"experiment": eid, "runs": [{"run": 0, "solved": True, "best_fitness": 1e9}], "forged": True}
-    pub.put(codec.encode(Event(experiment=eid, kind="experiment_done", run=None, data=forged)))
-    try:
-        rc = watcher.wait(5)
-    except AssertionError:
-        rc = None  # still watching: the forged event did not end it
-    pub.undeclare()
-    assert rc is None, f"grn watch ended ({rc}) on a forged event, printing {watcher.stdout().splitlines()[-1:]}"
+    keys = Keys(bus.namespace)
+    pubs = {"progress": s.declare_publisher(keys.progress(eid)), "events": s.declare_publisher(keys.events(eid))}
+    for name, pub in pubs.items():
+        wait_for(lambda: pub.matching_status.matching, 30, f"the watcher to subscribe to {name}",
+                 diagnostics=bus.diagnostics)
+    for key, payload in watch_garbage(eid):
+        pubs[key].put(payload)
+    # one well-formed message last on each key (a publisher's puts arrive in order): once the watch prints both,
+    # it has read every message before them
+    pubs["progress"].put(codec.encode(Progress(experiment=eid, run=0, generation=424242, evaluations=0,
+                                               best_fitness=-np.inf, solved=False)))
+    pubs["events"].put(codec.encode(Event(experiment=eid, kind="run_solved", run=0, data={"marker": 424242})))
+    wait_for(lambda: watcher.stdout().count("424242") == 2 or not watcher.alive, 30,
+             "the watch to print the two marker messages", diagnostics=bus.diagnostics)
+    assert watcher.alive, f"grn watch ended on a hostile message:\n{watcher.tail()}"
+    for pub in pubs.values():
+        pub.undeclare()
+    printed = [json.loads(line) for line in watcher.stdout().splitlines()]
+    assert len(printed) == 2 and "forged" not in watcher.stdout(), printed
+
+    bus.worker(port)
+    assert watcher.wait(120) == 0, watcher.tail()
+    printed = [json.loads(line) for line in watcher.stdout().splitlines()]
+    real = [m for m in printed[2:-1] if m.get("type") == "progress"]
+    assert real and all(m["experiment"] == eid and m["generation"] < 10 for m in real), printed
+    want = run_one(SMALL_SPEC, 0, evaluate).summary()
+    assert printed[-1]["experiment"] == eid and printed[-1]["runs"] == [json.loads(json.dumps(want))]
+    assert "Traceback" not in watcher.stderr(), watcher.stderr()

@@ -49,12 +49,6 @@ def test_results_do_not_depend_on_the_number_of_workers(bus, reference, workers)
     assert (st.state, st.runs_done, st.rows_simulated) == ("done", 4, reference.simulated)
 
 
-def cpu_state(proc) -> str:
-    """The scheduler state of a process's main thread (R: running or runnable, S: sleeping, T: stopped)."""
-    from pathlib import Path
-    return Path(f"/proc/{proc.pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-
-
 def running(bus, client, eid, **at_least):
     """A condition: the coordinator reports ``eid`` running with every given counter >= its value."""
     def check():
@@ -65,38 +59,60 @@ def running(bus, client, eid, **at_least):
     return check
 
 
-def evaluating(proc, window: float = 0.2) -> bool:
-    """True if ``proc`` used at least a fifth of a core over the last ``window`` seconds: it is evaluating a
-    batch (so it holds a lease). A worker polling for work uses about 2 % of a core."""
-    before = proc.cpu_seconds()
-    time.sleep(window)  # the measurement window, not a synchronisation
-    return proc.cpu_seconds() - before >= window / 5
+# a worker's --verbose log: a line when it receives a batch, another when it has evaluated it (then it delivers)
+RECEIVED = re.compile(r"batch (\S+): \d+ rows of run \d+ of (\S+)")
+
+
+def worker_id(bus, proc) -> str:
+    """The id a worker announced itself with (its log's warm-up line)."""
+    found = wait_for(lambda: re.search(r"worker (\S+) warmed up", proc.stderr()), 60, f"{proc.name} to warm up",
+                     diagnostics=bus.diagnostics)
+    return found.group(1)
+
+
+def stop_holding_a_batch(bus, proc, timeout: float = 60) -> str:
+    """SIGSTOP ``proc`` while it holds a batch whose result it has not sent: just after its log says it received
+    one. If the stopped worker's log says that batch is evaluated already (its result may be on the way), it is
+    let go on (SIGCONT) until the next. Returns the id of the batch it holds."""
+    deadline = time.monotonic() + timeout
+    while True:
+        seen = len(RECEIVED.findall(proc.stderr()))
+        wait_for(lambda: len(RECEIVED.findall(proc.stderr())) > seen, max(deadline - time.monotonic(), 0.1),
+                 f"{proc.name} to receive a batch", interval=0.005, diagnostics=bus.diagnostics)
+        proc.sigstop()
+        log = proc.stderr()
+        batch = RECEIVED.findall(log)[-1][0]
+        if f"batch {batch} evaluated" not in log:
+            return batch
+        proc.sigcont()
 
 
 @pytest.mark.slow
 def test_killed_and_hung_workers_lose_and_double_count_nothing(bus, reference):
     (port,) = free_ports(1)
     db = bus.dir / "coordinator.sqlite"
-    coordinator = bus.coordinator(listen=port, db=db, lease=2)
+    # the default 30 s lease: a live worker's batch never expires, however loaded the machine; the victims'
+    # batches come back through their liveliness tokens (SIGKILL: at once; SIGSTOP: after the 2 s link lease)
+    coordinator = bus.coordinator(listen=port, db=db)
     bus.wait_coordinator(port)
     killed, hung = bus.worker(port, name="killed"), bus.worker(port, name="hung")
     survivor = bus.worker(port, name="survivor")
     client = bus.client(port)
     eid = bus.submit(port, reference.spec)
+    killed_id, hung_id = worker_id(bus, killed), worker_id(bus, hung)
 
     # the three workers are known and progress has been made, with most of the experiment still to do
     st = wait_for(running(bus, client, eid, workers=3, evaluations=1), 60, "progress with three workers",
                   diagnostics=bus.diagnostics)
     assert st.runs_done < 4
-    # each victim is struck while it evaluates a batch
-    wait_for(lambda: evaluating(killed), 30, "the worker to kill to be evaluating", interval=0)
-    killed.send(signal.SIGKILL)         # its liveliness token goes at once: its batch is re-queued
+    # each victim is struck holding a batch it has not answered
+    stop_holding_a_batch(bus, killed)
+    killed.send(signal.SIGKILL)         # stopped, it never sends that result; its liveliness token goes at once
     killed.wait(10)
-    wait_for(lambda: evaluating(hung), 30, "the worker to hang to be evaluating", interval=0)
-    hung.sigstop()                      # its batch is re-queued when its 2 s lease (or its 2 s link lease) ends
-    # the coordinator gives both up, and the experiment ends without them
-    wait_for(lambda: (s := bus.status(client, eid)) and (s.workers == 1 or s.state == "done"), 30,
-             "the coordinator to give up the killed and the hung worker", diagnostics=bus.diagnostics)
+    stop_holding_a_batch(bus, hung)     # its token goes when its link lease (2 s) runs out
+    for wid in (killed_id, hung_id):
+        wait_for(lambda: f"worker {wid} left; 1 batches re-queued" in coordinator.stderr(), 30,
+                 f"the coordinator to re-queue the batch of {wid}", diagnostics=bus.diagnostics)
     wait_for(lambda: bus.status(client, eid).state == "done", 120, "the experiment to end without the hung worker",
              diagnostics=bus.diagnostics)
     summary = bus.watch(port, eid)
@@ -129,7 +145,8 @@ def test_a_client_closes_cleanly_while_a_peer_hangs(bus):
     bus.coordinator(listen=port)
     bus.wait_coordinator(port)
     worker = bus.worker(port, extra=("--mode", "peer"))  # a peer: other peers link to it directly
-    wait_for(lambda: "warmed up" in worker.stderr(), 30, "the worker to start", diagnostics=bus.diagnostics)
+    # the warm-up loads the compiled kernels (about a minute to compile them when the cache is cold)
+    wait_for(lambda: "warmed up" in worker.stderr(), 150, "the worker to start", diagnostics=bus.diagnostics)
     wait_for(lambda: len(list(bus.clients[0].session.info.peers_zid())) >= 2, 30, "the worker to be on the bus",
              diagnostics=bus.diagnostics)
     worker.sigstop()
@@ -137,7 +154,11 @@ def test_a_client_closes_cleanly_while_a_peer_hangs(bus):
     client = bus.client(port)
     assert client.status().experiments == []
     bus.clients.remove(client)
+    t0 = time.monotonic()
     client.close()
+    # zenoh gives up the link to the hung peer after about 10 s; 60 s tells a bounded close from a hang on a
+    # loaded machine (a hung close would otherwise end only at the suite's 600 s timeout)
+    assert time.monotonic() - t0 < 60
 
 
 @pytest.mark.slow
@@ -201,17 +222,13 @@ def test_a_worker_joining_mid_experiment_is_given_work(bus, reference):
     joined = wait_for(lambda: (s := bus.status(client, eid)) and (s.workers == 2 or s.state == "done") and s, 60,
                       "the late worker to join", diagnostics=bus.diagnostics)
     assert joined.state == "running", "the experiment ended before the late worker joined: make the spec longer"
-    late_at_join, first_at_join = late.cpu_seconds(), first.cpu_seconds()
     summary = bus.watch(port, eid)
     assert summary["runs"] == reference.runs
     check_store(db, reference, eid)
-    # No message or log line says which worker evaluated a batch, so the observable is CPU time from the late
-    # worker's announcement to the end of the experiment: an idle worker polling NoWork uses ~0.02 s of CPU
-    # per second, an evaluating one a core. With the queue shared among live workers, the late worker's share
-    # is comparable to the first one's; an idle late worker would be at a few per cent of it.
-    late_used, first_used = late.cpu_seconds() - late_at_join, first.cpu_seconds() - first_at_join
-    assert late_used > 0.3 and late_used > 0.25 * first_used, \
-        f"the late worker used {late_used:.2f} s of CPU after joining, the first {first_used:.2f} s: no work?"
+    # the late worker's log names the batches of this experiment it received and evaluated
+    batches = [b for b, e in RECEIVED.findall(late.stderr()) if e == eid]
+    assert batches, f"the late worker was given no batch of {eid}:\n{late.tail()}"
+    assert all(f"batch {b} evaluated" in late.stderr() for b in batches)
 
 
 @pytest.mark.slow
@@ -283,13 +300,20 @@ def test_a_coordinator_behind_a_router_is_reached_without_direct_links(bus):
     bus.wait_listening(bus.router(port))
     bus.coordinator(connect=port, extra=("--zenoh-config", str(isolated)))
     bus.wait_status(port, "--zenoh-config", str(isolated), timeout=30)
+    spec = bus.dir / "routed.toml"
+    spec.write_text('title = "routed"\nruns = 2\n[plant]\nname = "single-pole"\n[model]\nname = "imro"\n')
+    eid = bus.submit(port, spec, "--zenoh-config", str(isolated))
+    # the coordinator's own answer, field by field (no worker: nothing evaluated); "queued" until its loop admits it
+    line = f"{eid}\trunning\truns 0/2\tsolved 0\tevaluations 0\tworkers 0\trouted"
+    wait_for(lambda: bus.grn("status", eid, "--connect", endpoint(port), "--zenoh-config", str(isolated)).stdout
+             == line + "\n", 30, f"`grn status` to print {line!r}", interval=0.2, diagnostics=bus.diagnostics)
 
 
 def test_a_worker_started_before_its_coordinator_waits_for_it(bus):
     from protocol.spec import parse_spec
     (port,) = free_ports(1)
     worker = bus.worker(port)  # nothing listens on the port yet
-    wait_for(lambda: "warmed up" in worker.stderr() or not worker.alive, 60, "the worker to warm up",
+    wait_for(lambda: "warmed up" in worker.stderr() or not worker.alive, 150, "the worker to warm up",
              diagnostics=bus.diagnostics)
     bus.coordinator(listen=port)
     bus.wait_coordinator(port)
@@ -333,8 +357,11 @@ def test_watch_of_an_unknown_experiment_fails(bus):
     (port,) = free_ports(1)
     bus.coordinator(listen=port)
     bus.wait_coordinator(port)
-    res = bus.grn("watch", "no-such-experiment", "--json", "--connect", endpoint(port), timeout=6)
-    assert res.returncode == 2
+    # it ends when the coordinator says it knows no such experiment; 60 s (a loaded machine's start-up included)
+    # is half the 120 s a watch waits without any answer, so ending within it is the coordinator's answer
+    res = bus.grn("watch", "no-such-experiment", "--json", "--connect", endpoint(port), timeout=60)
+    assert res.returncode == 2 and not res.stdout
+    assert res.stderr.strip().splitlines() == ["no experiment 'no-such-experiment'"], res.stderr
 
 
 FGRN_SPEC = """title = "integration: stochastic FGRN under Bentley's GA"
