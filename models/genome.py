@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from models.genome_mutation import mutate_into
+
 __all__ = ["GenomeLayout", "LayoutBuilder"]
 
 
@@ -53,20 +55,10 @@ class GenomeLayout:
     def mutate(self, rng: np.random.Generator, genomes: np.ndarray, rate: float) -> np.ndarray:
         """Each unit mutates with probability ``rate``: scalars by +U(-delta, delta) (integers: an integer
         in [-delta, delta]), then clipped; masks by flipping one random bit. Returns a new array."""
-        g = np.array(genomes, dtype=np.float64, copy=True)
-        n = g.shape[0]
-        hit = (rng.random((n, self.size)) < rate) & ~self.is_mask & (self.delta > 0)
-        u = rng.random((n, self.size))
-        step_real = (2.0 * u - 1.0) * self.delta
-        step_int = np.floor(u * (2.0 * self.delta + 1.0)) - self.delta
-        g += np.where(hit, np.where(self.integer, step_int, step_real), 0.0)
-        np.clip(g, self.clip_low, self.clip_high, out=g)
-        for positions in self._mask_units:
-            flip = rng.random(n) < rate
-            which = rng.integers(0, positions.shape[0], size=n)
-            rows = np.nonzero(flip)[0]
-            cols = positions[which[rows]]
-            g[rows, cols] = 1.0 - g[rows, cols]
+        g = np.array(genomes, dtype=np.float64, copy=True, order="C")
+        positions, starts = self._mask_table
+        mutate_into(rng, g, float(rate), self.is_mask, self.delta, self.integer, self.clip_low, self.clip_high,
+                    positions, starts)   # models.genome_mutation: the numpy formulation's draws, compiled
         return g
 
     def crossover(self, rng: np.random.Generator, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -81,6 +73,17 @@ class GenomeLayout:
             units = np.unique(self.unit[self.is_mask])
             cached = [np.nonzero(self.unit == u)[0] for u in units]
             object.__setattr__(self, "_mask_cache", cached)
+        return cached
+
+    @property
+    def _mask_table(self) -> tuple[np.ndarray, np.ndarray]:
+        """The mask units' positions, concatenated (int64), and where each unit starts (int64[units + 1])."""
+        cached = self.__dict__.get("_mask_table_cache")
+        if cached is None:
+            units = self._mask_units
+            positions = np.concatenate(units).astype(np.int64) if units else np.zeros(0, dtype=np.int64)
+            cached = (positions, np.cumsum([0] + [len(p) for p in units], dtype=np.int64))
+            object.__setattr__(self, "_mask_table_cache", cached)
         return cached
 
     def validate(self, genomes: np.ndarray) -> None:
