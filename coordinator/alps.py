@@ -116,20 +116,22 @@ class ALPS:
         new_layers = list(self.layers) if self.layers else [Layer.empty(self.model.layout.size)]
         # an individual ages by one in a generation in which it was a parent (for its own layer or the one
         # above); of an old layer only the elites live on, and the retired bottom layer on reset generations
-        used: dict[int, list[np.ndarray]] = {}
+        bred = [np.zeros(len(layer), dtype=bool) for layer in self.layers]   # per old layer: was a parent
         for i, _, _, own, below in self._pending:
-            used.setdefault(i, []).append(own)
-            used.setdefault(i - 1, []).append(below)
-        parents_of = {i: np.concatenate(v) for i, v in used.items()}
+            if own.size:
+                bred[i][own] = True
+            if below.size:
+                bred[i - 1][below] = True
         for i, layer, elite_src, _, _ in self._pending:
             layer.fitness = fitness[offset:offset + len(layer)].copy()
             offset += len(layer)
-            layer.age[: len(elite_src)] += np.isin(elite_src, parents_of.get(i, np.zeros(0)))
+            if elite_src.size:
+                layer.age[: len(elite_src)] += bred[i][elite_src]
             new_layers[i] = layer
         self.layers = new_layers
         if self._retired is not None:
             retired = self._retired
-            retired.age = retired.age + np.isin(np.arange(len(retired)), parents_of.get(0, np.zeros(0)))
+            retired.age = retired.age + bred[0]
             self._insert(1, retired)
             self._retired = None
         self._promote()
@@ -145,36 +147,40 @@ class ALPS:
         layer, the elites' indices in layer i, and the parents used from layer i and from layer i - 1."""
         spec = self.spec
         cur = self.layers[i]
-        use_below = i > 0 and self.spec.parents_from_layer_below
-        below = self.layers[i - 1] if use_below else Layer.empty(cur.genomes.shape[1])
-        pool = cur.concat(below)
+        use_below = i > 0 and spec.parents_from_layer_below
         n_cur = len(cur)
         n_elite = min(self.elitism, n_cur)
-        elite_idx = cur.ranked()[:n_elite]
+        order = cur.ranked()
+        elite_idx = order[:n_elite]
         n_children = spec.layer_size - n_elite
-        if len(pool) == 0:
+        none = np.zeros(0, dtype=np.int64)
+        below = self.layers[i - 1] if use_below else None
+        if n_cur == 0 and (below is None or len(below) == 0):
             child = self._random_layer().take(np.arange(n_children))
-            parents_used = np.zeros(0, dtype=np.int64)
+            own, under = none, none
         else:
-            top = self._top(cur, 0)
-            if use_below:
-                top = np.concatenate([top, self._top(below, n_cur)])
+            top = order[:self._n_top(n_cur)]
+            if below is not None:
+                pool = cur.concat(below)
+                top = np.concatenate([top, below.ranked()[:self._n_top(len(below))] + n_cur])
+            else:
+                pool = cur
             p1, p2 = _parents(self.rng, pool.fitness, top, n_children, spec.tournament,
                               spec.random_parent_probability)
             genomes = self.model.offspring(self.rng, pool.genomes[p1], pool.genomes[p2])
-            ages = np.maximum(pool.age[p1], pool.age[p2]) + 1
-            child = Layer(genomes, np.full(n_children, np.nan), ages)
-            parents_used = np.unique(np.concatenate([p1, p2]))
-        elites = cur.take(elite_idx)
-        known = elites.fitness.copy() if self.deterministic else np.full(n_elite, np.nan)
-        elites = Layer(elites.genomes.copy(), known, elites.age.copy())
+            child = Layer(genomes, np.full(n_children, np.nan), np.maximum(pool.age[p1], pool.age[p2]) + 1)
+            bred = np.zeros(len(pool), dtype=bool)
+            bred[p1] = True
+            bred[p2] = True
+            own, under = np.flatnonzero(bred[:n_cur]), np.flatnonzero(bred[n_cur:])
+        known = cur.fitness[elite_idx] if self.deterministic else np.full(n_elite, np.nan)
+        elites = Layer(cur.genomes[elite_idx], known, cur.age[elite_idx])
         new = elites.concat(child) if n_children else elites
-        return new, elite_idx, parents_used[parents_used < n_cur], parents_used[parents_used >= n_cur] - n_cur
+        return new, elite_idx, own, under
 
-    def _top(self, layer: Layer, offset: int) -> np.ndarray:
-        """Pool indices of the layer's best ``parent_pool_fraction`` (at least one)."""
-        k = max(1, math.ceil(self.spec.parent_pool_fraction * len(layer))) if len(layer) else 0
-        return layer.ranked()[:k] + offset
+    def _n_top(self, n: int) -> int:
+        """How many of a layer of ``n`` are in its parent pool: the best ``parent_pool_fraction`` (at least one)."""
+        return max(1, math.ceil(self.spec.parent_pool_fraction * n)) if n else 0
 
     def _insert(self, i: int, movers: Layer) -> None:
         """Move ``movers`` into layer i (created if needed); it keeps its best ``layer_size``."""

@@ -1,6 +1,7 @@
-"""ALPS parent selection (coordinator.alps._parents, compiled) draws the same numbers in the same order as the
-per-child numpy selection it replaced, so every search asks the same genomes and leaves its Generator in the
-same state: checked against that selection, written out here as the reference."""
+"""ALPS parent selection (coordinator.alps._parents, compiled) draws the same numbers in the same order as a
+per-child numpy selection, and ``tell`` ages the same parents as a set-membership formulation, so every search
+asks the same genomes and leaves its Generator in the same state: checked against both, written out here as the
+reference."""
 from __future__ import annotations
 
 import numpy as np
@@ -33,7 +34,7 @@ def reference_parents(rng, fitness, top, n, tournament, p_random):
 
 
 class ReferenceALPS(ALPS):
-    """ALPS with the reference selection (everything else shared)."""
+    """ALPS with the reference selection, and parents aged by set membership (np.isin) in ``tell``."""
 
     def _offspring(self, i: int):
         import coordinator.alps as alps
@@ -43,6 +44,29 @@ class ReferenceALPS(ALPS):
             return super()._offspring(i)
         finally:
             alps._parents = saved
+
+    def tell(self, fitness: np.ndarray) -> None:
+        fitness = np.asarray(fitness, dtype=np.float64)
+        offset = 0
+        new_layers = list(self.layers) if self.layers else [Layer.empty(self.model.layout.size)]
+        used: dict[int, list[np.ndarray]] = {}
+        for i, _, _, own, below in self._pending:
+            used.setdefault(i, []).append(own)
+            used.setdefault(i - 1, []).append(below)
+        parents_of = {i: np.concatenate(v) for i, v in used.items()}
+        for i, layer, elite_src, _, _ in self._pending:
+            layer.fitness = fitness[offset:offset + len(layer)].copy()
+            offset += len(layer)
+            layer.age[: len(elite_src)] += np.isin(elite_src, parents_of.get(i, np.zeros(0)))
+            new_layers[i] = layer
+        self.layers = new_layers
+        if self._retired is not None:
+            retired = self._retired
+            retired.age = retired.age + np.isin(np.arange(len(retired)), parents_of.get(0, np.zeros(0)))
+            self._insert(1, retired)
+            self._retired = None
+        self._promote()
+        self._pending = None
 
 
 @pytest.mark.parametrize("pool,top_size,tournament,p_random", [
