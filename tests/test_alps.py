@@ -390,28 +390,63 @@ def _trace(search, generations: int) -> list[list[dict]]:
     return rows
 
 
-def test_alps_with_the_codes_settings_behaves_as_an_independent_port_of_the_code():
-    """With the original code's settings (elitism 4, tournament over the whole layer and the one below), the
-    layers' sizes and mean ages generation by generation, and the best fitness reached, agree with
-    tests/code_alps.py, written separately from the code's description (30 seeds each)."""
+def port_differences(first_seed: int = 0, runs: int = 30, generations: int = 45) -> list[str]:
+    """How our ALPS with the original code's settings differs from tests/code_alps.py over ``runs`` seeds each
+    (ours from ``first_seed``, the port's from ``first_seed + 1000``): the mean number of layers and layer sizes
+    generation by generation, the mean ages where both have at least 10 non-empty samples (a layer a cohort is
+    just leaving is empty in most runs), each more than 4 standard errors plus a slack apart, and the best
+    fitness reached (Mann-Whitney). [] if they agree."""
     from scipy import stats
 
     from code_alps import CODE_SETTINGS, CodeALPS
     spec = ALPSSpec(name="alps", **CODE_SETTINGS)
-    ours = [_trace(ALPS(spec, ToyModel(), np.random.default_rng(s)), 45) for s in range(30)]
-    port = [_trace(CodeALPS(ToyModel(), np.random.default_rng(1000 + s)), 45) for s in range(30)]
+    ours = [_trace(ALPS(spec, ToyModel(), np.random.default_rng(first_seed + s)), generations) for s in range(runs)]
+    port = [_trace(CodeALPS(ToyModel(), np.random.default_rng(first_seed + 1000 + s)), generations)
+            for s in range(runs)]
 
     def ages(traces, g, layer):
         return [t[g][layer]["mean_age"] for t in traces if len(t[g]) > layer and t[g][layer]["size"]]
 
-    for g in range(45):
-        assert abs(np.mean([len(t[g]) for t in ours]) - np.mean([len(t[g]) for t in port])) < 0.2, g
+    def differ(a: list[float], b: list[float], slack: float) -> bool:
+        """Means more than 4 standard errors (Welch) plus ``slack`` apart."""
+        se = math.sqrt(np.var(a) / len(a) + np.var(b) / len(b))
+        return abs(np.mean(a) - np.mean(b)) >= 4 * se + slack
+
+    out = []
+    for g in range(generations):
+        layers = [[len(t[g]) for t in side] for side in (ours, port)]
+        if differ(*layers, 0.1):
+            out.append(f"generation {g}: {np.mean(layers[0]):.2f} layers, the port {np.mean(layers[1]):.2f}")
         for layer in range(len(ours[0][g])):
             sizes = [[t[g][layer]["size"] if len(t[g]) > layer else 0 for t in side] for side in (ours, port)]
-            assert abs(np.mean(sizes[0]) - np.mean(sizes[1])) < 2.0, (g, layer)
+            if differ(*sizes, 0.5):
+                out.append(f"generation {g} layer {layer}: mean size {np.mean(sizes[0]):.1f}, the port "
+                           f"{np.mean(sizes[1]):.1f}")
             a, b = ages(ours, g, layer), ages(port, g, layer)
-            if min(len(a), len(b)) >= 10:   # a layer a cohort is just leaving is empty in most runs
-                se = math.sqrt(np.var(a) / len(a) + np.var(b) / len(b))
-                assert abs(np.mean(a) - np.mean(b)) < 4 * se + 0.5, (g, layer)
+            if min(len(a), len(b)) >= 10 and differ(a, b, 0.5):
+                out.append(f"generation {g} layer {layer}: mean age {np.mean(a):.2f}, the port {np.mean(b):.2f}")
     best = [[max(l["best"] for l in t[-1]) for t in side] for side in (ours, port)]
-    assert stats.mannwhitneyu(*best).pvalue > 0.05
+    p = stats.mannwhitneyu(*best).pvalue
+    if p <= BEST_P:
+        out.append(f"best fitness: Mann-Whitney p = {p:.4f}")
+    return out
+
+
+# Under the same behaviour the Mann-Whitney p-value is uniform: that gate alone refuses BEST_P (1 %) of harmless
+# re-draws (changes to how the search uses its random numbers). Re-drawn with the first seeds 100, 200, ...,
+# 4000 (`python tests/test_alps.py`), the whole comparison refused none of the 40 re-draws (fixed tolerances of
+# 2 on the mean layer sizes, instead of standard errors, refused 3 of them).
+BEST_P = 0.01
+
+
+def test_alps_with_the_codes_settings_behaves_as_an_independent_port_of_the_code():
+    """With the original code's settings (elitism 4, tournament over the whole layer and the one below), the
+    layers' sizes and mean ages generation by generation, and the best fitness reached, agree with
+    tests/code_alps.py, written separately from the code's description (30 seeds each). The seeds are fixed, so
+    the outcome is a fixed fact of this code; see BEST_P for how often a re-draw would fail."""
+    assert port_differences() == []
+
+
+if __name__ == "__main__":   # the false-failure rate of the comparison above, over 40 re-draws
+    failed = [k for k in range(1, 41) if port_differences(100 * k)]
+    print(f"{len(failed)} of 40 re-draws differ: first seeds {[100 * k for k in failed]}")

@@ -44,12 +44,13 @@ def _env() -> dict[str, str]:
 
 @pytest.fixture(scope="module")
 def stored(tmp_path_factory):
-    """(db, experiment id, `grn run --json` summary, the stored RunResults)."""
+    """(db, experiment id, `grn run --json` summary, the stored RunResults). The run takes seconds; the timeout
+    allows for compiling the kernels on a cold cache on a loaded machine."""
     d = tmp_path_factory.mktemp("cli-commands")
     (d / "spec.toml").write_text(SPEC)
     db = d / "results.sqlite"
     proc = subprocess.run([sys.executable, "-m", "grn.cli", "run", "spec.toml", "--workers", "0", "--db", str(db),
-                           "--json"], cwd=d, env=_env(), capture_output=True, text=True, timeout=300)
+                           "--json"], cwd=d, env=_env(), capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr
     summary = json.loads(proc.stdout.splitlines()[-1])
     store = Store(db, create=False)
