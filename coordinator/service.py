@@ -73,8 +73,8 @@ class Coordinator:
     """Serves experiments to workers over Zenoh. ``start()`` returns at once; ``stop()`` ends it."""
 
     def __init__(self, opts: BusOptions, db_path: str, *, lease_s: float = 30.0, max_batch: int = 256,
-                 generalise: bool = True, checkpoint_interval_s: float = 1.0, batch_target_s: float = 0.05,
-                 resume_unfinished: bool = True) -> None:
+                 generalise: bool = True, checkpoint_interval_s: float = 1.0, checkpoint_share: float = 0.02,
+                 batch_target_s: float = 0.05, resume_unfinished: bool = True) -> None:
         self.opts = opts
         # a site's coordinator resumes what its database left running; a private one (``grn run``) only what
         # it is given
@@ -89,8 +89,13 @@ class Coordinator:
         # together at most this often (one commit): a restart resumes from the last checkpoint written and
         # recomputes the generations since (the same results, RunDriver is deterministic)
         self.checkpoint_interval_s = checkpoint_interval_s
+        # with an interval, also as seldom as keeps checkpoints (taking and writing them) under checkpoint_share of
+        # the loop thread's time: the more runs, the longer each run's interval
+        self.checkpoint_share = checkpoint_share
         self._checkpoints: dict[tuple[str, int], str] = {}   # (experiment, run) -> state taken, not yet written
         self._written = -math.inf                             # monotonic time of the last checkpoint write
+        self._checkpoint_s = 0.0                              # seconds per checkpoint (taken and written), EWMA
+        self._stored: list[tuple[_Experiment, RunResult]] = []  # finished runs of this pass, stored together
         self.keys = Keys(opts.namespace)
         self.db_path = db_path
         self.dispatcher = Dispatcher(lease_s=lease_s, max_batch=max_batch)
@@ -317,6 +322,7 @@ class Coordinator:
             raise
         finally:
             try:
+                self._write_runs(store)
                 self._write_checkpoints(store, force=True)
             finally:
                 store.close()
@@ -346,13 +352,31 @@ class Coordinator:
             except queue.Empty:
                 break
             self._deliver(store, fin)
+        self._write_runs(store)
         self._write_checkpoints(store)
+
+    def _checkpoint_due(self, exp: _Experiment, run: int, now: float) -> bool:
+        """Whether a run at a generation boundary is checkpointed now: its last checkpoint is older than the
+        interval, or than the runs' checkpoints take under ``checkpoint_share`` of the loop (interval 0: always)."""
+        if self.checkpoint_interval_s <= 0:
+            return True
+        runs = sum(len(e.drivers) for e in self.experiments.values())
+        interval = max(self.checkpoint_interval_s, runs * self._checkpoint_s / self.checkpoint_share)
+        return now - exp.checkpointed.get(run, -math.inf) >= interval
+
+    def _take_checkpoint(self, exp: _Experiment, run: int, driver: RunDriver, now: float) -> None:
+        t0 = time.perf_counter()
+        self._checkpoints[(exp.eid, run)] = checkpoint_text(driver.state())   # written by _write_checkpoints
+        exp.checkpointed[run] = now
+        self._checkpoint_s = 0.9 * self._checkpoint_s + 0.1 * (time.perf_counter() - t0)
 
     def _write_checkpoints(self, store: Store, force: bool = False) -> None:
         """Write every checkpoint taken since the last write in one transaction (at most once an interval)."""
         now = time.monotonic()
         if self._checkpoints and (force or now - self._written >= self.checkpoint_interval_s):
+            t0 = time.perf_counter()
             store.save_checkpoints(self._checkpoints)
+            self._checkpoint_s += 0.1 * (time.perf_counter() - t0) / len(self._checkpoints)
             self._checkpoints = {}
             self._written = now
 
@@ -428,6 +452,7 @@ class Coordinator:
                     wave, rows = [], 0
             if wave:
                 self._submit(exp, wave)
+        self._write_runs(store)
 
     def _submit(self, exp: _Experiment, wave: list) -> None:
         """One work item of the requests of ``wave`` [(run, EvalRequest, generation)], rows in wave order."""
@@ -484,9 +509,8 @@ class Coordinator:
         exp.simulated += len(fitness)
         if driver.at_generation_boundary and not driver.finished:
             now = time.monotonic()
-            if now - exp.checkpointed.get(run, -math.inf) >= self.checkpoint_interval_s:
-                self._checkpoints[(eid, run)] = checkpoint_text(driver.state())   # written by _write_checkpoints
-                exp.checkpointed[run] = now
+            if self._checkpoint_due(exp, run, now):
+                self._take_checkpoint(exp, run, driver, now)
             self._publish(self.keys.progress(eid), Progress(
                 experiment=eid, run=run, generation=driver.generations, evaluations=driver.used,
                 best_fitness=float(driver.best), solved=driver.solved_at is not None,
@@ -518,12 +542,22 @@ class Coordinator:
         self._store_run(store, exp, res)
 
     def _store_run(self, store: Store, exp: _Experiment, res: RunResult) -> None:
-        store.add_run(exp.eid, res)
+        """A run's record: stored, announced and its experiment closed with the others of this pass."""
         exp.results[res.run] = res
-        self._publish(self.keys.events(exp.eid), Event(experiment=exp.eid, kind="run_done", run=res.run,
-                                                       data=res.summary()))
-        if exp.done:
-            self._close(store, exp)
+        self._stored.append((exp, res))
+
+    def _write_runs(self, store: Store) -> None:
+        """Store the runs finished in this pass in one transaction, announce them, close finished experiments."""
+        if not self._stored:
+            return
+        stored, self._stored = self._stored, []
+        store.add_runs([(exp.eid, res) for exp, res in stored])
+        for exp, res in stored:
+            self._publish(self.keys.events(exp.eid), Event(experiment=exp.eid, kind="run_done", run=res.run,
+                                                           data=res.summary()))
+        for exp in {exp.eid: exp for exp, _ in stored}.values():
+            if exp.done:
+                self._close(store, exp)
 
     def _close(self, store: Store, exp: _Experiment) -> None:
         self._checkpoints = {k: v for k, v in self._checkpoints.items() if k[0] != exp.eid}

@@ -195,15 +195,23 @@ class Store:
 
     def add_run(self, eid: str, r: RunResult) -> None:
         """Store a run of this code (its results version recorded with it)."""
+        self.add_runs([(eid, r)])
+
+    def add_runs(self, runs: list[tuple[str, RunResult]]) -> None:
+        """Store several (experiment, run) results of this code in one transaction (one commit)."""
+        if not runs:
+            return
         with self.db:
-            self.db.execute(
+            self.db.executemany(
                 "INSERT OR REPLACE INTO runs (experiment, run, solved, evaluations_to_success, evaluations, "
                 "best_fitness, best_steps, curve, final_genome, final_is_success, generalisation, void_evaluations) "
                 "VALUES (?,?,?,?,?,?,?,?,?,?,?,?)",
-                (eid, r.run, int(r.solved), r.evaluations_to_success, r.evaluations, r.best_fitness, r.best_steps,
-                 json.dumps(r.curve), json.dumps(r.final_genome), int(r.final_is_success),
-                 json.dumps(r.generalisation) if r.generalisation is not None else None, r.void_evaluations))
-            self.db.execute("INSERT OR REPLACE INTO run_versions VALUES (?, ?, ?)", (eid, r.run, RESULTS_VERSION))
+                [(eid, r.run, int(r.solved), r.evaluations_to_success, r.evaluations, r.best_fitness, r.best_steps,
+                  json.dumps(r.curve), json.dumps(r.final_genome), int(r.final_is_success),
+                  json.dumps(r.generalisation) if r.generalisation is not None else None, r.void_evaluations)
+                 for eid, r in runs])
+            self.db.executemany("INSERT OR REPLACE INTO run_versions VALUES (?, ?, ?)",
+                                [(eid, r.run, RESULTS_VERSION) for eid, r in runs])
 
     def finish(self, eid: str, status: str = "done") -> None:
         with self.db:
