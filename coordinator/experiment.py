@@ -145,28 +145,35 @@ class RunDriver:
     def _account(self, n: int) -> None:
         """Process the next ``n`` rows of the generation in order (first success, budget, curve)."""
         genomes, fitness = self._gen
-        part = slice(self._done, self._done + n)
+        start = self._done
         # a deterministic elite keeps its known fitness: re-running it would give the same outcome
-        success = self.task.solved(fitness[part])
-        steps = self.task.steps_of(fitness[part])
+        f = fitness[start:start + n]
+        success = self.task.solved(f)
         budget = self.spec.budget
-        stopped = n == 0
-        for k in range(n):
-            index = self.used + k + 1  # 1-based evaluation index
-            row = self._done + k
-            if fitness[row] > self.best:
-                self.best, self.best_steps, self.best_genome = float(fitness[row]), int(steps[k]), genomes[row]
-                self.curve.append((index, self.best))
-            if success[k]:
-                self.final = genomes[row]
-                if self.solved_at is None:
-                    self.solved_at = index
-                    if budget.stop_at_success:
-                        self.limit = min(self.limit, self.solved_at + budget.after_success)
-            if index >= self.limit:
-                n = k + 1
-                stopped = True
-                break
+        index = self.used + 1 + np.arange(n)      # 1-based evaluation indices
+        hits = np.flatnonzero(success)
+        # the budget in force at each row: a first success (with stop_at_success) lowers it from its row on
+        limit = np.full(n, self.limit, dtype=np.int64)
+        if self.solved_at is None and hits.size and budget.stop_at_success:
+            limit[hits[0]:] = min(self.limit, int(index[hits[0]]) + budget.after_success)
+        over = np.flatnonzero(index >= limit)
+        stopped = n == 0 or over.size > 0
+        n = int(over[0]) + 1 if over.size else n   # rows processed: up to the one that reaches the budget
+        f = f[:n]
+        # a row improves on the best so far (NaN never does); the curve gets every improvement in row order
+        improved = np.flatnonzero(f > np.fmax.accumulate(np.concatenate(([self.best], f)))[:-1])
+        if improved.size:
+            steps = self.task.steps_of(f[improved])
+            self.curve.extend((int(index[k]), float(f[k])) for k in improved)
+            last = int(improved[-1])
+            self.best, self.best_steps, self.best_genome = float(f[last]), int(steps[-1]), genomes[start + last]
+        hits = hits[hits < n]
+        if hits.size:
+            self.final = genomes[start + int(hits[-1])]
+            if self.solved_at is None:
+                self.solved_at = int(index[hits[0]])
+                if budget.stop_at_success:
+                    self.limit = min(self.limit, self.solved_at + budget.after_success)
         self.used += n
         self._done += n
         if stopped or self.used >= self.limit:
