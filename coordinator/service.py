@@ -41,7 +41,7 @@ from protocol.keys import Keys
 from protocol.messages import (Ack, Batch, ErrorReply, Event, ExperimentStatus, NoWork, Progress, PullRequest,
                                Result, StatusReply, StatusRequest, SubmitReply, SubmitRequest)
 from protocol.session import open_session
-from protocol.spec import ExperimentSpec
+from protocol.spec import ExperimentSpec, parse_spec
 from workers.evaluate import grid_inputs, grid_summary
 
 log = logging.getLogger("grn.coordinator")
@@ -306,6 +306,7 @@ class Coordinator:
 
     # ---- the loop (one thread owns the drivers and the store) -----------------------------------------
     def _loop(self) -> None:
+        warm_up_search()
         store = Store(self.db_path)
         try:
             for eid in store.unfinished() if self.resume_unfinished else ():
@@ -574,6 +575,18 @@ class Coordinator:
             self.session.put(key, codec.encode(msg))
         except Exception:  # noqa: BLE001 - progress is best effort; results are in the store
             log.exception("publish on %s", key)
+
+
+def warm_up_search() -> float:
+    """Load (or compile) the searches' compiled kernels (ALPS parent selection, genome mutation) with a tiny run
+    whose fitness is 0 everywhere, so that the first experiment's generations do not wait for them; returns the
+    seconds taken."""
+    t0 = time.perf_counter()
+    driver = RunDriver(parse_spec({"plant": {"name": "pattern"}, "model": {"name": "imro"}, "runs": 1,
+                                   "budget": {"evaluations": 60, "stop_at_success": False}}), 0)
+    while (req := driver.request()) is not None:
+        driver.deliver(np.zeros(len(req.genomes)))
+    return time.perf_counter() - t0
 
 
 def _payload(spec: ExperimentSpec, generation: int) -> dict:
