@@ -63,6 +63,7 @@ class _Experiment:
     items: dict[tuple, list[tuple[int, int, int]]] = field(default_factory=dict)  # item key -> (run, offset, n)
     pending: dict[int, RunDriver] = field(default_factory=dict)   # runs evolved, their grid out
     grids: dict[tuple, int] = field(default_factory=dict)         # grid item key -> run
+    progress: object | None = None                                # its Progress publisher (on a bus)
 
     @property
     def done(self) -> bool:
@@ -420,6 +421,8 @@ class Coordinator:
             self._publish(self.keys.events(eid), Event(experiment=eid, kind="experiment_failed", run=None,
                                                        data={"reason": str(exc)}))
             return
+        if self.session is not None:
+            exp.progress = self.session.declare_publisher(self.keys.progress(eid))
         with self._lock:
             self.experiments[eid] = exp
         restored = sum(run in ckpt for run in exp.drivers)
@@ -512,17 +515,12 @@ class Coordinator:
             now = time.monotonic()
             if self._checkpoint_due(exp, run, now):
                 self._take_checkpoint(exp, run, driver, now)
-            self._publish(self.keys.progress(eid), Progress(
-                experiment=eid, run=run, generation=driver.generations, evaluations=driver.used,
-                best_fitness=float(driver.best), solved=driver.solved_at is not None,
-                layers=driver.search.summary()))
+            self._progress(exp, run, driver)
 
     def _finish_run(self, store: Store, exp: _Experiment, run: int) -> None:
         """A run has evolved to its end: store it now, or, if its task has a grid, once the workers ran it."""
         driver = exp.drivers.pop(run)
-        self._publish(self.keys.progress(exp.eid), Progress(
-            experiment=exp.eid, run=run, generation=driver.generations, evaluations=driver.used,
-            best_fitness=float(driver.best), solved=driver.solved_at is not None, layers=driver.search.summary()))
+        self._progress(exp, run, driver)
         if self.generalise and driver.has_grid:
             self._submit_grid(exp, run, driver)
         else:
@@ -562,11 +560,28 @@ class Coordinator:
 
     def _close(self, store: Store, exp: _Experiment) -> None:
         self._checkpoints = {k: v for k, v in self._checkpoints.items() if k[0] != exp.eid}
+        if exp.progress is not None:
+            exp.progress.undeclare()
+            exp.progress = None
         store.finish(exp.eid)
         runs = [exp.results[r] for r in sorted(exp.results)]
         self._publish(self.keys.events(exp.eid), Event(experiment=exp.eid, kind="experiment_done", run=None,
                                                        data=summary_object(exp.eid, exp.spec, runs)))
         log.info("experiment %s done", exp.eid)
+
+    def _progress(self, exp: _Experiment, run: int, driver: RunDriver) -> None:
+        """Publish a run's latest generation, if anyone subscribes to the experiment's progress (otherwise the
+        message is not even built: on quick evaluations a generation ends hundreds of times a second)."""
+        publisher = exp.progress
+        if publisher is None or not publisher.matching_status.matching:
+            return
+        msg = Progress(experiment=exp.eid, run=run, generation=driver.generations, evaluations=driver.used,
+                       best_fitness=float(driver.best), solved=driver.solved_at is not None,
+                       layers=driver.search.summary())
+        try:
+            publisher.put(codec.encode(msg))
+        except Exception:  # noqa: BLE001 - progress is best effort; results are in the store
+            log.exception("publish on %s", self.keys.progress(exp.eid))
 
     def _publish(self, key: str, msg) -> None:
         if self.session is None:   # not on a bus (a coordinator driven by tests): nobody to tell
