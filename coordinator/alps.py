@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from models import bitgen
 from protocol.spec import ALPSSpec
 
 __all__ = ["ALPS", "Layer", "age_limits"]
@@ -165,7 +166,7 @@ class ALPS:
                 top = np.concatenate([top, below.ranked()[:self._n_top(len(below))] + n_cur])
             else:
                 pool = cur
-            p1, p2 = _parents(self.rng, pool.fitness, top, n_children, spec.tournament,
+            p1, p2 = _parents(bitgen.handle(self.rng), pool.fitness, top, n_children, spec.tournament,
                               spec.random_parent_probability)
             genomes = self.model.offspring(self.rng, pool.genomes[p1], pool.genomes[p2])
             child = Layer(genomes, np.full(n_children, np.nan), np.maximum(pool.age[p1], pool.age[p2]) + 1)
@@ -231,22 +232,23 @@ class ALPS:
                  "mean_age": float(l.age.mean()) if len(l) else None} for i, l in enumerate(self.layers)]
 
 
-# ---- parent selection (compiled: per child, the same draws from the same Generator as numpy's calls) ----------
+# ---- parent selection (compiled: per child, the draws numpy's calls would make, from the run's Generator) -------
 @njit(cache=True, nogil=True)
-def _parents(rng: np.random.Generator, fitness: np.ndarray, top: np.ndarray, n: int, tournament: int,
+def _parents(h: np.ndarray, fitness: np.ndarray, top: np.ndarray, n: int, tournament: int,
              p_random: float) -> tuple[np.ndarray, np.ndarray]:
-    """First parents of ``n`` children, then their second parents, each by :func:`_select` (which see)."""
+    """First parents of ``n`` children, then their second parents, each by :func:`_select` (which see), drawn
+    from the bit generator ``h`` (:func:`models.bitgen.handle`)."""
     p1 = np.empty(n, dtype=np.int64)
     p2 = np.empty(n, dtype=np.int64)
     for c in range(n):
-        p1[c] = _select(rng, fitness, top, -1, tournament, p_random)
+        p1[c] = _select(h, fitness, top, -1, tournament, p_random)
     for c in range(n):
-        p2[c] = _select(rng, fitness, top, p1[c], tournament, p_random)
+        p2[c] = _select(h, fitness, top, p1[c], tournament, p_random)
     return p1, p2
 
 
 @njit(cache=True, nogil=True)
-def _select(rng: np.random.Generator, fitness: np.ndarray, top: np.ndarray, exclude: int, tournament: int,
+def _select(h: np.ndarray, fitness: np.ndarray, top: np.ndarray, exclude: int, tournament: int,
             p_random: float) -> int:
     """One parent (§6.4): with probability ``p_random`` a uniform pick from the whole pool (``len(fitness)``),
     else a tournament of ``tournament`` draws with replacement over ``top`` (the best of them, the first on
@@ -256,15 +258,15 @@ def _select(rng: np.random.Generator, fitness: np.ndarray, top: np.ndarray, excl
     n_top = top.shape[0]
     skip = exclude >= 0 and n_top >= 2 and _contains(top, exclude)   # candidates: top without ``exclude``
     n_cand = n_top - 1 if skip else n_top
-    if rng.random() < p_random:
+    if bitgen.random(h) < p_random:
         n_pool = fitness.shape[0]
         if exclude >= 0 and n_pool > 1:
-            k = rng.integers(0, n_pool - 1)
+            k = bitgen.integers(h, n_pool - 1)
             return k if k < exclude else k + 1
-        return rng.integers(0, n_pool)
+        return bitgen.integers(h, n_pool)
     best = -1
     for _ in range(tournament):
-        k = rng.integers(0, n_cand)
+        k = bitgen.integers(h, n_cand)
         if skip and k >= _position(top, exclude):
             k += 1
         cand = top[k]

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from models import bitgen
 from models.genome_mutation import mutate_into
 
 __all__ = ["GenomeLayout", "LayoutBuilder"]
@@ -56,9 +57,11 @@ class GenomeLayout:
         """Each unit mutates with probability ``rate``: scalars by +U(-delta, delta) (integers: an integer
         in [-delta, delta]), then clipped; masks by flipping one random bit. Returns a new array."""
         g = np.array(genomes, dtype=np.float64, copy=True, order="C")
+        hit = rng.random(g.shape)
+        uniform = rng.random(g.shape)
         positions, starts = self._mask_table
-        mutate_into(rng, g, float(rate), self.is_mask, self.delta, self.integer, self.clip_low, self.clip_high,
-                    positions, starts)   # models.genome_mutation: the numpy formulation's draws, compiled
+        mutate_into(bitgen.handle(rng), g, hit, uniform, float(rate), self.is_mask, self.delta, self.integer,
+                    self.clip_low, self.clip_high, positions, starts)   # models.genome_mutation, compiled
         return g
 
     def crossover(self, rng: np.random.Generator, a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -1,32 +1,31 @@
 """The compiled body of :meth:`models.genome.GenomeLayout.mutate`: one call per population instead of a dozen
-numpy calls per mask unit. It draws the same numbers from the same Generator in the same order as the numpy
-formulation (``random((n, size))`` twice, then per mask unit ``random(n)`` and ``integers(0, P, size=n)``) and
-does the same arithmetic, so mutated genomes are bit-identical.
+numpy calls per mask unit. With the two uniform matrices drawn by numpy (``random((n, size))`` twice), it draws
+per mask unit what ``random(n)`` and ``integers(0, P, size=n)`` would (:mod:`models.bitgen`), in the same order,
+and does the numpy formulation's arithmetic, so mutated genomes are bit-identical.
 """
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
 
+from models import bitgen
+
 __all__ = ["mutate_into"]
 
 
 @njit(cache=True, nogil=True)
-def mutate_into(rng: np.random.Generator, g: np.ndarray, rate: float, is_mask: np.ndarray, delta: np.ndarray,
-                integer: np.ndarray, clip_low: np.ndarray, clip_high: np.ndarray, mask_positions: np.ndarray,
-                mask_starts: np.ndarray) -> None:
-    """Mutate ``g`` float64[n, size] in place: each non-mask position with delta > 0 by a step with probability
-    ``rate`` (reals +U(-delta, delta), integers an integer in [-delta, delta]), every position then clipped
-    (NaN kept, as ``np.clip``); then each mask unit (positions ``mask_positions[mask_starts[u]:mask_starts[u +
-    1]]``) flips one random bit with probability ``rate``."""
+def mutate_into(h: np.ndarray, g: np.ndarray, hit: np.ndarray, uniform: np.ndarray, rate: float,
+                is_mask: np.ndarray, delta: np.ndarray, integer: np.ndarray, clip_low: np.ndarray,
+                clip_high: np.ndarray, mask_positions: np.ndarray, mask_starts: np.ndarray) -> None:
+    """Mutate ``g`` float64[n, size] in place: each non-mask position with delta > 0 by a step when its ``hit``
+    draw is below ``rate`` (reals +U(-delta, delta), integers an integer in [-delta, delta], from ``uniform``),
+    every position then clipped (NaN kept, as ``np.clip``); then each mask unit (positions
+    ``mask_positions[mask_starts[u]:mask_starts[u + 1]]``) flips one random bit with probability ``rate``, drawn
+    from the bit generator ``h`` (:func:`models.bitgen.handle`)."""
     n, size = g.shape
-    hit = np.empty((n, size))
     for i in range(n):
         for j in range(size):
-            hit[i, j] = rng.random()
-    for i in range(n):
-        for j in range(size):
-            u = rng.random()
+            u = uniform[i, j]
             step = 0.0
             if hit[i, j] < rate and not is_mask[j] and delta[j] > 0:
                 if integer[j]:
@@ -44,9 +43,9 @@ def mutate_into(rng: np.random.Generator, g: np.ndarray, rate: float, is_mask: n
     for unit in range(mask_starts.shape[0] - 1):
         start, stop = mask_starts[unit], mask_starts[unit + 1]
         for i in range(n):
-            flip[i] = rng.random()
+            flip[i] = bitgen.random(h)
         for i in range(n):
-            which[i] = rng.integers(0, stop - start)
+            which[i] = bitgen.integers(h, stop - start)
         for i in range(n):
             if flip[i] < rate:
                 col = mask_positions[start + which[i]]

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from coordinator.alps import ALPS, Layer, _parents
+from models.bitgen import handle
 from protocol.spec import ALPSSpec
 from toys import ToyModel
 
@@ -39,7 +40,7 @@ class ReferenceALPS(ALPS):
     def _offspring(self, i: int):
         import coordinator.alps as alps
         saved = alps._parents
-        alps._parents = reference_parents
+        alps._parents = lambda h, *args: reference_parents(self.rng, *args)   # h: this search's bit generator
         try:
             return super()._offspring(i)
         finally:
@@ -80,7 +81,7 @@ def test_parents_draw_like_the_numpy_selection(pool, top_size, tournament, p_ran
     top = gen.permutation(pool)[:top_size].astype(np.int64)
     for seed in range(20):
         a, b = np.random.default_rng(seed), np.random.default_rng(seed)
-        got = _parents(a, fitness, top, 37, tournament, p_random)
+        got = _parents(handle(a), fitness, top, 37, tournament, p_random)
         want = reference_parents(b, fitness, top, 37, tournament, p_random)
         assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
         assert a.bit_generator.state == b.bit_generator.state
@@ -90,7 +91,7 @@ def test_a_nan_fitness_wins_a_tournament_as_in_argmax():
     fitness = np.array([0.0, np.nan, 5.0, np.nan])
     top = np.arange(4, dtype=np.int64)
     for seed in range(30):
-        got = _parents(np.random.default_rng(seed), fitness, top, 5, 3, 0.0)
+        got = _parents(handle(np.random.default_rng(seed)), fitness, top, 5, 3, 0.0)
         want = reference_parents(np.random.default_rng(seed), fitness, top, 5, 3, 0.0)
         assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
 
