@@ -14,6 +14,7 @@ from typing import Callable, Protocol
 import numpy as np
 
 from coordinator.alps import ALPS
+from coordinator.cmaes import CMAES
 from coordinator.fga import FGA
 from models.registry import Model
 from plants.registry import Task, evaluation_seeds
@@ -51,13 +52,15 @@ class RunResult:
         return d
 
 
-def make_search(spec: ExperimentSpec, task: Task, model: Model, run: int) -> ALPS | FGA:
+def make_search(spec: ExperimentSpec, task: Task, model: Model, run: int) -> ALPS | FGA | CMAES:
     rng = np.random.default_rng(np.random.SeedSequence([spec.seed, run]))
     # a known fitness is reused only if neither the start states nor the model (stochastic gene activation)
     # can make the same genome score differently
     deterministic = task.deterministic and not getattr(model, "stochastic", False)
     if spec.search.name == "fga":
         return FGA(spec.search, model, rng, deterministic=deterministic)
+    if spec.search.name == "cma-es":
+        return CMAES(spec.search, model, rng)
     # elitism is off when the same controller can score differently (§7.3 random starts)
     return ALPS(spec.search, model, rng, elitism=task.deterministic, deterministic=deterministic)
 
@@ -242,7 +245,7 @@ def run_one(spec: ExperimentSpec, run: int, evaluate: Evaluator, generalise: Cal
         # the FGRN: whole generations, in which children share most protein definitions with their parents, so
         # that rollout_batch builds each distinct bitmap once (the build dominates short rollouts)
         chunk = None if spec.model.name == "fgrn" else (spec.search.layer_size if spec.search.name == "alps"
-                                                         else 20)
+                                                         else 20)  # FGA and CMA-ES: 20 rows
     driver = RunDriver(spec, run, chunk)
     told = 0
     while (req := driver.request()) is not None:

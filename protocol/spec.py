@@ -161,7 +161,18 @@ class FGASpec(FrozenSpec):
         return self
 
 
-SearchSpec = Annotated[Union[ALPSSpec, FGASpec], Field(discriminator="name")]
+class CMAESSpec(FrozenSpec):
+    """CMA-ES with IPOP restarts (coordinator/cmaes.py; not in the thesis), for the fixed-layout genomes (IMRO,
+    IMRO(Landscape), RNN). Step size and samples are in units of half each gene's initialisation range."""
+
+    name: Literal["cma-es"]
+    population: int | None = Field(None, ge=2, description="lambda of the first start (default 4 + 3 ln n)")
+    sigma0: float = Field(0.5, gt=0, le=10, allow_inf_nan=False,
+                          description="initial step size, in half initialisation ranges")
+    diagonal: bool = Field(False, description="diagonal covariance only (cheaper for large genomes)")
+
+
+SearchSpec = Annotated[Union[ALPSSpec, FGASpec, CMAESSpec], Field(discriminator="name")]
 
 
 class Budget(FrozenSpec):
@@ -183,6 +194,13 @@ class ExperimentSpec(FrozenSpec):
     budget: Budget = Budget()
     runs: int = Field(50, ge=1, le=100_000)
     seed: int = Field(0, ge=0, lt=2**63)
+
+    @model_validator(mode="after")
+    def _search_fits_model(self) -> "ExperimentSpec":
+        if self.search.name == "cma-es" and self.model.name == "fgrn":
+            raise ValueError("search cma-es needs a fixed-layout genome (imro or rnn); the FGRN's genome grows and "
+                             "shrinks: use alps or fga")
+        return self
 
 
 def parse_spec(data: dict) -> ExperimentSpec:

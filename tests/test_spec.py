@@ -289,7 +289,7 @@ ALL_PLANTS = "single-pole, double-pole, acrobot, mountain-car, pattern, pi, pend
      f'spec.toml: plant.name: unknown plant "single-pol" (did you mean single-pole?); expected one of: {ALL_PLANTS}'),
     (base(model={"name": "xyz"}), 'spec.toml: model.name: unknown model "xyz"; expected one of: imro, rnn, fgrn'),
     (base(search={"name": "fgaa"}),
-     'spec.toml: search.name: unknown search "fgaa" (did you mean fga?); expected one of: alps, fga'),
+     'spec.toml: search.name: unknown search "fgaa" (did you mean fga?); expected one of: alps, fga, cma-es'),
     (base(plant={"pole_length": 2}), f"spec.toml: plant.name: missing; expected one of: {ALL_PLANTS}"),
     ({"model": {"name": "imro"}},
      f"spec.toml: plant: required (a [plant] table with name = one of: {ALL_PLANTS})"),
