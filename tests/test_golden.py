@@ -13,7 +13,10 @@ output written into GOLDEN; the tests below compute the same four parts separate
 - ``run``: ``run_one(spec, 0, evaluate)`` with the spec's small budget: solved, evaluations to success,
   evaluations, best fitness and the best-so-far curve.
 
-A change to any of them is a change of results: bump ``RESULTS_VERSION`` (coordinator/results_version.py) in the
+Specs are added (with their digest updated) only when the values they pin are already this version's: the
+double-pole, mountain-car and pi entries were derived identically by the code before and after the plants moved
+into one module each (plants/interface.py), and the pendulum is a plant of this version. A change to any value
+is a change of results: bump ``RESULTS_VERSION`` (coordinator/results_version.py) in the
 same commit, re-derive the values and add their digest to DIGESTS under the new version. Stored runs of the
 old version are then never mixed with the new ones (``--resume`` and ``grn reproduce --stored`` refuse them).
 
@@ -48,6 +51,16 @@ SPECS = {
                        "budget": {"evaluations": 3000}},
     "imro-acrobot": {"seed": 14, "plant": {"name": "acrobot"}, "model": {"name": "imro"},
                      "budget": {"evaluations": 300, "stop_at_success": False}},
+    "imro-double-pole": {"seed": 15, "plant": {"name": "double-pole"}, "model": {"name": "imro"},
+                         "budget": {"evaluations": 300, "stop_at_success": False}},
+    "imro-mountain-car": {"seed": 16, "plant": {"name": "mountain-car"}, "model": {"name": "imro"},
+                          "budget": {"evaluations": 200, "stop_at_success": False}},
+    "fgrn-pi-binary": {"seed": 17, "plant": {"name": "pi", "mode": "binary"}, "model": {"name": "fgrn"},
+                       "budget": {"evaluations": 300}},
+    "fgrn-pi-series": {"seed": 18, "plant": {"name": "pi", "mode": "series"}, "model": {"name": "fgrn"},
+                       "budget": {"evaluations": 200}},
+    "imro-pendulum": {"seed": 19, "plant": {"name": "pendulum"}, "model": {"name": "imro"},
+                      "budget": {"evaluations": 150}},
 }
 
 GOLDEN: dict[str, dict] = {
@@ -93,11 +106,73 @@ GOLDEN: dict[str, dict] = {
                 "curve": [(1, -4000.0), (12, -1889.0), (57, -1701.0), (59, -1495.0), (85, -1322.0), (110, -891.0),
                           (217, -784.0), (219, -441.0)]},
     },
+    "imro-double-pole": {
+        "starts": [[0.0, 0.0, 0.06981317007977318, 0.0, 0.0, 0.0], [0.0, 0.0, 0.06981317007977318, 0.0, 0.0, 0.0],
+                   [0.0, 0.0, 0.06981317007977318, 0.0, 0.0, 0.0]],
+        "seeds": [2585064436878459182, 5155903662510158408, 5320073315037064119],
+        "first_generation": [6.0, 4.0, 30.0, 6.0, 11.0, 4.0, 6.0, 4.0, 14.0, 4.0, 4.0, 6.0, 8.0, 21.0, 4.0, 4.0, 6.0,
+                             4.0, 4.0, 4.0, 8.0, 4.0, 4.0, 9.0, 4.0],
+        "run": {"solved": False, "evaluations_to_success": None, "evaluations": 300,
+                "best_fitness": 9534.0,
+                "curve": [(1, 6.0), (3, 30.0), (59, 32.0), (68, 218.0), (125, 326.0), (131, 402.0), (179, 673.0),
+                          (194, 1283.0), (206, 1676.0), (212, 1691.0), (235, 2200.0), (293, 9534.0)]},
+    },
+    "imro-mountain-car": {
+        "starts": [[-0.23624137390507938, -0.009695819631374017], [0.4246083532504916, -0.0038978431094980753],
+                   [-0.1007683844083358, 0.035641381539644176]],
+        "seeds": [8931864172630170327, 4267455058770325392, 6868624593281795060],
+        "first_generation": [-1000.0, -1000.0, -1000.0, -1000.0, -3.0, -1000.0, -1000.0, -170.0, -4.0, -1000.0, -21.0,
+                             -1000.0, -1000.0, -1000.0, -1000.0, -2.0, -1000.0, -21.0, -1000.0, -1000.0, -29.0, -18.0,
+                             -1000.0, -1000.0, -1000.0],
+        "run": {"solved": True, "evaluations_to_success": 5, "evaluations": 200,
+                "best_fitness": -0.0,
+                "curve": [(1, -1000.0), (5, -3.0), (16, -2.0), (33, -1.0), (154, -0.0)]},
+    },
+    "fgrn-pi-binary": {
+        "starts": [[0.0], [0.0], [0.0]],
+        "seeds": [4155332928122326836, 8859740486841288736, 5017649478173596227],
+        "first_generation": [0.0, 2.0, 1.0, 2.0, 0.0, 1.0, 1.0, 2.0, 0.0, 0.0, 0.0, 2.0, 0.0, 2.0, 2.0, 2.0, 0.0, 1.0,
+                             0.0, 0.0, 2.0, 2.0, 0.0, 2.0, 0.0],
+        "run": {"solved": False, "evaluations_to_success": None, "evaluations": 300,
+                "best_fitness": 5.0,
+                "curve": [(1, 0.0), (2, 2.0), (106, 4.0), (150, 5.0)]},
+    },
+    "fgrn-pi-series": {
+        "starts": [[0.0], [0.0], [0.0]],
+        "seeds": [1132929871233020172, 5836270773713639929, 5922083769921972284],
+        "first_generation": [-3.141592653589793, -3.141592653589793, -3.141592653589793, -3.141592653589793,
+                             -3.141592653589793, -3.141592653589793, -3.141592653589793, -3.141592653589793,
+                             -3.141592653589793, -3.141592653589793, -3.141592653589793, -3.141592653589793,
+                             -3.141592653589793, -3.141592653589793, -3.141592653589793, -3.141592653589793,
+                             -3.141592653589793, -3.141592653589793, -3.141592653589793, -3.141592653589793,
+                             -3.141592653589793, -3.141592653589793, -3.141592653589793, -3.141592653589793,
+                             -3.141592653589793],
+        "run": {"solved": False, "evaluations_to_success": None, "evaluations": 200,
+                "best_fitness": -0.06529181975264915,
+                "curve": [(1, -3.141592653589793), (70, -2.1644283532507087), (90, -2.11805006347342),
+                          (139, -0.8255970832929599), (146, -0.4978351359848453), (167, -0.33493354252568897),
+                          (186, -0.06529181975264915)]},
+    },
+    "imro-pendulum": {
+        "starts": [[3.141592653589793, 0.0, 0.0], [3.141592653589793, 0.0, 0.0], [3.141592653589793, 0.0, 0.0]],
+        "seeds": [6150352315261802031, 1713357496916282804, 5028197048783692123],
+        "first_generation": [-1471.2313657066102, -1786.0008762269688, -1929.6560098578502, -1784.4359273534103,
+                             -1610.5515885243135, -1499.9803126500249, -1499.9803126500249, -1500.3321939737766,
+                             -1500.3211760087481, -1500.7415986303379, -1499.9803126500249, -1777.2659618932275,
+                             -1499.9803126500249, -1532.0696989572682, -1499.9803126500249, -1785.9513058175282,
+                             -1499.9803126500249, -1866.8445208883534, -1499.9803126500249, -1499.9803126500249,
+                             -1499.9803126500249, -1774.717551727822, -1628.3555983591345, -1517.79590717613,
+                             -1499.9803126500249],
+        "run": {"solved": False, "evaluations_to_success": None, "evaluations": 150,
+                "best_fitness": -1183.254575563338,
+                "curve": [(1, -1471.2313657066102), (37, -1331.4660071994715), (68, -1216.8754241230881),
+                          (133, -1183.254575563338)]},
+    },
 }
 
 # sha256 of GOLDEN (canonical JSON) per results version: editing GOLDEN without a new version fails below
 DIGESTS = {
-    1: "8f091a43fb7bc2ff5abbd639b036defec0f27d4952c04898b737e53c79f6ebff",
+    1: "6b0b02756bcaeff8abe0a731804f1c1c5399804524a522c648922fa4da92262f",
 }
 
 
