@@ -73,7 +73,7 @@ class _Experiment:
 class Coordinator:
     """Serves experiments to workers over Zenoh. ``start()`` returns at once; ``stop()`` ends it."""
 
-    def __init__(self, opts: BusOptions, db_path: str, *, lease_s: float = 30.0, max_batch: int = 256,
+    def __init__(self, opts: BusOptions, db_path: str, *, lease_s: float = 30.0, max_batch: int = 1024,
                  generalise: bool = True, checkpoint_interval_s: float = 1.0, checkpoint_share: float = 0.02,
                  batch_target_s: float = 0.05, resume_unfinished: bool = True) -> None:
         self.opts = opts

@@ -27,7 +27,7 @@ from protocol import codec
 from protocol.bus import BusOptions
 from protocol.keys import Keys
 from protocol.session import open_session
-from protocol.messages import Ack, Batch, NoWork, PullRequest, Result
+from protocol.messages import MAX_CAPACITY, Ack, Batch, NoWork, PullRequest, Result
 from protocol.spec import ExperimentSpec
 from workers.evaluate import evaluate, grid_rows
 from workers.gym_rollout import warm_up_gym
@@ -182,7 +182,7 @@ class Worker:
         return None
 
     def _pull(self, session) -> Batch | None:
-        msg = self._ask(session, self.keys.work, PullRequest(worker=self.id, capacity=256), timeout_s=2.0)
+        msg = self._ask(session, self.keys.work, PullRequest(worker=self.id, capacity=MAX_CAPACITY), timeout_s=2.0)
         if isinstance(msg, Batch):
             return msg
         if isinstance(msg, NoWork):
