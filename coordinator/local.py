@@ -22,8 +22,11 @@ def _run(spec_json: str, run: int) -> RunResult:
 
 
 def _child_start(parent: int) -> None:
-    """A pool process leaves SIGINT to its parent (which stops the pool) and dies with it."""
+    """A pool process leaves SIGINT to its parent (which stops the pool) and dies with it: SIGTERM, which the
+    kernel sends when the parent dies, gets its default action back (a forked child inherits the parent's
+    handler, which turns SIGTERM into a clean interrupt of the parent's own loop)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     die_with_parent(parent)
 
 

@@ -173,3 +173,23 @@ def test_no_process_listens_beyond_loopback_unless_told(bus):
     # the plain router took the default endpoint, the other one its own
     assert any(f"127.0.0.1:{router_port}" in v for v in found.values())
     assert plain.alive and coordinator.alive and worker.alive, bus.diagnostics()
+
+
+def test_local_pool_processes_die_with_a_killed_parent(bus):
+    """``--workers 0 --jobs 2``: a parent killed with SIGKILL (no handler runs) leaves no pool process behind."""
+    spec = bus.dir / "long.toml"
+    spec.write_text(LONG_SPEC)
+    db = bus.dir / "killed.sqlite"
+    run = _grn("run", str(spec), "--workers", "0", "--jobs", "2", "--db", str(db), cwd=bus.dir, env=_env(bus))
+    try:
+        wait_for(lambda: len(psutil.Process(run.pid).children()) >= 2 or run.poll() is not None, 60,
+                 "the pool's two processes")
+        wait_for(lambda: _progressed(db) or run.poll() is not None, 120, "the pool evaluating")
+        assert run.poll() is None, run.communicate()[1]
+        children = psutil.Process(run.pid).children(recursive=True)
+        run.kill()
+        run.wait(timeout=10)
+        wait_for(lambda: not _alive(children), 10, "every pool process to end after its parent")
+    finally:
+        for p in _alive(psutil.Process(run.pid).children(recursive=True) if run.poll() is None else []):
+            p.kill()
