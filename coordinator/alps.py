@@ -173,7 +173,9 @@ class ALPS:
             bred = np.zeros(len(pool), dtype=bool)
             bred[p1] = True
             bred[p2] = True
-            own, under = np.flatnonzero(bred[:n_cur]), np.flatnonzero(bred[n_cur:])
+            used = np.flatnonzero(bred)
+            split = np.searchsorted(used, n_cur)
+            own, under = used[:split], used[split:] - n_cur
         known = cur.fitness[elite_idx] if self.deterministic else np.full(n_elite, np.nan)
         elites = Layer(cur.genomes[elite_idx], known, cur.age[elite_idx])
         new = elites.concat(child) if n_children else elites
@@ -198,9 +200,9 @@ class ALPS:
         """Individuals at or over their layer's age limit move up one layer (top layer excepted)."""
         for i in range(min(len(self.layers), self.spec.max_layers - 1) - 1, -1, -1):
             layer = self.layers[i]
-            old = layer.age >= self.limits[i]
-            if not old.any():
+            if not len(layer) or layer.age.max() < self.limits[i]:
                 continue
+            old = layer.age >= self.limits[i]
             self.layers[i] = layer.take(np.nonzero(~old)[0])
             self._insert(i + 1, layer.take(np.nonzero(old)[0]))
 
