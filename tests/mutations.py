@@ -154,10 +154,11 @@ MUTATIONS: list[Mutation] = [
              "        deadline = self._clock() + self.lease_s\n        batch = _Batch(",
              "        deadline = self._clock() + 2 * self.lease_s\n        batch = _Batch(", ("tests/test_dispatch.py",)),
     Mutation("codec-one-dimension-more", "codec limits", "protocol/codec.py",
-             "    if len(shape) > lim.ndim:\n", "    if len(shape) > lim.ndim + 1:\n", ("tests/test_protocol.py",)),
+             "    if len(shape) > lim.ndim:\n", "    if len(shape) > lim.ndim + 1:\n",
+             ("tests/test_protocol.py::test_ndim_and_depth_limits",)),
     Mutation("codec-twice-the-elements", "codec limits", "protocol/codec.py",
              "    if count > lim.array_elements:\n", "    if count > 2 * lim.array_elements:\n",
-             ("tests/test_protocol.py",)),
+             ("tests/test_protocol.py::test_oversize_is_refused",)),
     Mutation("spec-elitism-equal-to-layer", "spec validation", "protocol/spec.py",
              "if self.elitism >= self.layer_size:", "if self.elitism > self.layer_size:", ("tests/test_spec.py",)),
 ]
@@ -205,6 +206,12 @@ def _copy(slot: Path) -> Path:
     else:
         shutil.copytree(REPO, root, ignore=IGNORE)
     return root
+
+
+def _tail(output: str) -> str:
+    """What a failed run says: its lines about what it waited for, then its last lines, indented."""
+    waited = [line.strip() for line in output.splitlines() if "timed out after" in line][:3]
+    return "\n".join(f"    {line}" for line in waited + output.strip().splitlines()[-8:])
 
 
 def _first_failure(output: str) -> str:
@@ -308,7 +315,7 @@ def main(argv: list[str] | None = None) -> int:
                       flush=True)
                 if not ok:
                     failing_sets[tests] = _first_failure(output)
-                    print("\n".join(f"    {line}" for line in output.strip().splitlines()[-8:]), flush=True)
+                    print(_tail(output), flush=True)
         todo = [m for m in live if m.tests not in failing_sets]
         for m in live:
             if m.tests in failing_sets:

@@ -462,7 +462,10 @@ def test_watch_ignores_forged_and_garbage_messages_and_shows_the_real_progress(b
     printed = [json.loads(line) for line in watcher.stdout().splitlines()]
     assert len(printed) == 2 and "forged" not in watcher.stdout(), printed
 
-    bus.worker(port)
+    worker = bus.worker(port)
+    # the warm-up loads the compiled kernels (a few minutes to compile them on a cold cache and a loaded machine)
+    wait_for(lambda: "warmed up" in worker.stderr() or not worker.alive, 300, "the worker to warm up",
+             diagnostics=bus.diagnostics)
     assert watcher.wait(120) == 0, watcher.tail()
     printed = [json.loads(line) for line in watcher.stdout().splitlines()]
     real = [m for m in printed[2:-1] if m.get("type") == "progress"]
