@@ -15,6 +15,7 @@ from plants.registry import compiled_plants
 
 TARGET = Path(__file__).with_name("dispatch.py")
 _JIT = '@njit(cache=True, error_model="numpy", _nrt=False)'
+_JIT_INLINE = '@njit(cache=True, error_model="numpy", _nrt=False, inline="always")'  # per step: no call, no copy
 
 HEADER = '''"""The compiled dispatch from plant codes to the plant modules' kernels (plants/interface.py).
 
@@ -63,13 +64,13 @@ def render() -> str:
     m, k, _ = kernels[-1]
     lines += [f"    return {_name(m, m.KERNELS[k][0])}(params)"]
 
-    lines += ["", "", _JIT, "def step(kernel: int, state, s0: int, act: float, c, params, scratch) -> None:",
+    lines += ["", "", _JIT_INLINE, "def step(kernel: int, state, s0: int, act: float, c, params, scratch) -> None:",
               '    """One control step of the kernel, in place."""']
     for i, (m, k, g) in enumerate(kernels):
         lines += [f"    {'if' if i == 0 else 'elif'} kernel == {g}:",
                   f"        {_name(m, m.KERNELS[k][1])}(state, s0, act, c, params, scratch)"]
 
-    lines += ["", "", _JIT, "def check(plant: int, state, s0: int, dim: int, params):",
+    lines += ["", "", _JIT_INLINE, "def check(plant: int, state, s0: int, dim: int, params):",
               '    """(status, reward) after a step whose state is finite."""']
     for m, _ in table:
         lines += [f"    if plant == {m.CODE}:", f"        return {_name(m, m.check)}(state, s0, dim, params)"]

@@ -51,7 +51,7 @@ def consts(kernel: int, params: np.ndarray):
     return pendulum._consts(params)
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
 def step(kernel: int, state, s0: int, act: float, c, params, scratch) -> None:
     """One control step of the kernel, in place."""
     if kernel == 0:
@@ -72,7 +72,7 @@ def step(kernel: int, state, s0: int, act: float, c, params, scratch) -> None:
         pendulum._step(state, s0, act, c, params, scratch)
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
 def check(plant: int, state, s0: int, dim: int, params):
     """(status, reward) after a step whose state is finite."""
     if plant == 0:
