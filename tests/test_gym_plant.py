@@ -304,7 +304,7 @@ def test_same_results_without_and_over_the_bus_with_one_and_two_workers(tmp_path
 def test_the_thesis_plants_as_gymnasium_envs_give_the_compiled_rollouts_fitness(thesis, env_id, n, extra):
     """grn.envs' environments stepped through this plant (identity scaling: their observations are already the
     controller's inputs) score every genome as the compiled rollout of the built-in plant does, to the bit."""
-    pytest.importorskip("grn.envs")
+    import grn.envs  # noqa: F401  (registers the environments)
     builtin, m = setup(as_spec({"plant": thesis, "model": {"name": "imro"}}))
     n_obs = builtin.obs_spec.shape[0]
     task, m2 = setup(_spec({"id": f"grn.envs:{env_id}", "obs_scale": [1] * n_obs, "start": "fixed", **extra}))

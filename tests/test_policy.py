@@ -120,7 +120,7 @@ def test_a_double_pole_controller_replays_its_fitness_on_the_compiled_plant_and_
         steps += 1
     assert steps == res.best_fitness == 100_000
 
-    envs = pytest.importorskip("grn.envs")
+    import grn.envs as envs
     env = gym.make("grn/DoublePole-v0")
     assert "grn/DoublePole-v0" in envs.ENV_IDS
     _, info = env.reset(seed=0)

@@ -3,7 +3,7 @@
 Every experiment test runs the reference spec over the bus and checks the ``runs`` of ``grn watch --json``'s
 summary are those of the in-process run, field for field, whatever happens on the way: more workers, killed
 or hung workers, a killed and restarted coordinator, a worker joining late, the compose file's router
-topology, TLS with user/password. The ``xfail(strict=True)`` tests pin service bugs (the reason says where).
+topology, TLS with user/password.
 """
 from __future__ import annotations
 
