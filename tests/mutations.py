@@ -11,7 +11,8 @@ copy of the working tree (without .git, results and caches, in <tmp>/grn-mutatio
 test files there with ``pytest -x -q``: CAUGHT if they fail, SURVIVED if they pass. First, each distinct set of
 test files runs on an unmutated copy (``--no-baseline`` skips this): a set that fails unmutated cannot catch
 anything (BASELINE FAILS). The exit code is 0 only when every selected mutation is caught. ``--head`` copies
-the last commit instead (``git archive HEAD``), for a working tree others are editing.
+the last commit instead (``git archive`` of the commit HEAD names at the start), for a working tree others
+are editing.
 
 Numba caches compiled code by file: a mutation of a module with compiled code (plants/, models/,
 workers/rollout.py, or any file using njit) gets its own empty NUMBA_CACHE_DIR, so no kernel compiled before the
@@ -174,13 +175,13 @@ class Outcome:
     seconds: float = 0.0
 
 
-FROM_HEAD = False   # --head: the last commit rather than the working tree
+FROM_COMMIT: str | None = None   # --head: the commit HEAD named at the start, rather than the working tree
 
 
 def source(file: str) -> str:
     """The text of ``file`` as the copies will hold it ("" if there is none)."""
-    if FROM_HEAD:
-        proc = subprocess.run(["git", "show", f"HEAD:{file}"], cwd=REPO, capture_output=True, text=True)
+    if FROM_COMMIT:
+        proc = subprocess.run(["git", "show", f"{FROM_COMMIT}:{file}"], cwd=REPO, capture_output=True, text=True)
         return proc.stdout if proc.returncode == 0 else ""
     path = REPO / file
     return path.read_text() if path.is_file() else ""
@@ -199,9 +200,9 @@ def _copy(slot: Path) -> Path:
     root = slot / "repo"
     if root.exists():
         shutil.rmtree(root)
-    if FROM_HEAD:
+    if FROM_COMMIT:
         root.mkdir()
-        archive = subprocess.run(["git", "archive", "HEAD"], cwd=REPO, capture_output=True, check=True).stdout
+        archive = subprocess.run(["git", "archive", FROM_COMMIT], cwd=REPO, capture_output=True, check=True).stdout
         subprocess.run(["tar", "-x", "-C", str(root)], input=archive, check=True)
     else:
         shutil.copytree(REPO, root, ignore=IGNORE)
@@ -266,8 +267,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--markdown", metavar="FILE", help="write the results as a markdown table")
     p.add_argument("--head", action="store_true", help="mutate the last commit instead of the working tree")
     args = p.parse_args(argv)
-    global FROM_HEAD
-    FROM_HEAD = args.head
+    global FROM_COMMIT
+    if args.head:
+        FROM_COMMIT = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True,
+                                     check=True).stdout.strip()
+        print(f"mutating commit {FROM_COMMIT[:12]}", flush=True)
     chosen = [m for m in MUTATIONS if not args.only or any(t in m.name for t in args.only)]
     if not chosen:
         print(f"no mutation matches {args.only}", file=sys.stderr)
