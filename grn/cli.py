@@ -385,7 +385,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.set_defaults(func=cmd_genome)
 
     s = sub.add_parser("simulate", help="replay a plant, one JSON line per control step")
-    s.add_argument("plant", help="single-pole, double-pole, acrobot, mountain-car, pattern-1..3")
+    s.add_argument("plant", help="single-pole, double-pole, acrobot, mountain-car, pendulum, pattern-1..3")
     s.add_argument("--option", action="append", default=[], metavar="KEY=VALUE", type=_key_value,
                    help="a plant option, e.g. pole_length=2, or start=0,0,0.1,0 for the initial state (repeatable)")
     how = s.add_mutually_exclusive_group(required=True)
