@@ -117,8 +117,16 @@ def _array_ext(arr: np.ndarray, lim: _Limits) -> msgpack.ExtType:
         raise CodecError(f"array has {arr.ndim} dimensions, more than the limit {lim.ndim}")
     if arr.size > lim.array_elements:
         raise CodecError(f"array too large: {arr.size} elements, more than the limit {lim.array_elements}")
-    raw = arr.astype(DTYPES[name], copy=False).tobytes(order="C")
-    return msgpack.ExtType(ARRAY_EXT_CODE, msgpack.packb([name, list(arr.shape), raw], use_bin_type=True))
+    # msgpack of [name, shape, raw bytes], the data copied once (not by tobytes, then again by packb)
+    data = np.ascontiguousarray(arr.astype(DTYPES[name], copy=False))
+    n = data.nbytes
+    head = _ARRAY_HEAD + msgpack.packb(name) + msgpack.packb(list(arr.shape))
+    head += (b"\xc4" + n.to_bytes(1, "big") if n < 1 << 8 else b"\xc5" + n.to_bytes(2, "big") if n < 1 << 16
+             else b"\xc6" + n.to_bytes(4, "big"))
+    return msgpack.ExtType(ARRAY_EXT_CODE, b"".join((head, memoryview(data.reshape(-1).view(np.uint8)))))
+
+
+_ARRAY_HEAD = b"\x93"   # msgpack fixarray of 3: [dtype, shape, data]
 
 
 def _default(lim: _Limits, obj: Any) -> Any:
