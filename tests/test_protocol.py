@@ -19,6 +19,7 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 from pydantic import ValidationError
 
+from protocol import codec
 from protocol.codec import CodecError, decode, encode
 from protocol.keys import Keys, check_id
 from protocol.messages import (MESSAGE_TYPES, Ack, Batch, ErrorReply, Event, ExperimentStatus, NoWork, Progress,
@@ -487,3 +488,17 @@ def test_protocol_imports_only_itself_pydantic_numpy_and_msgpack_in_codec_and_ze
                 assert top not in ours, f"{path.name} imports {name}"
                 assert top != "zenoh" or path.name == "session.py", f"{path.name} imports zenoh"
                 assert top != "msgpack" or path.name == "codec.py", f"{path.name} imports msgpack"
+
+
+@pytest.mark.parametrize("arr", [np.zeros((0, 3)), np.arange(5), np.linspace(0, 1, 12).reshape(3, 4),
+                                 np.linspace(0, 1, 31), np.linspace(0, 1, 8192), np.linspace(0, 1, 8193),
+                                 np.linspace(0, 1, 1024 * 94).reshape(1024, 94), np.array([True, False]),
+                                 np.linspace(0, 1, 20).reshape(4, 5).T, np.arange(10, dtype=">i8"), np.zeros(())],
+                         ids=lambda a: f"{a.dtype}{list(a.shape)}")
+def test_an_array_travels_as_msgpack_of_dtype_shape_and_its_little_endian_bytes(arr):
+    """The ext payload is exactly msgpack [dtype, shape, bytes] (bin8, bin16 or bin32 by size), however built."""
+    name = {"f": "float64", "i": "int64", "b": "bool"}[arr.dtype.kind]
+    raw = np.ascontiguousarray(arr, dtype=codec.DTYPES[name]).tobytes()
+    want = msgpack.ExtType(codec.ARRAY_EXT_CODE, msgpack.packb([name, list(arr.shape), raw], use_bin_type=True))
+    assert codec._array_ext(arr, codec._limits(None, None, None, None)) == want
+    assert codec._ext_hook(codec._limits(None, None, None, None), want.code, want.data).tobytes() == raw
