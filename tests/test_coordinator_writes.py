@@ -1,0 +1,100 @@
+"""What the coordinator writes to its store, and how often: the runs finished in one pass of its loop in one
+transaction, checkpoints taken at most once an interval per run (longer when checkpointing would take more than
+its share of the loop) and written together, pending ones written when the loop stops, none left for a finished
+experiment. Driven without a bus; the workers are played through the real wire path."""
+from __future__ import annotations
+
+import math
+import time
+
+from coordinator.experiment import run_one
+from coordinator.service import Coordinator
+from coordinator.store import Store, experiment_id
+from protocol import codec
+from protocol.bus import BusOptions
+from protocol.messages import Batch, PullRequest
+from protocol.spec import parse_spec
+from workers.evaluate import evaluate
+from workers.service import _Setups, evaluate_batch
+
+SPEC = parse_spec({"title": "writes", "plant": {"name": "pattern", "pattern": 1}, "model": {"name": "imro"},
+                   "runs": 6, "seed": 2, "budget": {"evaluations": 300, "stop_at_success": False}})
+
+
+class Harness:
+    def __init__(self, db, **kw) -> None:
+        self.coord = Coordinator(BusOptions(namespace="t"), str(db), **kw)
+        self.store = Store(db)
+        self.setups = _Setups()
+        self.commits = 0
+        self.store.db.set_trace_callback(lambda sql: setattr(self, "commits", self.commits + (sql == "COMMIT")))
+        self.eid = experiment_id(SPEC)
+        self.coord._admit(self.store, self.eid, SPEC, resume=False)
+        self.exp = self.coord.experiments[self.eid]
+
+    def tick(self) -> None:
+        self.coord._deliver_finished(self.store)
+        self.coord._feed(self.store)
+
+    def serve_all(self) -> None:
+        """Answer every queued batch (one worker), then one tick."""
+        while True:
+            reply = self.coord._on_work(codec.encode(PullRequest(worker="w", capacity=4096)), "grn/t/work")
+            batch = codec.decode(codec.encode(reply))
+            if not isinstance(batch, Batch):
+                break
+            result = codec.encode(evaluate_batch(batch, self.setups, "w"))
+            assert codec.decode(codec.encode(self.coord._on_result(result, "grn/t/result"))).accepted
+        self.tick()
+
+
+def test_runs_finishing_in_one_pass_are_stored_in_one_transaction_and_equal_the_in_process_runs(tmp_path):
+    h = Harness(tmp_path / "c.sqlite", checkpoint_interval_s=3600.0)
+    h.tick()
+    sizes = []
+    add_runs = h.store.add_runs
+    h.store.add_runs = lambda runs: (sizes.append(len(runs)), add_runs(runs))[1]
+    while not h.exp.done:
+        h.serve_all()
+    assert sum(sizes) == SPEC.runs and max(sizes) > 1       # the equal-budget runs end together
+    assert h.store.runs(h.eid) == [run_one(SPEC, r, evaluate) for r in range(SPEC.runs)]
+    assert h.store.status_of(h.eid) == "done" and h.store.checkpoints(h.eid) == {}
+
+
+def test_with_a_long_interval_each_run_is_checkpointed_once_and_a_stop_writes_what_was_taken(tmp_path):
+    h = Harness(tmp_path / "c.sqlite", checkpoint_interval_s=3600.0)
+    h.tick()
+    h.serve_all()                                         # generation 1 of every run: taken and written at once
+    first = h.store.checkpoints(h.eid)
+    assert sorted(first) == list(range(SPEC.runs)) and {s["generations"] for s in first.values()} == {1}
+    for _ in range(3):
+        h.serve_all()
+    assert {s["generations"] for s in h.store.checkpoints(h.eid).values()} == {1}   # not again within the hour
+    h.exp.checkpointed = {run: -math.inf for run in h.exp.checkpointed}               # as if the hour had passed
+    before = h.commits
+    h.serve_all()
+    assert h.coord._checkpoints and h.commits == before   # taken, but the last write is not an interval old
+    h.coord._write_checkpoints(h.store, force=True)       # what the loop does when it stops
+    assert h.commits == before + 1
+    assert {s["generations"] for s in h.store.checkpoints(h.eid).values()} == {5}
+
+
+def test_with_interval_zero_every_generation_is_checkpointed_in_one_commit_per_pass(tmp_path):
+    h = Harness(tmp_path / "c.sqlite", checkpoint_interval_s=0.0)
+    h.tick()
+    for generation in range(1, 4):
+        before = h.commits
+        h.serve_all()
+        assert h.commits == before + 1                     # all runs' checkpoints, one transaction
+        assert {s["generations"] for s in h.store.checkpoints(h.eid).values()} == {generation}
+
+
+def test_the_interval_grows_with_the_runs_so_that_checkpoints_stay_under_their_share(tmp_path):
+    h = Harness(tmp_path / "c.sqlite", checkpoint_interval_s=1.0, checkpoint_share=0.02)
+    now = time.monotonic()
+    h.coord._checkpoint_s = 0.01                            # 10 ms a checkpoint, 6 runs: every 3 s at most
+    h.exp.checkpointed[0] = now - 2.0
+    h.exp.checkpointed[1] = now - 3.5
+    assert not h.coord._checkpoint_due(h.exp, 0, now) and h.coord._checkpoint_due(h.exp, 1, now)
+    h.coord._checkpoint_s = 0.0001                          # cheap checkpoints: the interval itself
+    assert h.coord._checkpoint_due(h.exp, 0, now) and not h.coord._checkpoint_due(h.exp, 0, now - 1.5)
