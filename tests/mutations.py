@@ -83,7 +83,7 @@ MUTATIONS: list[Mutation] = [
              'f"evaluations {e.evaluations}\\tworkers {e.workers}\\t{e.experiment}")',
              ("tests/integration/test_service.py::test_a_coordinator_behind_a_router_is_reached_without_direct_links",)),
     Mutation("client-close-hangs", "grn client", "grn/client.py",
-             "            self.session.close()\n", "            self.session.close(); time.sleep(75)\n",
+             "            self.session.close()\n", "            time.sleep(75); self.session.close()\n",
              ("tests/integration/test_service.py::test_a_client_closes_cleanly_while_a_peer_hangs",)),
     Mutation("watch-error-without-message", "grn watch", "grn/bus_commands.py",
              "            summary = watch(c, args.experiment, as_json=args.json)\n    except ClientError as exc:\n"
