@@ -25,6 +25,7 @@ import signal
 import sys
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -47,6 +48,7 @@ from workers.evaluate import grid_inputs, grid_summary
 log = logging.getLogger("grn.coordinator")
 
 NOT_RESUMED = "not resumed; submit it without resume to start it afresh"
+_PARKED = object()   # a handler's reply meaning: the query is answered later
 
 
 @dataclass
@@ -75,7 +77,7 @@ class Coordinator:
 
     def __init__(self, opts: BusOptions, db_path: str, *, lease_s: float = 30.0, max_batch: int = 1024,
                  generalise: bool = True, checkpoint_interval_s: float = 1.0, checkpoint_share: float = 0.02,
-                 batch_target_s: float = 0.05, resume_unfinished: bool = True) -> None:
+                 batch_target_s: float = 0.05, park_s: float = 0.5, resume_unfinished: bool = True) -> None:
         self.opts = opts
         # a site's coordinator resumes what its database left running; a private one (``grn run``) only what
         # it is given
@@ -105,6 +107,11 @@ class Coordinator:
         # run is stored without it)
         self.generalise = generalise
         self.experiments: dict[str, _Experiment] = {}
+        # a pull that finds no work waits up to park_s for some (0: answered NoWork at once), instead of the worker
+        # asking again every 20 ms: idle workers cost the coordinator nothing, and get work as soon as there is some
+        self.park_s = park_s
+        self._parked: deque = deque()             # (query, PullRequest, deadline), oldest first
+        self._parked_lock = threading.Lock()
         self._lock = threading.Lock()             # guards self.experiments for status replies
         self._submitted: queue.Queue = queue.Queue()
         self._finished: queue.Queue = queue.Queue()
@@ -130,7 +137,7 @@ class Coordinator:
         self._decls = [
             s.declare_queryable(self.keys.submit, self._guard(self._on_submit)),
             s.declare_queryable(self.keys.status, self._guard(self._on_status)),
-            s.declare_queryable(self.keys.work, self._guard(self._on_work)),
+            s.declare_queryable(self.keys.work, self._guard(self._on_work, parks=True)),
             s.declare_queryable(self.keys.result, self._guard(self._on_result)),
             s.declare_queryable(self.keys.summary_any, self._guard(self._on_summary)),
             s.liveliness().declare_subscriber(self.keys.workers_any, self._on_worker, history=True),
@@ -159,11 +166,18 @@ class Coordinator:
         self.stop()
 
     # ---- Zenoh callbacks (Zenoh threads) --------------------------------------------------------------
-    def _guard(self, handler):
+    def _guard(self, handler, parks: bool = False):
+        """A queryable callback answering ``handler(payload, key)``'s reply, or an ErrorReply. With ``parks``, the
+        handler may park the query instead (``park=``: the query is answered later, by the loop)."""
         def wrapped(query) -> None:
             try:
                 payload = query.payload.to_bytes() if query.payload is not None else b""
-                reply = handler(payload, str(query.key_expr))
+                if parks:
+                    reply = handler(payload, str(query.key_expr), park=lambda msg: self._park(query, msg))
+                    if reply is _PARKED:
+                        return
+                else:
+                    reply = handler(payload, str(query.key_expr))
             except codec.CodecError as exc:
                 self.bad_messages += 1
                 log.warning("refused message on %s: %s", query.key_expr, exc)
@@ -229,8 +243,58 @@ class Coordinator:
             evaluations_left=sum(max(0, d.limit - d.used) for d in drivers), budget=e.spec.budget.evaluations,
             rows_simulated=e.simulated, workers=len(self._workers))
 
-    def _on_work(self, payload: bytes, key: str):
+    def _on_work(self, payload: bytes, key: str, park=None):
+        """A Batch for the pulling worker, or NoWork; with ``park``, a pull that finds no work is parked
+        (answered by the loop as soon as there is work, or with NoWork after ``park_s``)."""
         msg = codec.decode(payload, PullRequest)
+        batch = self._lease_batch(msg)
+        if batch is not None:
+            return batch
+        if park is not None and self.park_s > 0:
+            park(msg)
+            return _PARKED
+        return NoWork(retry_after_s=0.02)
+
+    def _park(self, query, msg: PullRequest) -> None:
+        with self._parked_lock:
+            self._parked.append((query, msg, time.monotonic() + self.park_s))
+        self._wake.set()   # work may have come in meanwhile: the loop looks at once
+
+    def _serve_parked(self, stopping: bool = False) -> None:
+        """Answer parked pulls, oldest first, while there is work; then those parked ``park_s`` with NoWork
+        (a worker asks again at once). A pull of a worker whose token has gone is dropped unanswered."""
+        now = time.monotonic()
+        while True:
+            with self._parked_lock:
+                if not self._parked:
+                    return
+                query, msg, deadline = self._parked[0]
+                if msg.worker in self._workers and not stopping:
+                    batch = self._lease_batch(msg)
+                    if batch is None and deadline > now:
+                        break
+                else:
+                    batch = None
+                self._parked.popleft()
+            self._answer(query, batch if batch is not None else NoWork(retry_after_s=0.0),
+                         reply=stopping or msg.worker in self._workers)
+        with self._parked_lock:   # no work for the oldest: time out the others that are due
+            due = [p for p in self._parked if p[2] <= now]
+            self._parked = deque(p for p in self._parked if p[2] > now)
+        for query, _, _ in due:
+            self._answer(query, NoWork(retry_after_s=0.0))
+
+    def _answer(self, query, msg, reply: bool = True) -> None:
+        try:
+            if reply:
+                query.reply(query.key_expr, codec.encode(msg))
+        except Exception:  # noqa: BLE001 - the querier may have gone; its lease expires or is re-queued
+            log.exception("answering a parked pull")
+        finally:
+            query.drop()
+
+    def _lease_batch(self, msg: PullRequest) -> Batch | None:
+        """Lease about ``batch_target_s`` of work (at most the worker's capacity) to ``msg.worker``, or None."""
         cost = self._row_cost
         if cost is None:
             # no cost measured yet: share the queue fairly among the live workers
@@ -241,7 +305,7 @@ class Coordinator:
             limit = min(msg.capacity, max(1, int(self.batch_target_s / cost)))
         lease = self.dispatcher.pull(msg.worker, max(1, limit))
         if lease is None:
-            return NoWork(retry_after_s=0.02)
+            return None
         runs = np.asarray(lease.runs)
         p = lease.payload
         grid = p.get("kind") == "grid"   # a run's generalisation grid: its rows' seeds travel with them
@@ -319,11 +383,13 @@ class Coordinator:
                 self._deliver_finished(store)
                 self._expire_leases()
                 self._feed(store)
+                self._serve_parked()
         except Exception:  # noqa: BLE001
             log.exception("coordinator loop crashed")
             raise
         finally:
             try:
+                self._serve_parked(stopping=True)
                 self._write_runs(store)
                 self._write_checkpoints(store, force=True)
             finally:
