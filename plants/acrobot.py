@@ -35,7 +35,7 @@ from pydantic import Field
 from plants.interface import Rules, fixed_start, goal_fitness, goal_solved, goal_steps, one_kernel, pad, unit_scale
 from plants.kinds import ACTION_ARGMAX3, PLANT_ACROBOT, STATUS_GOAL, STATUS_TIMEOUT
 from plants.task import Task
-from protocol.spec_base import FrozenSpec
+from plants.spec_base import FrozenSpec
 
 CODE = PLANT_ACROBOT
 NAME = "acrobot"

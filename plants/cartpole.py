@@ -40,7 +40,7 @@ from pydantic import Field, model_validator
 from plants.interface import Rules, pad
 from plants.kinds import ACTION_BANG_BANG, ACTION_REAL, PLANT_CARTPOLE, STATUS_FAILED, STATUS_TIMEOUT
 from plants.task import Task
-from protocol.spec_base import FrozenSpec
+from plants.spec_base import FrozenSpec
 
 CODE = PLANT_CARTPOLE
 NAME = "cart-pole"

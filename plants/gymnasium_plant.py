@@ -12,7 +12,7 @@ as the thesis's pole and acrobot inputs, or [0, 1]); the range is ``[-s, s]`` fo
 -> n real output genes, the highest wins (ties to the first, as §6.3.4), or for n = 2 the thesis's single
 bang-bang gene (output > 0.5 -> action 1); Box -> one real output per dimension, [0, 1] onto [low, high].
 
-The environment is the one the spec's validation made and kept (:mod:`protocol.gymnasium_env`: one instance
+The environment is the one the spec's validation made and kept (:mod:`plants.gymnasium_env`: one instance
 per process and (id, kwargs, step limit)).
 """
 from __future__ import annotations
@@ -26,9 +26,9 @@ from pydantic import Field, field_validator, model_validator
 
 from plants.kinds import STATUS_ENV_ERROR
 from plants.task import Task
-from protocol import gymnasium_env
-from protocol.gymnasium_env import action_space, environment, observation_range
-from protocol.spec_base import FrozenSpec
+from plants import gymnasium_env
+from plants.gymnasium_env import action_space, environment, observation_range
+from plants.spec_base import FrozenSpec
 
 __all__ = ["PLANT_GYMNASIUM", "GymnasiumSpec", "GYM_ARGMAX", "GYM_BANG_BANG", "GYM_BOX", "STATUS_ENV_ERROR", "ActionLayout",
            "GymTask", "build_gym_task", "observation_rows", "action_layout"]
@@ -46,7 +46,7 @@ NAME = "gymnasium"
 
 class GymnasiumSpec(FrozenSpec):
     """Any Gymnasium environment (plants/gymnasium_plant.py): fitness = the mean return of ``episodes`` episodes.
-    Validating makes the environment once per process (protocol/gymnasium_env.py): an unknown id, a missing
+    Validating makes the environment once per process (plants/gymnasium_env.py): an unknown id, a missing
     package or an unmappable space is refused here."""
 
     name: Literal["gymnasium"]
@@ -81,7 +81,7 @@ class GymnasiumSpec(FrozenSpec):
 
 def observation_rows(space, obs_scale: list[float] | None, input_range: str, what: str = "") -> np.ndarray:
     """obs_spec rows (0, i, scale, offset) mapping each flattened observation dimension i affinely from its
-    range (:func:`protocol.gymnasium_env.observation_range`) onto [-1, 1] (``symmetric``) or [0, 1] (``unit``)."""
+    range (:func:`plants.gymnasium_env.observation_range`) onto [-1, 1] (``symmetric``) or [0, 1] (``unit``)."""
     lo, hi = observation_range(space, obs_scale, what)
     n = lo.size
     span = hi - lo

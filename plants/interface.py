@@ -24,17 +24,15 @@ fitness -inf (STATUS_NAN) before ``check`` is asked; observations; the controlle
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Callable
-
 import numpy as np
 from numba import njit
 from numba.extending import overload
 
 from plants.kinds import STATUS_GOAL
+from plants.task import Rules, Task
 
-if TYPE_CHECKING:  # annotations only: plants.task imports this module
-    from plants.task import Task
+__all__ = ["CONSTS_WIDTH", "Rules", "Task", "pad", "no_consts", "no_step", "one_kernel", "unit_scale", "fixed_start",
+           "full_length", "goal_fitness", "goal_solved", "goal_steps", "goal_grid_solved"]
 
 CONSTS_WIDTH = 24   # every kernel's consts tuple is padded to this many floats, so that the dispatch's types agree
 
@@ -76,30 +74,14 @@ def unit_scale(params: np.ndarray) -> float:
     return 1.0
 
 
-def fixed_start(task: "Task", rng: np.random.Generator) -> np.ndarray:
+def fixed_start(task: Task, rng: np.random.Generator) -> np.ndarray:
     """``draw_start`` of a plant that always starts from the task's fixed state."""
     return task.fixed_start.copy()
 
 
-def full_length(task: "Task", fitness: np.ndarray) -> np.ndarray:
+def full_length(task: Task, fitness: np.ndarray) -> np.ndarray:
     """``steps_of`` of a task that always runs ``max_steps`` (the developmental tasks)."""
     return np.full(np.shape(fitness), task.max_steps, dtype=np.int64)
-
-
-@dataclass(frozen=True)
-class Rules:
-    """The Python side of a plant: random start states and what counts as solved.
-
-    - ``draw_start(task, rng)``: one random start state (used when ``task.random_start``);
-    - ``solved(task, fitness)``: bool[N], success as a function of fitness alone;
-    - ``steps_of(task, fitness)``: int64[N], the control steps of evaluations with these fitnesses;
-    - ``grid_solved(task, steps, status)``: bool[N], which generalisation-grid rows pass (None: no grid).
-    """
-
-    draw_start: Callable[["Task", np.random.Generator], np.ndarray]
-    solved: Callable[["Task", np.ndarray], np.ndarray]
-    steps_of: Callable[["Task", np.ndarray], np.ndarray]
-    grid_solved: Callable[["Task", np.ndarray, np.ndarray], np.ndarray] | None = None
 
 
 # ---- goal tasks (acrobot, mountain car): reward -1 per step before the goal, 0 on it (§2.1.3, §2.1.4) -------
@@ -109,19 +91,19 @@ def goal_fitness(status: int, steps: int, matches: float, ret: float, target: np
     return (-float(steps - 1) if status == STATUS_GOAL else -float(steps)), status
 
 
-def goal_solved(task: "Task", fitness: np.ndarray) -> np.ndarray:
+def goal_solved(task: Task, fitness: np.ndarray) -> np.ndarray:
     """Goal reached: fitness -(k - 1) for a goal at step k, -max_steps when never reached."""
     fitness = np.asarray(fitness, dtype=np.float64)
     return np.isfinite(fitness) & (fitness > -task.max_steps)
 
 
-def goal_steps(task: "Task", fitness: np.ndarray) -> np.ndarray:
+def goal_steps(task: Task, fitness: np.ndarray) -> np.ndarray:
     """The trajectory length: k for a goal at step k, max_steps otherwise."""
     fitness = np.asarray(fitness, dtype=np.float64)
     return np.where(goal_solved(task, fitness), 1 - np.where(np.isfinite(fitness), fitness, 0),
                     task.max_steps).astype(np.int64)
 
 
-def goal_grid_solved(task: "Task", steps: np.ndarray, status: np.ndarray) -> np.ndarray:
+def goal_grid_solved(task: Task, steps: np.ndarray, status: np.ndarray) -> np.ndarray:
     """A grid state is solved when the goal is reached within the grid's steps."""
     return np.asarray(status) == STATUS_GOAL

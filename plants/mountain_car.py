@@ -25,7 +25,7 @@ from plants.interface import (Rules, goal_fitness, goal_grid_solved, goal_solved
                               pad, unit_scale)
 from plants.kinds import ACTION_ARGMAX3, PLANT_MOUNTAIN_CAR, STATUS_GOAL, STATUS_TIMEOUT
 from plants.task import Task
-from protocol.spec_base import FrozenSpec
+from plants.spec_base import FrozenSpec
 
 CODE = PLANT_MOUNTAIN_CAR
 NAME = "mountain car"

@@ -16,7 +16,7 @@ from numba import njit
 from plants.interface import Rules, fixed_start, full_length, no_consts, no_step, one_kernel, pad, unit_scale
 from plants.kinds import ACTION_PATTERN, PLANT_PATTERN, STATUS_GOAL, STATUS_TIMEOUT
 from plants.task import Task
-from protocol.spec_base import FrozenSpec
+from plants.spec_base import FrozenSpec
 
 CODE = PLANT_PATTERN
 NAME = "activation pattern"

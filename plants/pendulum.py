@@ -28,7 +28,7 @@ from pydantic import Field
 from plants.interface import Rules, full_length, one_kernel, pad
 from plants.kinds import ACTION_ARGMAX3, ACTION_REAL, PLANT_PENDULUM, STATUS_TIMEOUT
 from plants.task import Task
-from protocol.spec_base import FrozenSpec
+from plants.spec_base import FrozenSpec
 
 CODE = PLANT_PENDULUM
 NAME = "pendulum"

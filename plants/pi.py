@@ -26,7 +26,7 @@ from pydantic import Field
 from plants.interface import Rules, fixed_start, full_length, no_consts, no_step, one_kernel, pad, unit_scale
 from plants.kinds import ACTION_PI_BITS, ACTION_PI_SERIES, PLANT_PI, STATUS_GOAL, STATUS_TIMEOUT
 from plants.task import Task
-from protocol.spec_base import FrozenSpec
+from plants.spec_base import FrozenSpec
 
 CODE = PLANT_PI
 NAME = "pi"

@@ -2,10 +2,25 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
-from plants.interface import Rules
+
+@dataclass(frozen=True)
+class Rules:
+    """The Python side of a plant: random start states and what counts as solved.
+
+    - ``draw_start(task, rng)``: one random start state (used when ``task.random_start``);
+    - ``solved(task, fitness)``: bool[N], success as a function of fitness alone;
+    - ``steps_of(task, fitness)``: int64[N], the control steps of evaluations with these fitnesses;
+    - ``grid_solved(task, steps, status)``: bool[N], which generalisation-grid rows pass (None: no grid).
+    """
+
+    draw_start: Callable[["Task", np.random.Generator], np.ndarray]
+    solved: Callable[["Task", np.ndarray], np.ndarray]
+    steps_of: Callable[["Task", np.ndarray], np.ndarray]
+    grid_solved: Callable[["Task", np.ndarray, np.ndarray], np.ndarray] | None = None
 
 
 @dataclass(frozen=True, eq=False)

@@ -21,7 +21,7 @@ from plants.patterns import PatternSpec
 from plants.pendulum import PendulumSpec
 from plants.pi import PiSpec
 from plants.registry import plant_specs
-from protocol.spec_base import FrozenSpec
+from plants.spec_base import FrozenSpec
 
 __all__ = ["ExperimentSpec", "load_spec", "parse_spec", "with_assignments", "PlantSpec", "ModelSpec", "SearchSpec",
            "Budget", "AcrobotSpec", "GymnasiumSpec", "MountainCarSpec", "PatternSpec", "PendulumSpec", "PiSpec",

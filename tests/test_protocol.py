@@ -473,6 +473,8 @@ def test_check_id():
 
 
 def test_protocol_imports_only_itself_pydantic_numpy_and_msgpack_in_codec_and_zenoh_in_session():
+    """Layers: plants (their spec models with them) <- protocol <- models, workers, coordinator, grn. The spec
+    imports the plant modules' ``[plant]`` models and their base; nothing else of ours."""
     root = pathlib.Path(__file__).resolve().parents[1] / "protocol"
     ours = {"coordinator", "workers", "grn", "models", "plants"}
     for path in root.glob("*.py"):
@@ -485,6 +487,8 @@ def test_protocol_imports_only_itself_pydantic_numpy_and_msgpack_in_codec_and_ze
                 continue
             for name in names:
                 top = name.split(".")[0]
+                if path.name == "spec.py" and top == "plants":
+                    continue
                 assert top not in ours, f"{path.name} imports {name}"
                 assert top != "zenoh" or path.name == "session.py", f"{path.name} imports zenoh"
                 assert top != "msgpack" or path.name == "codec.py", f"{path.name} imports msgpack"
@@ -502,3 +506,15 @@ def test_an_array_travels_as_msgpack_of_dtype_shape_and_its_little_endian_bytes(
     want = msgpack.ExtType(codec.ARRAY_EXT_CODE, msgpack.packb([name, list(arr.shape), raw], use_bin_type=True))
     assert codec._array_ext(arr, codec._limits(None, None, None, None)) == want
     assert codec._ext_hook(codec._limits(None, None, None, None), want.code, want.data).tobytes() == raw
+
+
+def test_plants_import_nothing_of_the_protocol_or_above():
+    root = pathlib.Path(__file__).resolve().parents[1] / "plants"
+    above = {"protocol", "coordinator", "workers", "grn", "models"}
+    for path in root.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                assert node.module.split(".")[0] not in above, f"plants/{path.name} imports {node.module}"
+            elif isinstance(node, ast.Import):
+                for a in node.names:
+                    assert a.name.split(".")[0] not in above, f"plants/{path.name} imports {a.name}"
