@@ -198,11 +198,6 @@ class Proc:
         except subprocess.TimeoutExpired:
             raise AssertionError(f"{self.name} still running after {timeout:.0f} s\n{self.tail()}") from None
 
-    def cpu_seconds(self) -> float:
-        """User + system CPU time consumed so far (Linux /proc)."""
-        fields = Path(f"/proc/{self.pid}/stat").read_text().rsplit(")", 1)[1].split()
-        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
     def tail(self, chars: int = 3000) -> str:
         out, err = self.stdout()[-chars:], self.stderr()[-chars:]
         return (f"--- {self.name} (pid {self.pid}, rc {self.returncode}) {' '.join(self.argv[2:])}\n"
