@@ -58,8 +58,8 @@ def row(r: dict) -> str:
             f"{r['wall'] / r['runs']:.1f} | {r['cpu'] / r['runs']:.1f} |")
 
 
-HEADER = ("| environment | model | solved | evaluations to success mean (SD), median | final return median | "
-          "wall s / run | CPU s / run |\n|---|---|---:|---|---:|---:|---:|")
+HEADER = ("| environment | model | solved | evaluations to success mean (SD), median | median return | "
+          "wall s/run | CPU s/run |\n|---|---|---:|---|---:|---:|---:|")
 
 
 def main(argv: list[str] | None = None) -> int:
