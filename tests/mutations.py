@@ -16,7 +16,8 @@ are editing.
 
 Numba caches compiled code by file: a mutation of a module with compiled code (plants/, models/,
 workers/rollout.py, or any file using njit) gets its own empty NUMBA_CACHE_DIR, so no kernel compiled before the
-mutation is reused; the others share the slot's cache. Named ``mutations.py`` so pytest does not collect it.
+mutation is reused; the others share the slot's cache, warmed (a worker's and a coordinator's start-up kernels)
+before their tests run. Named ``mutations.py`` so pytest does not collect it.
 """
 from __future__ import annotations
 
@@ -39,6 +40,10 @@ IGNORE = shutil.ignore_patterns(".git", "results", "__pycache__", "*.egg-info", 
                                 "*.sqlite", "*.nbi", "*.nbc")
 COMPILED_SOURCES = ("plants/", "models/", "workers/rollout.py")   # hashed by plants/numba_cache.py
 RUN_TIMEOUT_S = 3600
+# loads (or compiles into the slot's cache) what a worker and a coordinator compile at start, before the tests
+# run: their waits for a worker's warm-up then measure the service, not a cold compile on a loaded machine
+WARM_UP = ("from workers.service import warm_up; from coordinator.service import warm_up_search; "
+           "warm_up(); warm_up_search()")
 
 
 @dataclass(frozen=True)
@@ -51,7 +56,9 @@ class Mutation:
     tests: tuple[str, ...]
 
 
-WATCH_TEST = "tests/integration/test_hostile.py::test_watch_ignores_forged_and_garbage_messages_and_shows_the_real_progress"
+WATCH_TEST = ("tests/integration/test_hostile.py::"
+              "test_watch_ignores_forged_and_garbage_messages_and_shows_the_real_progress")
+SERVICE = "tests/integration/test_service.py::"
 
 MUTATIONS: list[Mutation] = [
     # ---- the issue's findings: results pinned, each recovery path on its own
@@ -81,21 +88,23 @@ MUTATIONS: list[Mutation] = [
     Mutation("status-prints-the-id-as-title", "grn status", "grn/bus_commands.py",
              'f"evaluations {e.evaluations}\\tworkers {e.workers}\\t{e.title}")',
              'f"evaluations {e.evaluations}\\tworkers {e.workers}\\t{e.experiment}")',
-             ("tests/integration/test_service.py::test_a_coordinator_behind_a_router_is_reached_without_direct_links",)),
+             (SERVICE + "test_a_coordinator_behind_a_router_is_reached_without_direct_links",)),
     Mutation("client-close-hangs", "grn client", "grn/client.py",
              "            self.session.close()\n", "            time.sleep(75); self.session.close()\n",
-             ("tests/integration/test_service.py::test_a_client_closes_cleanly_while_a_peer_hangs",)),
+             (SERVICE + "test_a_client_closes_cleanly_while_a_peer_hangs",)),
     Mutation("watch-error-without-message", "grn watch", "grn/bus_commands.py",
              "            summary = watch(c, args.experiment, as_json=args.json)\n    except ClientError as exc:\n"
              "        print(str(exc), file=sys.stderr)\n",
              "            summary = watch(c, args.experiment, as_json=args.json)\n    except ClientError as exc:\n"
              "        print(exc.code, file=sys.stderr)\n",
-             ("tests/integration/test_service.py::test_watch_of_an_unknown_experiment_fails",)),
+             (SERVICE + "test_watch_of_an_unknown_experiment_fails",)),
     Mutation("refusal-not-final", "coordinator queries", "coordinator/service.py",
-             "                query.drop()  # final at once", "                self.__dict__.setdefault('held', []).append(query)  #",
+             "                query.drop()  # final at once",
+             "                self.__dict__.setdefault('held', []).append(query)  #",
              ("tests/integration/test_hostile.py::test_a_refused_message_is_answered_at_once",)),
     Mutation("plot-mc-map-transposed", "grn plot", "grn/plots.py",
-             "success = 100.0 * solved.mean(axis=0).reshape(n, n).T", "success = 100.0 * solved.mean(axis=0).reshape(n, n)",
+             "success = 100.0 * solved.mean(axis=0).reshape(n, n).T",
+             "success = 100.0 * solved.mean(axis=0).reshape(n, n)",
              ("tests/test_plots.py::test_plot_experiment_draws_the_stored_runs",)),
     Mutation("plot-median-is-a-mean", "grn plot", "grn/plots.py",
              "out[have] = np.nanmedian(values[:, have], axis=0)", "out[have] = np.nanmean(values[:, have], axis=0)",
@@ -105,7 +114,8 @@ MUTATIONS: list[Mutation] = [
              "torque = rows[:, task.fixed_start.shape[0] + task.obs_spec.shape[0] + 1]",
              ("tests/test_plots.py::test_plot_experiment_draws_the_stored_runs",)),
     Mutation("protein-png-pixels-reversed", "grn proteins", "grn/proteins_cli.py",
-             "img[:len(pixels)] = pixels", "img[:len(pixels)] = pixels[::-1]", ("tests/test_proteins.py::test_cli_png",)),
+             "img[:len(pixels)] = pixels", "img[:len(pixels)] = pixels[::-1]",
+             ("tests/test_proteins.py::test_cli_png",)),
     Mutation("protein-stats-bars-reversed", "grn proteins", "grn/proteins_cli.py",
              "ax.bar(np.arange(1, 128), st.nonblack,", "ax.bar(np.arange(1, 128), st.nonblack[::-1],",
              ("tests/test_proteins.py::test_cli_png",)),
@@ -150,10 +160,12 @@ MUTATIONS: list[Mutation] = [
              ("tests/test_alps.py",)),
     Mutation("dispatch-loses-the-wrong-worker", "dispatch re-queue", "coordinator/dispatch.py",
              "lost = [b for b in self._batches.values() if b.live and b.worker == worker]",
-             "lost = [b for b in self._batches.values() if b.live and b.worker != worker]", ("tests/test_dispatch.py",)),
+             "lost = [b for b in self._batches.values() if b.live and b.worker != worker]",
+             ("tests/test_dispatch.py",)),
     Mutation("dispatch-lease-doubled", "dispatch lease", "coordinator/dispatch.py",
              "        deadline = self._clock() + self.lease_s\n        batch = _Batch(",
-             "        deadline = self._clock() + 2 * self.lease_s\n        batch = _Batch(", ("tests/test_dispatch.py",)),
+             "        deadline = self._clock() + 2 * self.lease_s\n        batch = _Batch(",
+             ("tests/test_dispatch.py",)),
     Mutation("codec-one-dimension-more", "codec limits", "protocol/codec.py",
              "    if len(shape) > lim.ndim:\n", "    if len(shape) > lim.ndim + 1:\n",
              ("tests/test_protocol.py::test_ndim_and_depth_limits",)),
@@ -235,6 +247,8 @@ def run_tests(slot: Path, tests: tuple[str, ...], mutation: Mutation | None) -> 
         if compiled(mutation):
             cache = tempfile.mkdtemp(prefix="numba-", dir=slot)
             env["NUMBA_CACHE_DIR"] = cache
+    if cache is None:   # the slot's shared cache: compiled once per slot and source, then loaded in seconds
+        subprocess.run([sys.executable, "-c", WARM_UP], cwd=root, env=env, capture_output=True, timeout=RUN_TIMEOUT_S)
     t0 = time.monotonic()
     try:
         proc = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "-rfE", *tests],

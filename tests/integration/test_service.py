@@ -145,8 +145,8 @@ def test_a_client_closes_cleanly_while_a_peer_hangs(bus):
     bus.coordinator(listen=port)
     bus.wait_coordinator(port)
     worker = bus.worker(port, extra=("--mode", "peer"))  # a peer: other peers link to it directly
-    # the warm-up loads the compiled kernels (about a minute to compile them when the cache is cold)
-    wait_for(lambda: "warmed up" in worker.stderr(), 150, "the worker to start", diagnostics=bus.diagnostics)
+    # the warm-up loads the compiled kernels (a few minutes to compile them on a cold cache and a loaded machine)
+    wait_for(lambda: "warmed up" in worker.stderr(), 300, "the worker to start", diagnostics=bus.diagnostics)
     wait_for(lambda: len(list(bus.clients[0].session.info.peers_zid())) >= 2, 30, "the worker to be on the bus",
              diagnostics=bus.diagnostics)
     worker.sigstop()
@@ -313,7 +313,7 @@ def test_a_worker_started_before_its_coordinator_waits_for_it(bus):
     from protocol.spec import parse_spec
     (port,) = free_ports(1)
     worker = bus.worker(port)  # nothing listens on the port yet
-    wait_for(lambda: "warmed up" in worker.stderr() or not worker.alive, 150, "the worker to warm up",
+    wait_for(lambda: "warmed up" in worker.stderr() or not worker.alive, 300, "the worker to warm up",
              diagnostics=bus.diagnostics)
     bus.coordinator(listen=port)
     bus.wait_coordinator(port)
