@@ -43,11 +43,11 @@ def consts(kernel: int, params: np.ndarray):
     if kernel == 3:
         return acrobot._consts(params)
     if kernel == 4:
-        return mountain_car._consts(params)
+        return mountain_car.padded_no_consts(params)
     if kernel == 5:
-        return patterns._consts(params)
+        return patterns.padded_no_consts(params)
     if kernel == 6:
-        return pi._consts(params)
+        return pi.padded_no_consts(params)
     return pendulum._consts(params)
 
 
@@ -82,9 +82,9 @@ def check(plant: int, state, s0: int, dim: int, params):
     if plant == 2:
         return mountain_car.check(state, s0, dim, params)
     if plant == 3:
-        return patterns.check(state, s0, dim, params)
+        return patterns.never_ends(state, s0, dim, params)
     if plant == 4:
-        return pi.check(state, s0, dim, params)
+        return pi.never_ends(state, s0, dim, params)
     if plant == 5:
         return pendulum.check(state, s0, dim, params)
     return STATUS_TIMEOUT, 0.0
@@ -100,9 +100,9 @@ def fitness(plant: int, status: int, steps: int, matches: float, ret: float, tar
     if plant == 2:
         return mountain_car.goal_fitness(status, steps, matches, ret, target)
     if plant == 3:
-        return patterns.fitness(status, steps, matches, ret, target)
+        return patterns.match_fitness(status, steps, matches, ret, target)
     if plant == 4:
-        return pi.fitness(status, steps, matches, ret, target)
+        return pi.match_fitness(status, steps, matches, ret, target)
     if plant == 5:
         return pendulum.fitness(status, steps, matches, ret, target)
     return -np.inf, STATUS_NAN

@@ -28,11 +28,12 @@ import numpy as np
 from numba import njit
 from numba.extending import overload
 
-from plants.kinds import STATUS_GOAL
+from plants.kinds import STATUS_GOAL, STATUS_TIMEOUT
 from plants.task import Rules, Task
 
-__all__ = ["CONSTS_WIDTH", "Rules", "Task", "pad", "no_consts", "no_step", "one_kernel", "unit_scale", "fixed_start",
-           "full_length", "goal_fitness", "goal_solved", "goal_steps", "goal_grid_solved"]
+__all__ = ["CONSTS_WIDTH", "Rules", "Task", "pad", "no_consts", "padded_no_consts", "no_step", "one_kernel",
+           "unit_scale", "never_ends", "match_fitness", "fixed_start", "full_length", "goal_fitness", "goal_solved",
+           "goal_steps", "goal_grid_solved"]
 
 CONSTS_WIDTH = 24   # every kernel's consts tuple is padded to this many floats, so that the dispatch's types agree
 
@@ -58,6 +59,12 @@ def no_consts(params: np.ndarray):
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
+def padded_no_consts(params: np.ndarray):
+    """``consts`` of a kernel that needs none, padded."""
+    return pad(no_consts(params))
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
 def no_step(state: np.ndarray, s0: int, act: float, c, params: np.ndarray, scratch: np.ndarray) -> None:
     """The step of a task without dynamics (the developmental tasks: the controller's outputs are the result)."""
 
@@ -72,6 +79,20 @@ def one_kernel(params: np.ndarray, dim: int) -> int:
 def unit_scale(params: np.ndarray) -> float:
     """``action_scale`` of a plant whose actions are -1, 0, +1 (acrobot torque, mountain car push)."""
     return 1.0
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def never_ends(state: np.ndarray, s0: int, dim: int, params: np.ndarray):
+    """``check`` of a developmental task: nothing ends it early, the rollout counts the step's matches."""
+    return STATUS_TIMEOUT, 0.0
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def match_fitness(status: int, steps: int, matches: float, ret: float, target: np.ndarray):
+    """``fitness`` of a developmental task: the matching activations or bits; the goal when all match."""
+    if matches == target.shape[0] * target.shape[1]:
+        status = STATUS_GOAL
+    return matches, status
 
 
 def fixed_start(task: Task, rng: np.random.Generator) -> np.ndarray:

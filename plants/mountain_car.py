@@ -21,8 +21,8 @@ import numpy as np
 from numba import njit
 from pydantic import Field
 
-from plants.interface import (Rules, goal_fitness, goal_grid_solved, goal_solved, goal_steps, no_consts, one_kernel,
-                              pad, unit_scale)
+from plants.interface import (Rules, goal_fitness, goal_grid_solved, goal_solved, goal_steps, one_kernel,
+                              padded_no_consts, unit_scale)
 from plants.kinds import ACTION_ARGMAX3, PLANT_MOUNTAIN_CAR, STATUS_GOAL, STATUS_TIMEOUT
 from plants.task import Task
 from plants.spec_base import FrozenSpec
@@ -67,16 +67,11 @@ def step_at(state: np.ndarray, s0: int, action: float) -> None:
 
 # ---- the plant interface (plants/interface.py) --------------------------------------------------------------
 @njit(cache=True, error_model="numpy", _nrt=False)
-def _consts(params: np.ndarray):
-    return pad(no_consts(params))
-
-
-@njit(cache=True, error_model="numpy", _nrt=False)
 def _step(state, s0, act, c, params, scratch) -> None:
     step_at(state, s0, act)
 
 
-KERNELS = ((_consts, _step),)
+KERNELS = ((padded_no_consts, _step),)
 kernel_for = one_kernel
 fitness = goal_fitness
 action_scale = unit_scale

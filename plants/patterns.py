@@ -11,10 +11,10 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
-from numba import njit
 
-from plants.interface import Rules, fixed_start, full_length, no_consts, no_step, one_kernel, pad, unit_scale
-from plants.kinds import ACTION_PATTERN, PLANT_PATTERN, STATUS_GOAL, STATUS_TIMEOUT
+from plants.interface import (Rules, fixed_start, full_length, match_fitness, never_ends, no_step, one_kernel,
+                              padded_no_consts, unit_scale)
+from plants.kinds import ACTION_PATTERN, PLANT_PATTERN
 from plants.task import Task
 from plants.spec_base import FrozenSpec
 
@@ -42,28 +42,11 @@ class PatternSpec(FrozenSpec):
 
 
 # ---- the plant interface (plants/interface.py): no dynamics; the rollout counts the matching activations ----
-@njit(cache=True, error_model="numpy", _nrt=False)
-def _consts(params: np.ndarray):
-    return pad(no_consts(params))
-
-
-KERNELS = ((_consts, no_step),)
+KERNELS = ((padded_no_consts, no_step),)
 kernel_for = one_kernel
 action_scale = unit_scale
-
-
-@njit(cache=True, error_model="numpy", _nrt=False)
-def check(state: np.ndarray, s0: int, dim: int, params: np.ndarray):
-    """Nothing ends a pattern early; the step's reward is its matches (counted by the rollout)."""
-    return STATUS_TIMEOUT, 0.0
-
-
-@njit(cache=True, error_model="numpy", _nrt=False)
-def fitness(status: int, steps: int, matches: float, ret: float, target: np.ndarray):
-    """The number of matching activations; the goal when every one matches."""
-    if matches == target.shape[0] * target.shape[1]:
-        status = STATUS_GOAL
-    return matches, status
+check = never_ends           # nothing ends it early (the rollout ends the binary pi task at its first wrong bit)
+fitness = match_fitness      # the matching activations / correct bits (the series' is pi.series_fitness)
 
 
 def build_task(spec: PatternSpec) -> Task:

@@ -23,8 +23,9 @@ import numpy as np
 from numba import njit
 from pydantic import Field
 
-from plants.interface import Rules, fixed_start, full_length, no_consts, no_step, one_kernel, pad, unit_scale
-from plants.kinds import ACTION_PI_BITS, ACTION_PI_SERIES, PLANT_PI, STATUS_GOAL, STATUS_TIMEOUT
+from plants.interface import (Rules, fixed_start, full_length, match_fitness, never_ends, no_step, one_kernel,
+                              padded_no_consts, unit_scale)
+from plants.kinds import ACTION_PI_BITS, ACTION_PI_SERIES, PLANT_PI
 from plants.task import Task
 from plants.spec_base import FrozenSpec
 
@@ -159,28 +160,11 @@ class PiSpec(FrozenSpec):
 
 
 # ---- the plant interface (plants/interface.py): no dynamics; the rollout spells the bits or sums the series ---
-@njit(cache=True, error_model="numpy", _nrt=False)
-def _consts(params: np.ndarray):
-    return pad(no_consts(params))
-
-
-KERNELS = ((_consts, no_step),)
+KERNELS = ((padded_no_consts, no_step),)
 kernel_for = one_kernel
 action_scale = unit_scale
-
-
-@njit(cache=True, error_model="numpy", _nrt=False)
-def check(state: np.ndarray, s0: int, dim: int, params: np.ndarray):
-    """The rollout ends the binary task at its first wrong bit; nothing else ends it early."""
-    return STATUS_TIMEOUT, 0.0
-
-
-@njit(cache=True, error_model="numpy", _nrt=False)
-def fitness(status: int, steps: int, matches: float, ret: float, target: np.ndarray):
-    """Binary: the correct bits (the goal when all are right). (The series' fitness is :func:`series_fitness`.)"""
-    if matches == target.shape[0] * target.shape[1]:
-        status = STATUS_GOAL
-    return matches, status
+check = never_ends           # nothing ends it early (the rollout ends the binary pi task at its first wrong bit)
+fitness = match_fitness      # the matching activations / correct bits (the series' is pi.series_fitness)
 
 
 def build_task(spec: PiSpec) -> Task:

@@ -69,7 +69,7 @@ def test_a_new_module_needs_only_its_registry_line(monkeypatch):
     """The generator writes every branch of a registered plant; nothing else names the plants."""
     toy = types.ModuleType("plants.toy")
     from plants import mountain_car
-    for attr in ("check", "fitness", "action_scale", "kernel_for", "KERNELS", "_consts", "_step"):
+    for attr in ("check", "fitness", "action_scale", "kernel_for", "KERNELS", "padded_no_consts", "_step"):
         setattr(toy, attr, getattr(mountain_car, attr))
     toy.CODE, toy.NAME = 42, "toy"
     monkeypatch.setattr(registry, "PLANTS", (*registry.PLANTS, toy))
