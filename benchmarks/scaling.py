@@ -17,8 +17,9 @@ Sections, all in one run:
 - ``simulated``: one coordinator (in this process) and ``--workers`` simulated workers (workers.simulated, in
   ``--processes`` processes: the real protocol, the evaluation a modelled compute time per row) on the same
   experiment, for each modelled ``--row-cost-ms``: evaluations/s, the work queue's length (sampled every 10 ms),
-  each worker's idle share of its time, the CPU share of the coordinator's process and of its loop thread, and
-  whether the runs equal the in-process runs with the same modelled evaluation.
+  each worker's idle share of its time, the CPU share of the coordinator's process and of its loop thread, the
+  CPU of its other threads (Zenoh's, the queryables' callbacks) per batch, and whether the runs equal the
+  in-process runs with the same modelled evaluation.
 
 Cores one coordinator keeps busy on a task = capacity x seconds per evaluation.
 """
@@ -103,7 +104,8 @@ def cost(runs: int) -> dict:
         evaluations = 0
         for run in range(runs):
             evaluations += run_one(spec, run, timed(evaluate), timed(generalisation)).evaluations
-        out[name] = {"runs": runs, "evaluations": evaluations, "ms_per_evaluation": round(1e3 * spent[0] / evaluations, 4)}
+        out[name] = {"runs": runs, "evaluations": evaluations,
+                     "ms_per_evaluation": round(1e3 * spent[0] / evaluations, 4)}
     return out
 
 
@@ -180,13 +182,15 @@ def simulated(workers: int, processes: int, row_cost_s: float, reference: list[d
     stats = [s for p in sims for s in json.loads(p.communicate(timeout=60)[0].strip().splitlines()[-1])]
     idle = sorted(s["idle_s"] / s["wall_s"] for s in stats if s["wall_s"] > 0)
     evaluations = sum(r["evaluations"] for r in summary["runs"])
+    batches = sum(s["batches"] for s in stats)
     return {"workers": workers, "row_cost_ms": row_cost_s * 1e3,
             "offered_evaluations_per_s": round(workers / row_cost_s) if row_cost_s else None,
             "evaluations_per_s": round(evaluations / wall), "seconds": round(wall, 2),
             "queue_rows_median": statistics.median(queue) if queue else 0, "queue_rows_max": max(queue, default=0),
             "idle_share_median": round(statistics.median(idle), 3), "idle_share_max": round(idle[-1], 3),
-            "workers_with_work": sum(s["batches"] > 0 for s in stats),
+            "workers_with_work": sum(s["batches"] > 0 for s in stats), "batches": batches,
             "coordinator_cpu_share": round(cpu / wall, 3), "loop_thread_cpu_share": round(loop / wall, 3),
+            "other_threads_cpu_ms_per_batch": round(1e3 * (cpu - loop) / max(1, batches), 3),
             "identical_results": summary["runs"] == reference}
 
 
