@@ -17,6 +17,7 @@ import uuid
 from rich.console import Console
 
 from coordinator.service import Coordinator
+from coordinator.store import Store
 from grn.client import Client
 from grn.live_view import follow
 from plants.numba_cache import kernels_cached
@@ -53,6 +54,7 @@ class LocalBus:
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.namespace = f"run-{uuid.uuid4().hex[:8]}"
         self.console = console or Console(stderr=True)
+        Store(db).close()   # a bad --db is refused now, not after a minute of compiling the kernels
         self.coordinator = Coordinator(BusOptions(listen=(self.endpoint,), namespace=self.namespace), db,
                                        resume_unfinished=False)
         self.n_workers = workers

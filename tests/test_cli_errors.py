@@ -287,3 +287,15 @@ def test_version_is_the_installed_distribution():
     proc = subprocess.run([sys.executable, "-m", "grn.cli", "--version"], capture_output=True, text=True,
                           cwd=REPO, timeout=60)
     assert proc.returncode == 0 and proc.stdout.strip() == f"grn {version('grn-control')}"
+
+
+def test_a_bad_database_is_refused_before_the_kernels_compile(tmp_path):
+    """``grn run --workers N`` checks --db first: with an empty numba cache, no compiling line and no minute lost."""
+    (tmp_path / "ok.toml").write_text(OK_SPEC)
+    (tmp_path / "text.sqlite").write_text("hello")
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "empty-cache")}
+    proc = subprocess.run([sys.executable, "-m", "grn.cli", "run", "ok.toml", "--workers", "1", "--db", "text.sqlite"],
+                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        "text.sqlite is not an SQLite database; refusing to use it as the results database (pass another --db)"]
