@@ -3,7 +3,9 @@
 All evolutionary state lives in :class:`RunDriver` objects touched only by the coordinator's own loop thread;
 Zenoh callbacks (which run on Zenoh threads, one query at a time per queryable) only decode, validate, talk to
 the thread-safe :class:`Dispatcher` and hand finished work to the loop through a queue. Every callback
-answers (reply or reply_err): an exception inside a Zenoh callback would otherwise be swallowed.
+answers (reply or reply_err): an exception inside a Zenoh callback would otherwise be swallowed. A pull that
+finds no work is the exception: it is parked, and the loop answers it as soon as it has fed new rows (or with
+NoWork after ``park_s``), so idle workers do not poll.
 
 The coordinator runs no rollouts: a finished run whose task has a generalisation grid (§7.3, §7.4) hands its
 controller's grid to the workers as one more work item (leased, re-queued and deduplicated like a generation's
@@ -412,8 +414,8 @@ class Coordinator:
                 self._accepted.pop(eid, None)
 
     def _deliver_finished(self, store: Store) -> None:
-        """Hand every work item whose rows are all back to its runs, then write the checkpoints taken if the
-        last write is ``checkpoint_interval_s`` old."""
+        """Hand every work item whose rows are all back to its runs, then store the runs that finished and write
+        the checkpoints taken (if the last write is ``checkpoint_interval_s`` old)."""
         while True:
             try:
                 fin = self._finished.get_nowait()
