@@ -228,7 +228,7 @@ def _tail(output: str) -> str:
 
 
 def _first_failure(output: str) -> str:
-    found = re.search(r"^(?:FAILED|ERROR) (\S+)", output, re.M)
+    found = re.search(r"^(?:FAILED|ERROR) (.+?)(?: - .*)?$", output, re.M)   # a test id may hold spaces
     if found:
         return found.group(1)
     found = re.search(r"^E\s+(\S.*)$", output, re.M)   # a collection error (e.g. an ImportError)
@@ -355,11 +355,17 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def markdown(outcomes: list[Outcome]) -> str:
-    lines = ["| mutation | room | file | caught by | caught |", "| --- | --- | --- | --- | --- |"]
+    """A table (mutation, file, the test file run, caught), then the first failing test of each caught one; every
+    line within 120 characters."""
+    lines = ["| mutation | file | test file | caught |", "| --- | --- | --- | --- |"]
     for o in outcomes:
         m = o.mutation
-        by = f"`{o.by}`" if o.by and o.verdict == "CAUGHT" else (o.by or "-")
-        lines.append(f"| {m.name} | {m.room} | {m.file} | {by} | {'yes' if o.verdict == 'CAUGHT' else o.verdict} |")
+        files = ", ".join(sorted({t.split("::")[0].removeprefix("tests/") for t in m.tests}))
+        lines.append(f"| {m.name} | {m.file} | {files} | {'yes' if o.verdict == 'CAUGHT' else o.verdict} |")
+    lines += ["", "The first test that failed (`pytest -x`) under each mutation:", ""]
+    for o in outcomes:
+        if o.verdict == "CAUGHT":
+            lines += [f"- {o.mutation.name}:", f"  `{o.by.removeprefix('tests/')}`"]
     return "\n".join(lines) + "\n"
 
 
