@@ -9,6 +9,9 @@ returned in ``known`` so it need not be simulated again.
 ``tell`` stores the fitnesses, ages the parents (an individual ages by one only in a generation in which it
 was a parent), then moves individuals that reached their layer's age limit up one layer; a receiving layer
 keeps its best ``layer_size`` (ties to the older). The top layer (``max_layers``) has no age limit.
+
+The parents' tournaments are compiled (:func:`_parents`) and draw from the run's Generator exactly the numbers
+the per-child numpy calls would (:mod:`models.bitgen`), so a run's stream, and so its results, are numpy's.
 """
 from __future__ import annotations
 
