@@ -37,7 +37,7 @@ import numpy as np
 from numba import njit
 from pydantic import Field, model_validator
 
-from plants.interface import Rules, pad
+from plants.interface import Rules, pad, padded_no_consts
 from plants.kinds import ACTION_BANG_BANG, ACTION_REAL, PLANT_CARTPOLE, STATUS_FAILED, STATUS_TIMEOUT
 from plants.task import Task
 from plants.spec_base import FrozenSpec
@@ -336,11 +336,6 @@ def _consts2(params: np.ndarray):
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
-def _no_consts(params: np.ndarray):
-    return pad((0.0,))
-
-
-@njit(cache=True, error_model="numpy", _nrt=False)
 def _step1(state, s0, act, c, params, scratch) -> None:
     (state[s0], state[s0 + 1], state[s0 + 2],
      state[s0 + 3]) = rk4_1(state[s0], state[s0 + 1], state[s0 + 2], state[s0 + 3], act, c)
@@ -358,7 +353,7 @@ def _step_n(state, s0, act, c, params, scratch) -> None:
     step_generic(state[s0:s0 + scratch.shape[1]], params, act, scratch)
 
 
-KERNELS = ((_consts1, _step1), (_consts2, _step2), (_no_consts, _step_n))
+KERNELS = ((_consts1, _step1), (_consts2, _step2), (padded_no_consts, _step_n))
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)

@@ -53,7 +53,8 @@ def render() -> str:
     lines = ["", "", _JIT, "def kernel_for(plant: int, params: np.ndarray, dim: int) -> int:",
              '    """The kernel index of a task (-1: the plant has no compiled kernels)."""']
     for m, off in table:
-        lines += [f"    if plant == {m.CODE}:  # {m.NAME}", f"        return {off} + {_name(m, m.kernel_for)}(params, dim)"]
+        lines += [f"    if plant == {m.CODE}:  # {m.NAME}",
+                  f"        return {off} + {_name(m, m.kernel_for)}(params, dim)"]
     lines += ["    return -1"]
 
     kernels = [(m, k, off + k) for m, off in table for k in range(len(m.KERNELS))]

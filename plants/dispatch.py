@@ -39,7 +39,7 @@ def consts(kernel: int, params: np.ndarray):
     if kernel == 1:
         return cartpole._consts2(params)
     if kernel == 2:
-        return cartpole._no_consts(params)
+        return cartpole.padded_no_consts(params)
     if kernel == 3:
         return acrobot._consts(params)
     if kernel == 4:

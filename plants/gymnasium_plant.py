@@ -30,7 +30,8 @@ from plants import gymnasium_env
 from plants.gymnasium_env import action_space, environment, observation_range
 from plants.spec_base import FrozenSpec
 
-__all__ = ["PLANT_GYMNASIUM", "GymnasiumSpec", "GYM_ARGMAX", "GYM_BANG_BANG", "GYM_BOX", "STATUS_ENV_ERROR", "ActionLayout",
+__all__ = ["PLANT_GYMNASIUM", "GymnasiumSpec",
+           "GYM_ARGMAX", "GYM_BANG_BANG", "GYM_BOX", "STATUS_ENV_ERROR", "ActionLayout",
            "GymTask", "build_gym_task", "observation_rows", "action_layout"]
 
 # beside the codes of plants.kinds: a plant stepped in Python, never by the compiled rollout

@@ -114,8 +114,8 @@ def action_scale(params: np.ndarray) -> float:
 
 def step(state: np.ndarray, torque: float) -> float:
     """Advance ``state`` (float64[3]) in place by one step; returns the step's reward."""
-    c = _consts(make_params())
-    _step(state, 0, float(torque), c, make_params(), np.zeros((5, 3)))
+    params = make_params()
+    _step(state, 0, float(torque), _consts(params), params, np.zeros((5, 3)))
     return float(-state[2])
 
 

@@ -40,7 +40,7 @@ def test_decoding_keeps_integers_masks_and_constants_in_the_layout():
 def test_a_run_depends_only_on_seed_and_run_not_on_interleaving_or_global_numpy_state():
     spec = _spec()
     alone = _search(spec, 1)
-    a = [alone.ask()[0] for _ in range(1) if True]
+    a = [alone.ask()[0]]
     alone.tell(np.arange(len(a[0]), dtype=float))
     a.append(alone.ask()[0])
     other, mixed = _search(spec, 2), _search(spec, 1)

@@ -11,8 +11,7 @@ from workers.evaluation import Evaluation
 from workers.gym_rollout import evaluate_gym, trace_gym
 from workers.rollout import TRACE_EXTRA, rollout, rollout_batch
 
-__all__ = ["Evaluation", "evaluate", "generalisation", "grid_inputs", "grid_rows", "grid_solved",
-           "grid_summary", "trace"]
+__all__ = ["Evaluation", "evaluate", "generalisation", "grid_inputs", "grid_rows", "grid_summary", "trace"]
 
 
 def evaluate(task: Task, model: Model, genomes: np.ndarray, starts: np.ndarray,
@@ -52,8 +51,8 @@ def grid_inputs(task: Task, genome: np.ndarray, seed: int = 0) -> tuple[np.ndarr
 def grid_rows(task: Task, model: Model, genomes: np.ndarray, starts: np.ndarray, seeds: np.ndarray,
               max_steps: int | None = None) -> Evaluation:
     """Rollouts of generalisation-grid rows (any subset of :func:`grid_inputs`' rows) for ``max_steps`` steps
-    (default the task's ``grid_steps``); ``success`` is the grid's test (:func:`grid_solved`). A worker runs
-    these for a grid work item. Raises ValueError on bad shapes or a task without a grid."""
+    (default the task's ``grid_steps``); ``success`` is the plant's grid test (``Task.grid_solved``). A worker
+    runs these for a grid work item. Raises ValueError on bad shapes or a task without a grid."""
     if task.grid is None:
         raise ValueError("this task has no generalisation grid")
     genomes = np.ascontiguousarray(genomes, dtype=np.float64)
@@ -69,12 +68,7 @@ def grid_rows(task: Task, model: Model, genomes: np.ndarray, starts: np.ndarray,
     steps_cap = task.grid_steps if max_steps is None else int(max_steps)
     fitness, steps, status = rollout_batch(model.kind, genomes, model.dims, task.plant, task.params, task.obs_spec,
                                            task.action_mode, starts, steps_cap, task.target, seeds)
-    return Evaluation(fitness, steps, status, grid_solved(task, steps, status))
-
-
-def grid_solved(task: Task, steps: np.ndarray, status: np.ndarray) -> np.ndarray:
-    """bool[N]: which grid rows pass the plant's grid test (balanced for ``grid_steps`` steps / goal reached)."""
-    return task.grid_solved(steps, status)
+    return Evaluation(fitness, steps, status, task.grid_solved(steps, status))
 
 
 def grid_summary(task: Task, steps: np.ndarray, status: np.ndarray) -> dict:
@@ -87,7 +81,7 @@ def grid_summary(task: Task, steps: np.ndarray, status: np.ndarray) -> dict:
     if steps.shape != (task.grid.shape[0],) or status.shape != steps.shape:
         raise ValueError(f"a grid summary needs the {task.grid.shape[0]} rows' steps and status, got shapes "
                          f"{steps.shape} and {status.shape}")
-    solved = grid_solved(task, steps, status)
+    solved = task.grid_solved(steps, status)
     lengths = steps[solved]
     return {"score": int(solved.sum()), "states": int(task.grid.shape[0]),
             "mean_length": float(lengths.mean()) if lengths.size else None,

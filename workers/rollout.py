@@ -21,8 +21,8 @@ Speed (see benchmarks/throughput.py), with every result the same bits as the pla
   counting, whose atomic updates numba otherwise leaves around calls and array views and which also stall the
   out-of-order overlap of the serial RK4 chain;
 - the plant constants and the observation rows are decoded once per batch; the plant's kernel is a
-  predictable branch; a sin row followed by the cos row of the same state value is one sincos (glibc's sincos gives the
-  bits of sin and cos);
+  predictable branch; a sin row followed by the cos row of the same state value is one sincos (glibc's sincos
+  gives the bits of sin and cos);
 - the 1- and 2-pole cart and the acrobot step through register kernels (plants/cartpole.py,
   plants/acrobot.py); IMRO runs a per-genome plan built at reset (models/imro.py) and the RNN column-wise
   weights (models/rnn.py).
