@@ -18,6 +18,8 @@ from models.genome_mutation import mutate_into
 
 __all__ = ["GenomeLayout", "LayoutBuilder"]
 
+_NO_DECADES = np.zeros((0, 0), dtype=np.int64)
+
 
 @dataclass(frozen=True, eq=False)
 class GenomeLayout:
@@ -53,15 +55,20 @@ class GenomeLayout:
         ints = np.floor(self.init_low + u * (self.init_high - self.init_low + 1.0))
         return np.where(self.integer, np.minimum(ints, self.init_high), real)
 
-    def mutate(self, rng: np.random.Generator, genomes: np.ndarray, rate: float) -> np.ndarray:
+    def mutate(self, rng: np.random.Generator, genomes: np.ndarray, rate: float, scales: int = 1) -> np.ndarray:
         """Each unit mutates with probability ``rate``: scalars by +U(-delta, delta) (integers: an integer
-        in [-delta, delta]), then clipped; masks by flipping one random bit. Returns a new array."""
+        in [-delta, delta]), then clipped; masks by flipping one random bit. Returns a new array.
+
+        ``scales`` > 1 (§8.2, third point; Hornby 2009): each scalar step first draws its scale 10^-d, d uniform
+        in {0, ..., scales - 1}, then its value in that range (one more matrix of draws, after the two of the
+        single-scale rule, so ``scales = 1`` keeps the thesis's random stream)."""
         g = np.array(genomes, dtype=np.float64, copy=True, order="C")
         hit = rng.random(g.shape)
         uniform = rng.random(g.shape)
+        decades = rng.integers(0, scales, size=g.shape) if scales > 1 else _NO_DECADES
         positions, starts = self._mask_table
-        mutate_into(bitgen.handle(rng), g, hit, uniform, float(rate), self.is_mask, self.delta, self.integer,
-                    self.clip_low, self.clip_high, positions, starts)   # models.genome_mutation, compiled
+        mutate_into(bitgen.handle(rng), g, hit, uniform, decades, float(rate), self.is_mask, self.delta,
+                    self.integer, self.clip_low, self.clip_high, positions, starts)  # models.genome_mutation
         return g
 
     def crossover(self, rng: np.random.Generator, a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -28,6 +28,7 @@ class Model:
     dims: np.ndarray
     layout: GenomeLayout
     mutation_rate: float
+    mutation_scales: int = 1  # §8.2: the step's scale drawn first (models.genome.GenomeLayout.mutate)
     stochastic = False  # same genome, same episode: the controller draws no random numbers
 
     def random(self, rng: np.random.Generator, n: int) -> np.ndarray:
@@ -35,7 +36,7 @@ class Model:
 
     def offspring(self, rng: np.random.Generator, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Crossover always, then mutation (§6.4)."""
-        return self.layout.mutate(rng, self.layout.crossover(rng, a, b), self.mutation_rate)
+        return self.layout.mutate(rng, self.layout.crossover(rng, a, b), self.mutation_rate, self.mutation_scales)
 
 
 @dataclass(frozen=True, eq=False)
@@ -83,11 +84,11 @@ def build_model(spec, n_inputs: int, n_outputs: int, real_outputs: bool) -> Mode
                      component_crossover=spec.crossover == "component",
                      negative_input_levels=spec.input_levels == "negative")
         kind = MODEL_IMRO_LANDSCAPE if spec.protein == "landscape" else MODEL_IMRO
-        return Model(kind, cfg.dims(), cfg.layout(), spec.mutation_rate)
+        return Model(kind, cfg.dims(), cfg.layout(), spec.mutation_rate, spec.mutation_scales)
     if isinstance(spec, RNNSpec):
         cfg = RNNConfig(n_inputs=n_inputs, n_outputs=n_outputs, n_neurons=spec.neurons,
                         output_mode=1 if real_outputs else 0)
-        return Model(MODEL_RNN, cfg.dims(), cfg.layout(), spec.mutation_rate)
+        return Model(MODEL_RNN, cfg.dims(), cfg.layout(), spec.mutation_rate, spec.mutation_scales)
     if isinstance(spec, FGRNSpec):
         cfg = fgrn_config(spec, n_inputs, n_outputs, real_outputs)
         return FGRNModel(MODEL_FGRN, cfg.dims(), cfg.layout(), spec.mutation_rate, FGRNGenetics(cfg))

@@ -49,6 +49,9 @@ class IMROSpec(FrozenSpec):
                                                                  "the ppsn2012 code used 1)")
     gamma_mutation: float = Field(0.1, ge=0)
     mutation_rate: float = Field(0.1, ge=0, le=1)
+    mutation_scales: int = Field(
+        1, ge=1, le=8, description="1: a mutation step is uniform in [-delta, delta] (§6.4); k > 1: its range is "
+                                   "first scaled by 10^-d, d uniform in {0, ..., k-1} (§8.2; Hornby 2009)")
     boolean_output: Literal["gamma", "active"] = Field(
         "gamma", description="gamma: the §6.3.4 threshold rule; active: output true when the gene is active "
                              "(the ppsn2012 code)")
@@ -70,6 +73,9 @@ class RNNSpec(FrozenSpec):
     name: Literal["rnn"]
     neurons: int = Field(5, ge=1, le=256)
     mutation_rate: float = Field(0.1, ge=0, le=1)
+    mutation_scales: int = Field(
+        1, ge=1, le=8, description="1: a mutation step is uniform in [-delta, delta] (§6.4); k > 1: its range is "
+                                   "first scaled by 10^-d, d uniform in {0, ..., k-1} (§8.2; Hornby 2009)")
 
 
 class FGRNSpec(FrozenSpec):

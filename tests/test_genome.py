@@ -300,6 +300,36 @@ def test_rate_zero_changes_nothing_rate_given_by_model(layout, population):
     np.testing.assert_array_equal(model.offspring(np.random.default_rng(0), a, a), a)
 
 
+
+# ---- mutation scale first, then value (§8.2, Hornby 2009) -------------------------------------------------
+def test_mutation_scales_draw_the_decade_first_then_the_step(layout, population):
+    """Three decades: a real step's magnitude falls in [0, 4], [0, 0.4] or [0, 0.04], each a third of the time;
+    integer levels keep steps of at least 1 (64, 6 or 1); masks still flip one bit."""
+    after = layout.mutate(np.random.default_rng(99), population, 1.0, scales=3)
+    j = idx(layout, r"(reg|out)\d\.(W\[\d\]|alpha)|(in|reg)\d\.beta")
+    d = np.abs(after[:, j] - population[:, j]).ravel()
+    assert d.max() <= 4.0 and d.max() > 3.9
+    shares = np.array([(d > 0.4).mean(), ((d > 0.04) & (d <= 0.4)).mean(), (d <= 0.04).mean()])
+    # |step| uniform in [0, 4], [0, 0.4] or [0, 0.04]: P(> 0.4) = 0.9 / 3, P(0.04, 0.4] = (0.09 + 0.9) / 3
+    np.testing.assert_allclose(shares, [0.9 / 3, 0.99 / 3, 1.11 / 3], atol=0.01)
+    k = idx(layout, r"reg\d\.L\[\d\]")
+    steps = np.abs(after[:, k] - population[:, k]).ravel()
+    assert is_int(steps) and steps.max() == 64
+    assert 0.6 < (steps <= 6).mean() < 0.75          # two thirds at scales 6 and 1, plus small steps at 64
+    m = idx(layout, r"reg0\.M\[\d\]")
+    assert ((after[:, m] != population[:, m]).sum(axis=1) == 1).all()
+
+
+def test_one_mutation_scale_is_the_thesis_rule_bit_for_bit(layout, population):
+    np.testing.assert_array_equal(layout.mutate(np.random.default_rng(5), population, 0.1, scales=1),
+                                  layout.mutate(np.random.default_rng(5), population, 0.1))
+    spec = IMROSpec(name="imro", mutation_scales=3)
+    model = build_model(spec, N_IN, N_OUT, real_outputs=False)
+    a = population[:40]
+    r = np.random.default_rng(8)
+    expected = layout.mutate(r, layout.crossover(r, a, a[::-1]), 0.1, scales=3)
+    np.testing.assert_array_equal(model.offspring(np.random.default_rng(8), a, a[::-1]), expected)
+
 # ---- crossover --------------------------------------------------------------------------------------------
 def test_uniform_crossover_unit_by_unit(layout):
     n = 4000
