@@ -31,6 +31,7 @@ BOOLEAN_GAMMA = 0       # §6.3.4: a >= gamma (gamma >= 0) or a <= -gamma (gamma
 BOOLEAN_ACTIVE = 1      # the ppsn2012 code: the gene is active (a > 0)
 AGEING_THESIS = 0       # Alg. 6.1: inputs, merge, age, regulate (a protein of lifespan tau is merged tau times)
 AGEING_PPSN2012 = 1     # the ppsn2012 code: age, inputs, merge, regulate (merged tau - 1 times)
+ITERATIONS_AT = 7       # dims[7]: iterations per control step, dims[8]: 1 = output their mean (§8.2)
 
 
 @dataclass(frozen=True)
@@ -53,14 +54,20 @@ class IMROConfig:
     ageing: int = AGEING_THESIS
     component_crossover: bool = False  # True: cross whole promoters / activations / protein outputs
     negative_input_levels: bool = False  # input levels start at -L_max, not 0, off their position (ppsn2012)
+    iterations: int = 1          # §8.2, sixth point: Alg. 6.1 iterations per control step
+    iteration_mean: bool = False  # output the iterations' mean, not the last iteration's
 
     @property
     def input_beta_max(self) -> float:
         return self.beta_max if self.input_beta is None else self.input_beta
 
-    def dims(self) -> np.ndarray:
+    def base_dims(self) -> np.ndarray:
+        """dims[0:7]: shape and option codes, shared with IMRO(Landscape)."""
         return np.array([self.n_inputs, self.n_regulatory, self.n_outputs, self.state_size, self.output_mode,
                          self.boolean_rule, self.ageing], dtype=np.int64)
+
+    def dims(self) -> np.ndarray:
+        return np.concatenate([self.base_dims(), np.array([self.iterations, self.iteration_mean], dtype=np.int64)])
 
     def layout(self) -> GenomeLayout:
         n = self.state_size
@@ -306,8 +313,27 @@ def _bound(genome: np.ndarray, g0: int, dims: np.ndarray) -> int:
 def _step(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: int, obs: np.ndarray, o0: int,
           outputs: np.ndarray, u0: int) -> None:
     """:func:`step` on the genome at ``genome[g0:]``, the state at ``work[w0:]``, the observation at ``obs[o0:]``,
-    writing ``outputs[u0:]``. (Views are free without reference counting; unsigned indices need no negative-index
-    wraparound code, which otherwise doubles the instructions of these short loops.)"""
+    writing ``outputs[u0:]``: k = dims[7] iterations of Alg. 6.1 on the same observation (§8.2, sixth point; 1 in
+    the thesis), the outputs of the last or, with dims[8] = 1, their mean (for boolean outputs: the share of
+    iterations that said true, so bang-bang pushes with the majority)."""
+    k = dims[ITERATIONS_AT] if dims.shape[0] > ITERATIONS_AT else 1
+    mean = k > 1 and dims[ITERATIONS_AT + 1] == 1
+    if k == 1:                  # the thesis's case, with the accumulation compiled out
+        _iterate(genome, g0, dims, work, w0, obs, o0, outputs, u0, False)
+        return
+    for i in range(k):
+        _iterate(genome, g0, dims, work, w0, obs, o0, outputs, u0, mean and i > 0)
+    if mean:
+        for j in range(dims[2]):
+            outputs[u0 + j] /= k
+
+
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+def _iterate(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: int, obs: np.ndarray, o0: int,
+             outputs: np.ndarray, u0: int, accumulate: bool) -> None:
+    """One iteration of Alg. 6.1, writing (or with ``accumulate`` adding to) ``outputs[u0:]``. (Views are free
+    without reference counting; unsigned indices need no negative-index wraparound code, which otherwise doubles
+    the instructions of these short loops.)"""
     n_in, n_reg, n_out, n, mode = dims[0], dims[1], dims[2], dims[3], dims[4]
     boolean_active = dims[5] == BOOLEAN_ACTIVE
     age_first = dims[6] == AGEING_PPSN2012
@@ -401,11 +427,12 @@ def _step(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: i
             gp += _2
         a = activation(m, genome[gene + alpha_at], genome[gene + alpha_at + _1])
         if a <= 0.0:
-            y[k] = 0.0
+            v = 0.0
         elif mode == OUTPUT_BOOLEAN and boolean_active:
-            y[k] = 1.0
+            v = 1.0
         else:
-            y[k] = scalar_output(a, genome[gene + alpha_at + _2], mode)
+            v = scalar_output(a, genome[gene + alpha_at + _2], mode)
+        y[k] = y[k] + v if accumulate else v
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)

@@ -43,7 +43,7 @@ class IMROLandscapeConfig(IMROConfig):
     width: int = WIDTH
 
     def dims(self) -> np.ndarray:
-        return np.concatenate([super().dims(), np.array([self.width], dtype=np.int64)])
+        return np.concatenate([self.base_dims(), np.array([self.width], dtype=np.int64)])
 
     def layout(self) -> GenomeLayout:
         n = self.state_size

@@ -65,6 +65,17 @@ class IMROSpec(FrozenSpec):
                             "or -L_max (the ppsn2012 code), which keeps inputs out of other positions")
     protein: Literal["direct", "landscape"] = Field(
         "direct", description="direct: level arrays (§6.3.3); landscape: IMRO(Landscape) of §7.1")
+    iterations: int = Field(1, ge=1, le=16, description="Alg. 6.1 iterations per control step on the same "
+                                                        "observation (§8.2, sixth point; direct proteins only)")
+    iteration_output: Literal["last", "mean"] = Field(
+        "last", description="with iterations > 1: the last iteration's outputs, or their mean (§8.2)")
+
+    @model_validator(mode="after")
+    def _iterations_need_direct_proteins(self) -> "IMROSpec":
+        if self.iterations > 1 and self.protein != "direct":
+            raise ValueError("model.iterations > 1 needs model.protein = 'direct' (IMRO(Landscape) runs one "
+                             "iteration per control step)")
+        return self
 
 
 class RNNSpec(FrozenSpec):

@@ -445,6 +445,8 @@ class IMRO:
         self.real = mode == OUTPUT_REAL
         self.boolean_active = len(dims) > 5 and dims[5] == BOOLEAN_ACTIVE
         self.age_first = len(dims) > 6 and dims[6] == AGEING_PPSN2012
+        self.iterations = dims[7] if len(dims) > 8 else 1      # §8.2: iterations per control step
+        self.iteration_mean = len(dims) > 8 and dims[8] == 1
         n = self.n
         pos = 0
 
@@ -490,6 +492,15 @@ class IMRO:
         self.proteins = [p for p in self.proteins if p.ttl > 0]
 
     def step(self, inputs) -> list:
+        """One control step: ``iterations`` passes of Alg. 6.1 on the same inputs; the last outputs or their mean
+        (summed in iteration order, then divided)."""
+        outs = self._iterate(inputs)
+        for _ in range(1, self.iterations):
+            more = self._iterate(inputs)
+            outs = [a + b for a, b in zip(outs, more)] if self.iteration_mean else more
+        return [o / self.iterations for o in outs] if self.iteration_mean else outs
+
+    def _iterate(self, inputs) -> list:
         if self.age_first:                        # the ppsn2012 order: age, inputs, merge, regulate
             self._age()
         for i, (gene, x) in enumerate(zip(self.inputs, inputs)):

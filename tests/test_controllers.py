@@ -40,6 +40,10 @@ PLANTS = {
 }
 MODELS = {"imro": {"name": "imro"}, "rnn": {"name": "rnn"},
           "imro-ppsn2012": {"name": "imro", "protein_ageing": "ppsn2012", "boolean_output": "active"}}
+# §8.2's several iterations per control step: the last outputs, or their mean (boolean, real and argmax plants)
+ITERATION_MODELS = {"imro-2-iterations-last": {"name": "imro", "iterations": 2},
+                    "imro-3-iterations-mean": {"name": "imro", "iterations": 3, "iteration_output": "mean"}}
+ITERATION_PLANTS = ["spb", "dpb-nv-real", "acrobot", "pattern-3"]
 
 # Step caps for the cross-check (the reference runs ~30-60 us per step): pole genomes that balance this long
 # end as timeouts, which covers that status too.
@@ -60,7 +64,7 @@ def _seeds(starts) -> np.ndarray:
     return np.zeros(len(starts), dtype=np.int64)
 
 def setup(plant_key: str, model_key: str):
-    spec = parse_spec({"plant": PLANTS[plant_key], "model": MODELS[model_key]})
+    spec = parse_spec({"plant": PLANTS[plant_key], "model": {**MODELS, **ITERATION_MODELS}[model_key]})
     task = build_task(spec.plant)
     model = build_model(spec.model, task.n_inputs, task.n_outputs, task.real_outputs)
     return spec, task, model
@@ -104,6 +108,29 @@ def check_against_reference(spec, task, model, genome, start, cap):
 @pytest.mark.parametrize("model_key", list(MODELS))
 @pytest.mark.parametrize("plant_key", list(PLANTS))
 def test_random_genomes_compiled_rollout_equals_reference(plant_key, model_key):
+    cross_check_random_genomes(plant_key, model_key)
+
+
+@pytest.mark.parametrize("model_key", list(ITERATION_MODELS))
+@pytest.mark.parametrize("plant_key", ITERATION_PLANTS)
+def test_imro_iterations_per_step_equal_reference(plant_key, model_key):
+    cross_check_random_genomes(plant_key, model_key)
+
+
+def test_more_iterations_change_the_controller():
+    """Iterating is not a no-op: on the same genomes and starts, 1, 2 and 3 iterations per step give different
+    step counts on the single pole (a regression of the iteration loop to one pass would make them equal)."""
+    steps = []
+    for model_key in ("imro", "imro-2-iterations-last", "imro-3-iterations-mean"):
+        _, task, model = setup("spb", model_key)
+        genomes = model.random(np.random.default_rng(3), 200)
+        starts = task.starts(3, 0, np.arange(200))
+        steps.append(rollout_batch(model.kind, genomes, model.dims, task.plant, task.params, task.obs_spec,
+                                   task.action_mode, starts, 1500, task.target, _seeds(starts))[1])
+    assert not np.array_equal(steps[0], steps[1]) and not np.array_equal(steps[1], steps[2])
+
+
+def cross_check_random_genomes(plant_key: str, model_key: str) -> None:
     spec, task, model = setup(plant_key, model_key)
     cap = CAPS.get(plant_key, task.max_steps)
     picked = pick_genomes(task, model, seed=11 + len(plant_key), cap=cap)

@@ -101,6 +101,9 @@ def test_elitism_must_be_below_layer_size(elitism, layer_size):
     (base(search={"name": "alps", "aging": "cubic"}), ("search", "alps", "aging")),
     (base(plant={"name": "pattern", "pattern": 4}), ("plant", "pattern", "pattern")),
     (base(plant={"name": "single-pole", "success_steps": 0}), ("plant", "single-pole", "success_steps")),
+    (base(model={"name": "imro", "iterations": 0}), ("model", "imro", "iterations")),
+    (base(model={"name": "imro", "mutation_scales": 9}), ("model", "imro", "mutation_scales")),
+    (base(model={"name": "imro", "iterations": 2, "protein": "landscape"}), ("model", "imro")),
 ])
 def test_other_out_of_range_values_name_their_field(data, loc):
     locs, _ = refused(data)
