@@ -1,0 +1,87 @@
+"""The confirmation tables of docs/beyond.md: §8.2's options against the §6.4 defaults, and against the thesis.
+
+For each task, every configuration (a spec file of examples/beyond/, 50 runs on seed 7, which no sweep used)
+runs through the real command (``grn run examples/beyond/NAME.toml --workers 0 --jobs J --json``), and the
+table gives success, evaluations to success mean (SD), median [best, worst], and Fisher's exact test of the
+success counts against the first configuration (the §6.4 default) and against the thesis's row (where the thesis
+has the task).
+
+    python benchmarks/beyond_table.py --task dpb
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+from pathlib import Path
+
+from scipy.stats import fisher_exact
+
+ROOT = Path(__file__).resolve().parents[1]
+
+BEYOND = ROOT / "examples" / "beyond"
+
+# task: the thesis's row as (solved, runs) or None, and the spec files of examples/beyond/ (the first is the §6.4
+# default every other is tested against). Rows: Table 6.2 IMRO double pole 100 % (1,677 evaluations) and single
+# pole 100 %; Table 7.2: no thesis model balances the double pole without velocities.
+TASKS: dict[str, tuple[tuple[int, int] | None, list[str]]] = {
+    "dpb": ((50, 50), ["dpb-default", "dpb-iterations-2", "dpb-no-regulatory"]),
+    "dpb-real": ((50, 50), ["dpb-real-default", "dpb-real-iterations-2"]),
+    "dpb-nv": ((0, 50), ["dpb-nv-default", "dpb-nv-iterations-2"]),
+    "spb": ((50, 50), ["spb-default", "spb-iterations-2"]),
+    "acrobot": (None, ["acrobot-default", "acrobot-iterations-2"]),
+    "pattern-3": (None, ["pattern-3-default", "pattern-3-iterations-2"]),
+}
+
+
+def run(name: str, runs: int | None, seed: int | None, jobs: int, db: str) -> list[dict]:
+    """One experiment through ``grn run examples/beyond/NAME.toml``; its per-run summaries."""
+    cmd = [sys.executable, "-m", "grn.cli", "run", str(BEYOND / f"{name}.toml"), "--workers", "0", "--jobs",
+           str(jobs), "--json", "--db", db, "--resume"]
+    cmd += ["--runs", str(runs)] if runs else []
+    cmd += ["--seed", str(seed)] if seed is not None else []
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+    if proc.returncode != 0:
+        raise SystemExit(f"{' '.join(cmd)} failed: {proc.stderr.strip().splitlines()[-1:]}")
+    return json.loads(proc.stdout)["runs"]
+
+
+def evaluations(runs: list[dict]) -> str:
+    ev = [r["evaluations_to_success"] for r in runs if r["solved"]]
+    if not ev:
+        return "-"
+    sd = statistics.stdev(ev) if len(ev) > 1 else 0.0
+    return f"{statistics.mean(ev):,.0f} ({sd:,.0f}), {statistics.median(ev):,.0f} [{min(ev):,}, {max(ev):,}]"
+
+
+def fisher(a: int, n: int, b: int, m: int) -> float:
+    """Two-sided Fisher's exact test of a successes in n runs against b in m."""
+    return float(fisher_exact([[a, n - a], [b, m - b]])[1])
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--task", choices=TASKS, required=True)
+    ap.add_argument("--runs", type=int, help="default: the spec files' 50")
+    ap.add_argument("--seed", type=int, help="default: the spec files' 7, which no sweep of docs/beyond.md used")
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--db", default="/tmp/beyond.sqlite")
+    args = ap.parse_args(argv)
+    thesis, names = TASKS[args.task]
+    print("| spec (examples/beyond/) | solved | evaluations to success mean (SD), median [best, worst] | "
+          "Fisher p vs default | Fisher p vs thesis |\n|---|---:|---|---:|---:|")
+    base = None
+    for name in names:
+        runs = run(name, args.runs, args.seed, args.jobs, args.db)
+        solved = sum(r["solved"] for r in runs)
+        base = base if base is not None else (solved, len(runs))
+        p_thesis = f"{fisher(solved, len(runs), *thesis):.3g}" if thesis else "-"
+        print(f"| {name} | {solved}/{len(runs)} | {evaluations(runs)} | {fisher(solved, len(runs), *base):.3g} | "
+              f"{p_thesis} |", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
