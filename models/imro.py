@@ -32,6 +32,7 @@ BOOLEAN_ACTIVE = 1      # the ppsn2012 code: the gene is active (a > 0)
 AGEING_THESIS = 0       # Alg. 6.1: inputs, merge, age, regulate (a protein of lifespan tau is merged tau times)
 AGEING_PPSN2012 = 1     # the ppsn2012 code: age, inputs, merge, regulate (merged tau - 1 times)
 ITERATIONS_AT = 7       # dims[7]: iterations per control step, dims[8]: 1 = output their mean (§8.2)
+SIGMA_PI_AT = 9         # dims[9]: 1 = sigma-pi promoters (§8.2): pair mask P and pair weights V after each gene
 
 
 @dataclass(frozen=True)
@@ -56,6 +57,7 @@ class IMROConfig:
     negative_input_levels: bool = False  # input levels start at -L_max, not 0, off their position (ppsn2012)
     iterations: int = 1          # §8.2, sixth point: Alg. 6.1 iterations per control step
     iteration_mean: bool = False  # output the iterations' mean, not the last iteration's
+    sigma_pi: bool = False       # §8.2, first point: promoters add masked weighted products of state pairs
 
     @property
     def input_beta_max(self) -> float:
@@ -67,7 +69,8 @@ class IMROConfig:
                          self.boolean_rule, self.ageing], dtype=np.int64)
 
     def dims(self) -> np.ndarray:
-        return np.concatenate([self.base_dims(), np.array([self.iterations, self.iteration_mean], dtype=np.int64)])
+        extra = [self.iterations, self.iteration_mean, self.sigma_pi]
+        return np.concatenate([self.base_dims(), np.array(extra, dtype=np.int64)])
 
     def layout(self) -> GenomeLayout:
         n = self.state_size
@@ -85,11 +88,27 @@ class IMROConfig:
                 # tau in [0, tau_max], mutation +-tau_max/4 (§6.3.3); kept >= 0, a lifespan cannot be negative.
                 b.scalar(f"reg{g}.tau", 0, self.lifespan_max, max(self.lifespan_max // 4, 1), integer=True,
                          clip=(0.0, np.inf))
+            self._pair_terms(b, part, f"reg{g}")
         for k in range(self.n_outputs):
             self._promoter(b, part, f"out{k}")
             with part:
                 b.scalar(f"out{k}.gamma", -1.0, 1.0, self.gamma_delta)
+            self._pair_terms(b, part, f"out{k}")
         return b.build()
+
+    def _pair_terms(self, b: LayoutBuilder, part: "_Components", name: str) -> None:
+        """Sigma-pi promoter terms (§8.2, first point; Schilstra and Bolouri 2002), after the gene's other
+        parameters so that every offset inside a gene stays as in §6.3: a mask P over the N(N-1)/2 position
+        pairs j < k (one mutation unit, like M) and their weights V. V starts in [-W_max / beta_max,
+        W_max / beta_max] (i.e. [-1, 1]) and mutates by half that: a product of two state values, each up to
+        beta_max in size, then weighs about as much as one weighted value W_j S_j."""
+        if not self.sigma_pi:
+            return
+        q = self.state_size * (self.state_size - 1) // 2
+        v_max = self.weight_max / self.beta_max
+        with part:
+            b.mask(f"{name}.P", q)
+            b.vector(f"{name}.V", q, -v_max, v_max, v_max / 2)
 
     def _input_genes(self, b: LayoutBuilder, part: "_Components") -> None:
         """Input genes (§6.3.3): levels 0 but L_max at the input's own position (mutation +-L_max/2), beta."""
@@ -209,9 +228,17 @@ _3 = np.uint64(3)
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
+def pair_count(dims: np.ndarray) -> int:
+    """Sigma-pi position pairs per promoter: N(N-1)/2, or 0 without sigma-pi (the thesis)."""
+    if dims.shape[0] > SIGMA_PI_AT and dims[SIGMA_PI_AT] == 1:
+        return dims[3] * (dims[3] - 1) // 2
+    return 0
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _max_lifespan(genome: np.ndarray, g0: int, dims: np.ndarray) -> int:
     n_in, n_reg, n = dims[0], dims[1], dims[3]
-    in_sz, reg_sz = n + 1, 3 * n + 4
+    in_sz, reg_sz = n + 1, 3 * n + 4 + 2 * pair_count(dims)
     t = 1
     for g in range(n_reg):
         tau = int(genome[g0 + n_in * in_sz + g * reg_sz + 3 * n + 3])
@@ -235,7 +262,8 @@ def top_input_level(genome: np.ndarray, g0: int, n_in: int, n: int, j: int) -> f
 def _plan(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: int, write: bool) -> int:
     """Size of the controller's block; with ``write``, writes the header and the plan into ``work[w0:]``."""
     n_in, n_reg, n_out, n = dims[0], dims[1], dims[2], dims[3]
-    in_sz, reg_sz, out_sz = n + 1, 3 * n + 4, 2 * n + 3
+    q = pair_count(dims)
+    in_sz, reg_sz, out_sz = n + 1, 3 * n + 4 + 2 * q, 2 * n + 3 + 2 * q
     reg0 = g0 + n_in * in_sz
     out0 = reg0 + n_reg * reg_sz
     t_cap = _max_lifespan(genome, g0, dims)
@@ -281,6 +309,24 @@ def _plan(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: i
                 cnt += 1
         if write:
             work[rec] = cnt
+        if q > 0:   # sigma-pi: (pairs, pairs x (j, k, V_jk)), the pair block at the end of the gene
+            pairs = base + (3 * n + 4 if k < n_reg else 2 * n + 3)
+            rec = p
+            p += 1
+            cnt = 0
+            i = 0
+            for j in range(n):
+                for l in range(j + 1, n):
+                    if genome[pairs + i] > 0.5:
+                        if write:
+                            work[p] = j
+                            work[p + 1] = l
+                            work[p + 2] = genome[pairs + q + i]
+                        p += 3
+                        cnt += 1
+                    i += 1
+            if write:
+                work[rec] = cnt
     if write:
         work[w0] = t_cap
         work[w0 + 1] = p - w0
@@ -305,8 +351,10 @@ def _bound(genome: np.ndarray, g0: int, dims: np.ndarray) -> int:
     """An upper bound of the block size of any genome with this store depth (the plan at its largest)."""
     n_in, n_reg, n_out, n = dims[0], dims[1], dims[2], dims[3]
     t_cap = _max_lifespan(genome, g0, dims)
+    q = pair_count(dims)
+    pairs = (n_reg + n_out) * (1 + 3 * q) if q > 0 else 0
     return (HEADER + 2 * n_reg * t_cap + 2 * n_reg + n * (3 + 2 * n_in + 2 * n_reg) + (n_reg + n_out) * (1 + 2 * n)
-            + n)
+            + pairs + n)
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -337,7 +385,8 @@ def _iterate(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0
     n_in, n_reg, n_out, n, mode = dims[0], dims[1], dims[2], dims[3], dims[4]
     boolean_active = dims[5] == BOOLEAN_ACTIVE
     age_first = dims[6] == AGEING_PPSN2012
-    in_sz, reg_sz, out_sz = n + 1, 3 * n + 4, 2 * n + 3
+    q = pair_count(dims)
+    in_sz, reg_sz, out_sz = n + 1, 3 * n + 4 + 2 * q, 2 * n + 3 + 2 * q
     st = work[w0:]
     x = obs[o0:]
     y = outputs[u0:]
@@ -401,11 +450,15 @@ def _iterate(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0
             # a protein with lifespan 0 would expire before its first merge: the gene never emits, its store
             # stays empty and its activation is not needed
             gp += _U(2 * cnt)
+            if q > 0:
+                gp += _U(1 + 3 * int(st[gp]))
             continue
         m = 0.0
         for _ in range(cnt):
             m += st[gp + _1] * st[cell + _U(int(st[gp]))]
             gp += _2
+        if q > 0:
+            m, gp = _pair_sum(st, gp, cell, m)
         a = activation(m, genome[gene + alpha_at], genome[gene + alpha_at + _1])
         slots = ttl0 + _U(g * t_cap)
         vals = val0 + _U(g * t_cap)
@@ -425,6 +478,8 @@ def _iterate(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0
         for _ in range(cnt):
             m += st[gp + _1] * st[cell + _U(int(st[gp]))]
             gp += _2
+        if q > 0:
+            m, gp = _pair_sum(st, gp, cell, m)
         a = activation(m, genome[gene + alpha_at], genome[gene + alpha_at + _1])
         if a <= 0.0:
             v = 0.0
@@ -433,6 +488,18 @@ def _iterate(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0
         else:
             v = scalar_output(a, genome[gene + alpha_at + _2], mode)
         y[k] = y[k] + v if accumulate else v
+
+
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+def _pair_sum(st: np.ndarray, gp: int, cell: int, m: float) -> tuple[float, int]:
+    """Adds a promoter's sigma-pi terms sum V_jk S_j S_k (§8.2) to the matching score m, reading the plan's
+    (pairs, pairs x (j, k, V_jk)) record at ``st[gp:]``; returns m and the offset after the record."""
+    cnt = int(st[gp])
+    gp += _1
+    for _ in range(cnt):
+        m += st[gp + _2] * st[cell + _U(int(st[gp]))] * st[cell + _U(int(st[gp + _1]))]
+        gp += _3
+    return m, gp
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)

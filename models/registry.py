@@ -83,7 +83,8 @@ def build_model(spec, n_inputs: int, n_outputs: int, real_outputs: bool) -> Mode
                      ageing=AGEING_PPSN2012 if spec.protein_ageing == "ppsn2012" else AGEING_THESIS,
                      component_crossover=spec.crossover == "component",
                      negative_input_levels=spec.input_levels == "negative",
-                     iterations=spec.iterations, iteration_mean=spec.iteration_output == "mean")
+                     iterations=spec.iterations, iteration_mean=spec.iteration_output == "mean",
+                     sigma_pi=spec.promoter == "sigma-pi")
         kind = MODEL_IMRO_LANDSCAPE if spec.protein == "landscape" else MODEL_IMRO
         return Model(kind, cfg.dims(), cfg.layout(), spec.mutation_rate, spec.mutation_scales)
     if isinstance(spec, RNNSpec):

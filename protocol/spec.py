@@ -69,12 +69,19 @@ class IMROSpec(FrozenSpec):
                                                         "observation (§8.2, sixth point; direct proteins only)")
     iteration_output: Literal["last", "mean"] = Field(
         "last", description="with iterations > 1: the last iteration's outputs, or their mean (§8.2)")
+    promoter: Literal["weighted-sum", "sigma-pi"] = Field(
+        "weighted-sum", description="weighted-sum: m = sum_j M_j W_j S_j (§6.3.1); sigma-pi: plus masked "
+                                    "weighted products of state pairs, sum_jk P_jk V_jk S_j S_k (§8.2; direct "
+                                    "proteins only)")
 
     @model_validator(mode="after")
-    def _iterations_need_direct_proteins(self) -> "IMROSpec":
-        if self.iterations > 1 and self.protein != "direct":
-            raise ValueError("model.iterations > 1 needs model.protein = 'direct' (IMRO(Landscape) runs one "
-                             "iteration per control step)")
+    def _extensions_need_direct_proteins(self) -> "IMROSpec":
+        if self.protein != "direct":
+            if self.iterations > 1:
+                raise ValueError("model.iterations > 1 needs model.protein = 'direct' (IMRO(Landscape) runs one "
+                                 "iteration per control step)")
+            if self.promoter != "weighted-sum":
+                raise ValueError("model.promoter = 'sigma-pi' needs model.protein = 'direct'")
         return self
 
 

@@ -401,11 +401,13 @@ class RegulatoryGene:
     def __init__(self, mask, weights, alpha, theta, levels, beta, tau):
         self.mask, self.weights, self.alpha, self.theta = mask, weights, alpha, theta
         self.levels, self.beta, self.tau = levels, beta, tau
+        self.pairs = ([], [])
 
 
 class OutputGene:
     def __init__(self, mask, weights, alpha, theta, gamma):
         self.mask, self.weights, self.alpha, self.theta, self.gamma = mask, weights, alpha, theta, gamma
+        self.pairs = ([], [])
 
 
 def merge(proteins: list, n: int) -> list:
@@ -425,12 +427,18 @@ def merge(proteins: list, n: int) -> list:
     return state
 
 
-def matching_score(mask, weights, state) -> float:
-    """§6.3.1: m = sum_j M_j W_j S_j."""
+def matching_score(mask, weights, state, pairs=([], [])) -> float:
+    """§6.3.1: m = sum_j M_j W_j S_j; then the sigma-pi terms (§8.2) sum_{j<k} P_jk V_jk S_j S_k, the pairs
+    (j, k) in the order j = 0, k = 1..N-1; j = 1, k = 2..N-1; ..."""
     m = 0.0
     for mj, wj, sj in zip(mask, weights, state):
         if mj > 0.5:
             m += wj * sj
+    pair_mask, pair_weights = pairs
+    at = [(j, k) for j in range(len(state)) for k in range(j + 1, len(state))]
+    for pm, v, (j, k) in zip(pair_mask, pair_weights, at):
+        if pm > 0.5:
+            m += v * state[j] * state[k]
     return m
 
 
@@ -448,6 +456,7 @@ class IMRO:
         self.iterations = dims[7] if len(dims) > 8 else 1      # §8.2: iterations per control step
         self.iteration_mean = len(dims) > 8 and dims[8] == 1
         n = self.n
+        q = n * (n - 1) // 2 if len(dims) > 9 and dims[9] == 1 else 0     # §8.2: sigma-pi pairs
         pos = 0
 
         def take(k):
@@ -468,11 +477,13 @@ class IMRO:
             levels = take(lw)
             beta, tau = take(2)
             self.regulatory.append(RegulatoryGene(mask, weights, alpha, theta, levels, beta, tau))
+            self.regulatory[-1].pairs = (take(q), take(q))
         self.outputs = []
         for _ in range(self.n_out):
             mask, weights = take(n), take(n)
             alpha, theta, gamma = take(3)
             self.outputs.append(OutputGene(mask, weights, alpha, theta, gamma))
+            self.outputs[-1].pairs = (take(q), take(q))
         if pos != len(genome):
             raise ValueError(f"genome has {len(genome)} values, the layout {pos}")
         self.proteins: list[Protein] = []
@@ -512,14 +523,14 @@ class IMRO:
         emitted = []
         self.activations = []
         for g, gene in enumerate(self.regulatory):
-            a = activation(matching_score(gene.mask, gene.weights, state), gene.alpha, gene.theta)
+            a = activation(matching_score(gene.mask, gene.weights, state, gene.pairs), gene.alpha, gene.theta)
             self.activations.append(a)
             tau = math.floor(gene.tau)
             if a > 1e-9 and tau >= 1:
                 emitted.append(Protein(gene.levels, gene.beta * a, tau, f"reg{g}"))
         outs = []
         for gene in self.outputs:
-            a = activation(matching_score(gene.mask, gene.weights, state), gene.alpha, gene.theta)
+            a = activation(matching_score(gene.mask, gene.weights, state, gene.pairs), gene.alpha, gene.theta)
             self.activations.append(a)
             if a <= 0.0:
                 outs.append(0.0)                  # a deactivated output gene outputs 0 (§6.1.2)

@@ -44,6 +44,9 @@ MODELS = {"imro": {"name": "imro"}, "rnn": {"name": "rnn"},
 ITERATION_MODELS = {"imro-2-iterations-last": {"name": "imro", "iterations": 2},
                     "imro-3-iterations-mean": {"name": "imro", "iterations": 3, "iteration_output": "mean"}}
 ITERATION_PLANTS = ["spb", "dpb-nv-real", "acrobot", "pattern-3"]
+# §8.2's sigma-pi promoters, alone and with two iterations (the same plants)
+SIGMA_PI_MODELS = {"imro-sigma-pi": {"name": "imro", "promoter": "sigma-pi"},
+                   "imro-sigma-pi-2-iterations": {"name": "imro", "promoter": "sigma-pi", "iterations": 2}}
 
 # Step caps for the cross-check (the reference runs ~30-60 us per step): pole genomes that balance this long
 # end as timeouts, which covers that status too.
@@ -64,7 +67,7 @@ def _seeds(starts) -> np.ndarray:
     return np.zeros(len(starts), dtype=np.int64)
 
 def setup(plant_key: str, model_key: str):
-    spec = parse_spec({"plant": PLANTS[plant_key], "model": {**MODELS, **ITERATION_MODELS}[model_key]})
+    spec = parse_spec({"plant": PLANTS[plant_key], "model": {**MODELS, **ITERATION_MODELS, **SIGMA_PI_MODELS}[model_key]})
     task = build_task(spec.plant)
     model = build_model(spec.model, task.n_inputs, task.n_outputs, task.real_outputs)
     return spec, task, model
@@ -115,6 +118,36 @@ def test_random_genomes_compiled_rollout_equals_reference(plant_key, model_key):
 @pytest.mark.parametrize("plant_key", ITERATION_PLANTS)
 def test_imro_iterations_per_step_equal_reference(plant_key, model_key):
     cross_check_random_genomes(plant_key, model_key)
+
+
+@pytest.mark.parametrize("model_key", list(SIGMA_PI_MODELS))
+@pytest.mark.parametrize("plant_key", ITERATION_PLANTS)
+def test_imro_sigma_pi_promoters_equal_reference(plant_key, model_key):
+    cross_check_random_genomes(plant_key, model_key)
+
+
+def test_sigma_pi_hand_built_products():
+    """One output gene on N = 3 with no linear terms and only the pair (0, 2) masked in: m = V_02 S_0 S_2. The
+    input protein values beta x land at positions 0 and 2 (input i's level L_max at position i)."""
+    cfg = IMROConfig(n_inputs=3, n_outputs=1, n_regulatory=0, state_size=3, output_mode=imro.OUTPUT_REAL,
+                     sigma_pi=True)
+    layout = cfg.layout()
+    g = np.zeros(layout.size)
+    names = {n: i for i, n in enumerate(layout.names)}
+    for i in range(3):
+        g[names[f"in{i}.L[{i}]"]] = 128.0
+        g[names[f"in{i}.beta"]] = 1.0
+    g[names["out0.P[1]"]] = 1.0            # pairs in order (0, 1), (0, 2), (1, 2)
+    g[names["out0.V[1]"]] = 0.5
+    g[names["out0.alpha"]] = 1.0
+    dims = cfg.dims()
+    work = np.zeros(imro.work_size(g, dims))
+    imro.reset(g, dims, work)
+    out = np.zeros(1)
+    imro.step(g, dims, work, np.array([0.6, -5.0, 0.8]), out)
+    # theta = 0, gamma = 0: a = (tanh(alpha m) + 1) / 2 and the real output is a
+    assert out[0] == (math.tanh(0.5 * 0.6 * 0.8) + 1.0) / 2.0
+    assert work[-3:].tolist() == [0.6, -5.0, 0.8]
 
 
 def test_more_iterations_change_the_controller():

@@ -330,6 +330,24 @@ def test_one_mutation_scale_is_the_thesis_rule_bit_for_bit(layout, population):
     expected = layout.mutate(r, layout.crossover(r, a, a[::-1]), 0.1, scales=3)
     np.testing.assert_array_equal(model.offspring(np.random.default_rng(8), a, a[::-1]), expected)
 
+
+def test_sigma_pi_layout_appends_pair_mask_and_weights_to_each_gene():
+    """N = 8: 28 pairs; each regulatory and output gene gains a 28-bit mask (one mutation unit) and 28 weights in
+    [-1, 1] (W_max / beta_max) mutating by +-0.5, after its §6.3 parameters."""
+    plain = IMROConfig(n_inputs=N_IN, n_outputs=N_OUT).layout()
+    sp = IMROConfig(n_inputs=N_IN, n_outputs=N_OUT, sigma_pi=True).layout()
+    assert sp.size == plain.size + (N_REG + N_OUT) * 56
+    v = idx(sp, r"(reg|out)\d\.V\[\d+\]")
+    assert v.size == 3 * 28 and (sp.init_low[v] == -1).all() and (sp.init_high[v] == 1).all()
+    assert (sp.delta[v] == 0.5).all()
+    p = idx(sp, r"reg0\.P\[\d+\]")
+    assert p.size == 28 and sp.is_mask[p].all() and np.unique(sp.unit[p]).size == 1
+    assert sp.names.index("reg0.P[0]") == sp.names.index("reg0.tau") + 1
+    assert sp.names.index("out0.P[0]") == sp.names.index("out0.gamma") + 1
+    after = sp.mutate(np.random.default_rng(2), sp.random(np.random.default_rng(1), 500), 1.0)
+    before = sp.random(np.random.default_rng(1), 500)
+    assert ((after[:, p] != before[:, p]).sum(axis=1) == 1).all()
+
 # ---- crossover --------------------------------------------------------------------------------------------
 def test_uniform_crossover_unit_by_unit(layout):
     n = 4000

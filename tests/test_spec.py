@@ -104,6 +104,8 @@ def test_elitism_must_be_below_layer_size(elitism, layer_size):
     (base(model={"name": "imro", "iterations": 0}), ("model", "imro", "iterations")),
     (base(model={"name": "imro", "mutation_scales": 9}), ("model", "imro", "mutation_scales")),
     (base(model={"name": "imro", "iterations": 2, "protein": "landscape"}), ("model", "imro")),
+    (base(model={"name": "imro", "promoter": "sigma-pi", "protein": "landscape"}), ("model", "imro")),
+    (base(model={"name": "imro", "promoter": "sigma"}), ("model", "imro", "promoter")),
 ])
 def test_other_out_of_range_values_name_their_field(data, loc):
     locs, _ = refused(data)
