@@ -27,12 +27,11 @@ BEYOND = ROOT / "examples" / "beyond"
 # default every other is tested against). Rows: Table 6.2 IMRO double pole 100 % (1,677 evaluations) and single
 # pole 100 %; Table 7.2: no thesis model balances the double pole without velocities.
 TASKS: dict[str, tuple[tuple[int, int] | None, list[str]]] = {
-    "dpb": ((50, 50), ["dpb-default", "dpb-iterations-2", "dpb-no-regulatory"]),
-    "dpb-real": ((50, 50), ["dpb-real-default", "dpb-real-iterations-2"]),
-    "dpb-nv": ((0, 50), ["dpb-nv-default", "dpb-nv-iterations-2"]),
-    "spb": ((50, 50), ["spb-default", "spb-iterations-2"]),
-    "acrobot": (None, ["acrobot-default", "acrobot-iterations-2"]),
-    "pattern-3": (None, ["pattern-3-default", "pattern-3-iterations-2"]),
+    "dpb": ((50, 50), ["dpb-default", "dpb-iterations-2", "dpb-no-regulatory", "dpb-sigma-pi",
+                       "dpb-sigma-pi-iterations-2"]),
+    **{task: (row, [f"{task}-{c}" for c in ("default", "iterations-2", "sigma-pi", "sigma-pi-iterations-2")])
+       for task, row in (("dpb-real", (50, 50)), ("dpb-nv", (0, 50)), ("spb", (50, 50)), ("acrobot", None),
+                         ("pattern-3", None))},
 }
 
 
