@@ -25,13 +25,14 @@ BEYOND = ROOT / "examples" / "beyond"
 
 # task: the thesis's row as (solved, runs) or None, and the spec files of examples/beyond/ (the first is the §6.4
 # default every other is tested against). Rows: Table 6.2 IMRO double pole 100 % (1,677 evaluations) and single
-# pole 100 %; Table 7.2: no thesis model balances the double pole without velocities.
+# pole 100 %; Table 7.2: no thesis model balances the double pole without velocities; Table 6.1 pattern 3 100 %.
+# The acrobot (Table 6.3) has no success rate: its row is the shortest swing-up each run found.
 TASKS: dict[str, tuple[tuple[int, int] | None, list[str]]] = {
     "dpb": ((50, 50), ["dpb-default", "dpb-iterations-2", "dpb-no-regulatory", "dpb-sigma-pi",
                        "dpb-sigma-pi-iterations-2"]),
     **{task: (row, [f"{task}-{c}" for c in ("default", "iterations-2", "sigma-pi", "sigma-pi-iterations-2")])
        for task, row in (("dpb-real", (50, 50)), ("dpb-nv", (0, 50)), ("spb", (50, 50)), ("acrobot", None),
-                         ("pattern-3", None))},
+                         ("pattern-3", (50, 50)))},
 }
 
 
@@ -45,6 +46,13 @@ def run(name: str, runs: int | None, seed: int | None, jobs: int, db: str) -> li
     if proc.returncode != 0:
         raise SystemExit(f"{' '.join(cmd)} failed: {proc.stderr.strip().splitlines()[-1:]}")
     return json.loads(proc.stdout)["runs"]
+
+
+def shortest_swing_up(runs: list[dict]) -> str:
+    """Table 6.3's measure: per run, the steps of its best trajectory to the goal; mean (SD) [best, worst]."""
+    steps = [r["best_steps"] for r in runs]
+    return (f"{statistics.mean(steps):.1f} ({statistics.stdev(steps):.1f}) steps [{min(steps)}, {max(steps)}]"
+            if len(steps) > 1 else "-")
 
 
 def evaluations(runs: list[dict]) -> str:
@@ -69,7 +77,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--db", default="/tmp/beyond.sqlite")
     args = ap.parse_args(argv)
     thesis, names = TASKS[args.task]
-    print("| spec (examples/beyond/) | solved | evaluations to success mean (SD), median [best, worst] | "
+    measure = ("shortest swing-up mean (SD) [best, worst]" if args.task == "acrobot" else
+               "evaluations to success mean (SD), median [best, worst]")
+    print(f"| spec (examples/beyond/) | solved | {measure} | "
           "Fisher p vs default | Fisher p vs thesis |\n|---|---:|---|---:|---:|")
     base = None
     for name in names:
@@ -77,7 +87,8 @@ def main(argv: list[str] | None = None) -> int:
         solved = sum(r["solved"] for r in runs)
         base = base if base is not None else (solved, len(runs))
         p_thesis = f"{fisher(solved, len(runs), *thesis):.3g}" if thesis else "-"
-        print(f"| {name} | {solved}/{len(runs)} | {evaluations(runs)} | {fisher(solved, len(runs), *base):.3g} | "
+        measure = shortest_swing_up(runs) if args.task == "acrobot" else evaluations(runs)
+        print(f"| {name} | {solved}/{len(runs)} | {measure} | {fisher(solved, len(runs), *base):.3g} | "
               f"{p_thesis} |", flush=True)
     return 0
 
