@@ -146,9 +146,10 @@ class LayoutBuilder:
         for j, v in enumerate(values):
             self.scalar(f"{name}[{j}]", v, v, delta, integer=integer)
 
-    def mask(self, name: str, n: int) -> None:
+    def mask(self, name: str, n: int, *, clear: bool = False) -> None:
+        """n bits, one mutation unit (a mutation flips one of them); random bits, or all 0 with ``clear``."""
         for j in range(n):
-            self._rows.append((f"{name}[{j}]", 0.0, 1.0, True, 0.0, 0.0, 1.0, self._unit, True))
+            self._rows.append((f"{name}[{j}]", 0.0, 0.0 if clear else 1.0, True, 0.0, 0.0, 1.0, self._unit, True))
             self._xunit(j == 0)
         self._unit += 1
 

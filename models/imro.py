@@ -33,6 +33,7 @@ AGEING_THESIS = 0       # Alg. 6.1: inputs, merge, age, regulate (a protein of l
 AGEING_PPSN2012 = 1     # the ppsn2012 code: age, inputs, merge, regulate (merged tau - 1 times)
 ITERATIONS_AT = 7       # dims[7]: iterations per control step, dims[8]: 1 = output their mean (§8.2)
 SIGMA_PI_AT = 9         # dims[9]: 1 = sigma-pi promoters (§8.2): pair mask P and pair weights V after each gene
+RECEPTOR_AT = 10        # dims[10]: 1 = a receptor mask R[N] after the output genes (§8.2)
 
 
 @dataclass(frozen=True)
@@ -58,6 +59,7 @@ class IMROConfig:
     iterations: int = 1          # §8.2, sixth point: Alg. 6.1 iterations per control step
     iteration_mean: bool = False  # output the iterations' mean, not the last iteration's
     sigma_pi: bool = False       # §8.2, first point: promoters add masked weighted products of state pairs
+    receptor: bool = False       # §8.2, second point: cell positions reserved for regulatory proteins
 
     @property
     def input_beta_max(self) -> float:
@@ -69,7 +71,7 @@ class IMROConfig:
                          self.boolean_rule, self.ageing], dtype=np.int64)
 
     def dims(self) -> np.ndarray:
-        extra = [self.iterations, self.iteration_mean, self.sigma_pi]
+        extra = [self.iterations, self.iteration_mean, self.sigma_pi, self.receptor]
         return np.concatenate([self.base_dims(), np.array(extra, dtype=np.int64)])
 
     def layout(self) -> GenomeLayout:
@@ -94,6 +96,12 @@ class IMROConfig:
             with part:
                 b.scalar(f"out{k}.gamma", -1.0, 1.0, self.gamma_delta)
             self._pair_terms(b, part, f"out{k}")
+        if self.receptor:
+            # §8.2's receptor-like filter (after FGRN's receptor gene, §3.1.4): where R_j = 1 the input proteins
+            # take no part in the merge, so position j holds only regulatory proteins. R starts clear (a random
+            # genome's inputs reach the cell as in §6.3); a mutation flips one bit, as for a promoter mask.
+            with part:
+                b.mask("receptor.R", self.state_size, clear=True)
         return b.build()
 
     def _pair_terms(self, b: LayoutBuilder, part: "_Components", name: str) -> None:
@@ -267,15 +275,18 @@ def _plan(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: i
     reg0 = g0 + n_in * in_sz
     out0 = reg0 + n_reg * reg_sz
     t_cap = _max_lifespan(genome, g0, dims)
+    receptor = dims.shape[0] > RECEPTOR_AT and dims[RECEPTOR_AT] == 1
+    r0 = out0 + n_out * out_sz                  # the receptor mask, after the output genes
     p = w0 + HEADER + 2 * n_reg * t_cap + 2 * n_reg
     for j in range(n):
-        best = top_input_level(genome, g0, n_in, n, j)
+        reserved = receptor and genome[r0 + j] > 0.5   # §8.2: input proteins do not merge at j
+        best = 0.0 if reserved else top_input_level(genome, g0, n_in, n, j)
         rec = p
         p += 3
         wins = 0
         for i in range(n_in):
             lvl = genome[g0 + i * in_sz + j]
-            if lvl == best and lvl > 0.0:
+            if not reserved and lvl == best and lvl > 0.0:
                 if write:
                     work[p] = i
                     work[p + 1] = genome[g0 + i * in_sz + n]

@@ -73,6 +73,8 @@ class IMROSpec(FrozenSpec):
         "weighted-sum", description="weighted-sum: m = sum_j M_j W_j S_j (§6.3.1); sigma-pi: plus masked "
                                     "weighted products of state pairs, sum_jk P_jk V_jk S_j S_k (§8.2; direct "
                                     "proteins only)")
+    receptor: bool = Field(False, description="an evolved receptor mask R[N]: positions where R_j = 1 take no "
+                                              "input proteins, only regulatory ones (§8.2; direct proteins only)")
 
     @model_validator(mode="after")
     def _extensions_need_direct_proteins(self) -> "IMROSpec":
@@ -82,6 +84,8 @@ class IMROSpec(FrozenSpec):
                                  "iteration per control step)")
             if self.promoter != "weighted-sum":
                 raise ValueError("model.promoter = 'sigma-pi' needs model.protein = 'direct'")
+            if self.receptor:
+                raise ValueError("model.receptor = true needs model.protein = 'direct'")
         return self
 
 

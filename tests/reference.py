@@ -410,13 +410,16 @@ class OutputGene:
         self.pairs = ([], [])
 
 
-def merge(proteins: list, n: int) -> list:
-    """§6.2: per position, the mean value of the proteins with the highest level > 0 (else 0)."""
+def merge(proteins: list, n: int, reserved=()) -> list:
+    """§6.2: per position, the mean value of the proteins with the highest level > 0 (else 0); at ``reserved``
+    positions (§8.2's receptor) only regulatory proteins take part."""
     state = []
     for j in range(n):
         best = 0.0
         winners = []
         for p in proteins:
+            if j in reserved and p.source.startswith("in"):
+                continue
             lvl = p.levels[j]
             if lvl > best:
                 best = lvl
@@ -484,6 +487,8 @@ class IMRO:
             alpha, theta, gamma = take(3)
             self.outputs.append(OutputGene(mask, weights, alpha, theta, gamma))
             self.outputs[-1].pairs = (take(q), take(q))
+        receptor = take(n) if len(dims) > 10 and dims[10] == 1 else []       # §8.2: the receptor mask
+        self.reserved = {j for j, r in enumerate(receptor) if r > 0.5}
         if pos != len(genome):
             raise ValueError(f"genome has {len(genome)} values, the layout {pos}")
         self.proteins: list[Protein] = []
@@ -495,7 +500,7 @@ class IMRO:
         self.state = [0.0] * self.n
 
     def _cell_state(self) -> list:
-        return merge(self.proteins, self.n)
+        return merge(self.proteins, self.n, self.reserved)
 
     def _age(self) -> None:
         for p in self.proteins:

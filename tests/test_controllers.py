@@ -46,7 +46,9 @@ ITERATION_MODELS = {"imro-2-iterations-last": {"name": "imro", "iterations": 2},
 ITERATION_PLANTS = ["spb", "dpb-nv-real", "acrobot", "pattern-3"]
 # §8.2's sigma-pi promoters, alone and with two iterations (the same plants)
 SIGMA_PI_MODELS = {"imro-sigma-pi": {"name": "imro", "promoter": "sigma-pi"},
-                   "imro-sigma-pi-2-iterations": {"name": "imro", "promoter": "sigma-pi", "iterations": 2}}
+                   "imro-sigma-pi-2-iterations": {"name": "imro", "promoter": "sigma-pi", "iterations": 2},
+                   "imro-receptor": {"name": "imro", "receptor": True},
+                   "imro-receptor-sigma-pi": {"name": "imro", "receptor": True, "promoter": "sigma-pi"}}
 
 # Step caps for the cross-check (the reference runs ~30-60 us per step): pole genomes that balance this long
 # end as timeouts, which covers that status too.
@@ -67,16 +69,21 @@ def _seeds(starts) -> np.ndarray:
     return np.zeros(len(starts), dtype=np.int64)
 
 def setup(plant_key: str, model_key: str):
-    spec = parse_spec({"plant": PLANTS[plant_key], "model": {**MODELS, **ITERATION_MODELS, **SIGMA_PI_MODELS}[model_key]})
+    models = {**MODELS, **ITERATION_MODELS, **SIGMA_PI_MODELS}
+    spec = parse_spec({"plant": PLANTS[plant_key], "model": models[model_key]})
     task = build_task(spec.plant)
     model = build_model(spec.model, task.n_inputs, task.n_outputs, task.real_outputs)
     return spec, task, model
 
 
-def pick_genomes(task, model, seed: int, cap: int):
-    """Screen POOL random genomes with the compiled batch rollout; keep the longest PER_STATUS of each status."""
+def pick_genomes(task, model, seed: int, cap: int, receptor_bits: bool = False):
+    """Screen POOL random genomes with the compiled batch rollout; keep the longest PER_STATUS of each status.
+    With ``receptor_bits`` the receptor mask (which starts clear) gets random bits too."""
     rng = np.random.default_rng(seed)
     genomes = model.random(rng, POOL)
+    if receptor_bits:
+        cols = [i for i, name in enumerate(model.layout.names) if name.startswith("receptor.R")]
+        genomes[:, cols] = rng.integers(0, 2, size=(POOL, len(cols)))
     starts = task.starts(seed, 0, np.arange(POOL))
     fitness, steps, status = rollout_batch(model.kind, genomes, model.dims, task.plant, task.params,
                                            task.obs_spec, task.action_mode, starts, cap, task.target, _seeds(starts))
@@ -122,8 +129,36 @@ def test_imro_iterations_per_step_equal_reference(plant_key, model_key):
 
 @pytest.mark.parametrize("model_key", list(SIGMA_PI_MODELS))
 @pytest.mark.parametrize("plant_key", ITERATION_PLANTS)
-def test_imro_sigma_pi_promoters_equal_reference(plant_key, model_key):
-    cross_check_random_genomes(plant_key, model_key)
+def test_imro_sigma_pi_promoters_and_receptor_equal_reference(plant_key, model_key):
+    cross_check_random_genomes(plant_key, model_key, receptor_bits="receptor" in model_key)
+
+
+def test_receptor_keeps_input_proteins_out_of_reserved_positions():
+    """N = 3, input i at position i (beta 1); the output gene reads position 1 only. Reserving position 1 leaves
+    it empty (S_1 = 0), so the same genome's output changes from a(0.7) to a(0)."""
+    cfg = IMROConfig(n_inputs=2, n_outputs=1, n_regulatory=0, state_size=3, output_mode=imro.OUTPUT_REAL,
+                     receptor=True)
+    layout = cfg.layout()
+    names = {n: i for i, n in enumerate(layout.names)}
+    g = np.zeros(layout.size)
+    assert (layout.random(np.random.default_rng(0), 50)[:, [names[f"receptor.R[{j}]"] for j in range(3)]] == 0).all()
+    for i in range(2):
+        g[names[f"in{i}.L[{i}]"]] = 128.0
+        g[names[f"in{i}.beta"]] = 1.0
+    g[names["out0.M[1]"]] = 1.0
+    g[names["out0.W[1]"]] = 1.0
+    g[names["out0.alpha"]] = 1.0
+    dims = cfg.dims()
+    outputs = []
+    for reserved in (0.0, 1.0):
+        g[names["receptor.R[1]"]] = reserved
+        work = np.zeros(imro.work_size(g, dims))
+        imro.reset(g, dims, work)
+        out = np.zeros(1)
+        imro.step(g, dims, work, np.array([0.2, 0.7]), out)
+        outputs.append(out[0])
+        assert work[-3:].tolist() == ([0.2, 0.7, 0.0] if reserved == 0.0 else [0.2, 0.0, 0.0])
+    assert outputs == [(math.tanh(0.7) + 1.0) / 2.0, 0.5]
 
 
 def test_sigma_pi_hand_built_products():
@@ -163,10 +198,10 @@ def test_more_iterations_change_the_controller():
     assert not np.array_equal(steps[0], steps[1]) and not np.array_equal(steps[1], steps[2])
 
 
-def cross_check_random_genomes(plant_key: str, model_key: str) -> None:
+def cross_check_random_genomes(plant_key: str, model_key: str, receptor_bits: bool = False) -> None:
     spec, task, model = setup(plant_key, model_key)
     cap = CAPS.get(plant_key, task.max_steps)
-    picked = pick_genomes(task, model, seed=11 + len(plant_key), cap=cap)
+    picked = pick_genomes(task, model, seed=11 + len(plant_key), cap=cap, receptor_bits=receptor_bits)
     assert picked
     seen = set()
     for genome, start, fitness, steps, status in picked:

@@ -106,6 +106,7 @@ def test_elitism_must_be_below_layer_size(elitism, layer_size):
     (base(model={"name": "imro", "iterations": 2, "protein": "landscape"}), ("model", "imro")),
     (base(model={"name": "imro", "promoter": "sigma-pi", "protein": "landscape"}), ("model", "imro")),
     (base(model={"name": "imro", "promoter": "sigma"}), ("model", "imro", "promoter")),
+    (base(model={"name": "imro", "receptor": True, "protein": "landscape"}), ("model", "imro")),
 ])
 def test_other_out_of_range_values_name_their_field(data, loc):
     locs, _ = refused(data)
