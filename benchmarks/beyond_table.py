@@ -17,7 +17,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from scipy.stats import fisher_exact
+from scipy.stats import fisher_exact, ttest_ind_from_stats
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -26,7 +26,9 @@ BEYOND = ROOT / "examples" / "beyond"
 # task: the thesis's row as (solved, runs) or None, and the spec files of examples/beyond/ (the first is the §6.4
 # default every other is tested against). Rows: Table 6.2 IMRO double pole 100 % (1,677 evaluations) and single
 # pole 100 %; Table 7.2: no thesis model balances the double pole without velocities; Table 6.1 pattern 3 100 %.
-# The acrobot (Table 6.3) has no success rate: its row is the shortest swing-up each run found.
+# The acrobot (Table 6.3) has no success rate: its rows compare the shortest swing-up each run found, by Welch's
+# t-test, with the default's and with the thesis's IMRO row, 304.3 (41.2) steps over 50 runs.
+ACROBOT_THESIS = (304.3, 41.2, 50)
 TASKS: dict[str, tuple[tuple[int, int] | None, list[str]]] = {
     "dpb": ((50, 50), ["dpb-default", "dpb-iterations-2", "dpb-no-regulatory", "dpb-sigma-pi",
                        "dpb-sigma-pi-iterations-2"]),
@@ -48,11 +50,21 @@ def run(name: str, runs: int | None, seed: int | None, jobs: int, db: str) -> li
     return json.loads(proc.stdout)["runs"]
 
 
-def shortest_swing_up(runs: list[dict]) -> str:
-    """Table 6.3's measure: per run, the steps of its best trajectory to the goal; mean (SD) [best, worst]."""
+def swing_up_stats(runs: list[dict]) -> tuple[float, float, int]:
+    """Table 6.3's measure: per run, the steps of its best trajectory to the goal; (mean, SD, runs)."""
     steps = [r["best_steps"] for r in runs]
-    return (f"{statistics.mean(steps):.1f} ({statistics.stdev(steps):.1f}) steps [{min(steps)}, {max(steps)}]"
-            if len(steps) > 1 else "-")
+    return statistics.mean(steps), statistics.stdev(steps), len(steps)
+
+
+def shortest_swing_up(runs: list[dict]) -> str:
+    steps = [r["best_steps"] for r in runs]
+    mean, sd, _ = swing_up_stats(runs)
+    return f"{mean:.1f} ({sd:.1f}) steps [{min(steps)}, {max(steps)}]"
+
+
+def welch(a: tuple[float, float, int], b: tuple[float, float, int]) -> float:
+    """Welch's t-test of two means from (mean, SD, n)."""
+    return float(ttest_ind_from_stats(*a, *b, equal_var=False).pvalue)
 
 
 def evaluations(runs: list[dict]) -> str:
@@ -77,19 +89,25 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--db", default="/tmp/beyond.sqlite")
     args = ap.parse_args(argv)
     thesis, names = TASKS[args.task]
-    measure = ("shortest swing-up mean (SD) [best, worst]" if args.task == "acrobot" else
+    acrobot = args.task == "acrobot"
+    measure = ("shortest swing-up mean (SD) [best, worst]" if acrobot else
                "evaluations to success mean (SD), median [best, worst]")
+    test = "Welch" if acrobot else "Fisher"
     print(f"| spec (examples/beyond/) | solved | {measure} | "
-          "Fisher p vs default | Fisher p vs thesis |\n|---|---:|---|---:|---:|")
+          f"{test} p vs default | {test} p vs thesis |\n|---|---:|---|---:|---:|")
     base = None
     for name in names:
         runs = run(name, args.runs, args.seed, args.jobs, args.db)
         solved = sum(r["solved"] for r in runs)
-        base = base if base is not None else (solved, len(runs))
-        p_thesis = f"{fisher(solved, len(runs), *thesis):.3g}" if thesis else "-"
-        measure = shortest_swing_up(runs) if args.task == "acrobot" else evaluations(runs)
-        print(f"| {name} | {solved}/{len(runs)} | {measure} | {fisher(solved, len(runs), *base):.3g} | "
-              f"{p_thesis} |", flush=True)
+        if acrobot:
+            stats = swing_up_stats(runs)
+            base = base or stats
+            p_base, p_thesis, measure = welch(stats, base), welch(stats, ACROBOT_THESIS), shortest_swing_up(runs)
+        else:
+            base = base or (solved, len(runs))
+            p_base, p_thesis = fisher(solved, len(runs), *base), fisher(solved, len(runs), *thesis)
+            measure = evaluations(runs)
+        print(f"| {name} | {solved}/{len(runs)} | {measure} | {p_base:.3g} | {p_thesis:.3g} |", flush=True)
     return 0
 
 
