@@ -6,6 +6,10 @@ Genome: one float64 vector (:mod:`models.genome`), genes in the order inputs, re
     regulatory gene  mask M[N], weights W[N], alpha, theta, levels L[N], beta, tau -> 3N + 4 values
     output gene      mask M[N], weights W[N], alpha, theta, gamma                  -> 2N + 3 values
 
+§8.2's options, off by default (dims[7:11]): sigma-pi promoters append a pair mask P[Q] and pair weights V[Q]
+(Q = N(N-1)/2) to every regulatory and output gene; a receptor mask R[N] follows the output genes; k iterations
+of the control step below run per plant step, their last or mean outputs going to the plant.
+
 Control step (Alg. 6.1): input proteins (value beta * x, lifespan 1) join the stored proteins; merge into the
 cell state S; age (tau - 1, expired removed); each regulatory/output gene computes its matching score
 m = sum_j M_j W_j S_j (§6.3.1), its activation a (§6.3.2), and regulatory genes with a > 1e-9 emit a protein
@@ -222,7 +226,8 @@ def step(genome: np.ndarray, dims: np.ndarray, work: np.ndarray, obs: np.ndarray
 #   ttl[n_reg * T], value[n_reg * T], sum[n_reg], count[n_reg]: the protein store (as before);
 #   per position j: (w = input winners, c = regulatory candidates, input level), w x (input, beta),
 #   c x (gene, level);
-#   per regulatory then output gene: (k = mask size), k x (position, weight);
+#   per regulatory then output gene: (k = mask size), k x (position, weight), and with sigma-pi
+#   (p = masked pairs), p x (j, k, V_jk);
 #   S[N], the cell state: the block's last N values.
 # Integers are stored as float64 (exact). The public functions take whole arrays; the underscored ones take
 # offsets, so that the rollouts of a batch share flat buffers (an array view made in reference-counted code
