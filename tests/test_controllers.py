@@ -44,8 +44,8 @@ MODELS = {"imro": {"name": "imro"}, "rnn": {"name": "rnn"},
 ITERATION_MODELS = {"imro-2-iterations-last": {"name": "imro", "iterations": 2},
                     "imro-3-iterations-mean": {"name": "imro", "iterations": 3, "iteration_output": "mean"}}
 ITERATION_PLANTS = ["spb", "dpb-nv-real", "acrobot", "pattern-3"]
-# §8.2's sigma-pi promoters, alone and with two iterations (the same plants)
-SIGMA_PI_MODELS = {"imro-sigma-pi": {"name": "imro", "promoter": "sigma-pi"},
+# §8.2: sigma-pi promoters (alone, with two iterations) and the receptor (alone, with sigma-pi), same plants
+EXTENSION_MODELS = {"imro-sigma-pi": {"name": "imro", "promoter": "sigma-pi"},
                    "imro-sigma-pi-2-iterations": {"name": "imro", "promoter": "sigma-pi", "iterations": 2},
                    "imro-receptor": {"name": "imro", "receptor": True},
                    "imro-receptor-sigma-pi": {"name": "imro", "receptor": True, "promoter": "sigma-pi"}}
@@ -69,7 +69,7 @@ def _seeds(starts) -> np.ndarray:
     return np.zeros(len(starts), dtype=np.int64)
 
 def setup(plant_key: str, model_key: str):
-    models = {**MODELS, **ITERATION_MODELS, **SIGMA_PI_MODELS}
+    models = {**MODELS, **ITERATION_MODELS, **EXTENSION_MODELS}
     spec = parse_spec({"plant": PLANTS[plant_key], "model": models[model_key]})
     task = build_task(spec.plant)
     model = build_model(spec.model, task.n_inputs, task.n_outputs, task.real_outputs)
@@ -127,7 +127,7 @@ def test_imro_iterations_per_step_equal_reference(plant_key, model_key):
     cross_check_random_genomes(plant_key, model_key)
 
 
-@pytest.mark.parametrize("model_key", list(SIGMA_PI_MODELS))
+@pytest.mark.parametrize("model_key", list(EXTENSION_MODELS))
 @pytest.mark.parametrize("plant_key", ITERATION_PLANTS)
 def test_imro_sigma_pi_promoters_and_receptor_equal_reference(plant_key, model_key):
     cross_check_random_genomes(plant_key, model_key, receptor_bits="receptor" in model_key)
