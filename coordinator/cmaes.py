@@ -7,12 +7,15 @@ gene, around the centre of its initialisation range (``models.genome.GenomeLayou
 - real genes: ``centre + half_range * y``, clipped to the gene's clip bounds (infinite for these models);
 - integer genes (IMRO's levels): the same, rounded to the nearest integer;
 - boolean genes (promoter mask bits, init range [0, 1]): 1 when ``y > 0``, else 0 (the sign of the coordinate);
+  a mask that starts clear (IMRO's receptor, init range [0, 0]) is searched around 0 with half range 0.5: a bit
+  is set when ``y > 1``, so a random mean leaves most of it clear;
 - genes whose initialisation range is a single value (the IMRO input levels) are constants, not searched.
 
 So a sample with every ``y`` uniform in [-1, 1] is distributed like a random genome. Generation 0's mean is such
 a random point (from the run's generator) and ``sigma0`` is the initial step size in these units. When the
 ``cma`` package's own stopping rules fire (a flat fitness landscape, a collapsed step size), the search restarts
-from a new random mean with twice the population (IPOP), up to 32 times the first. The FGRN's variable-length genome is refused.
+from a new random mean with twice the population (IPOP), up to 32 times the first. The FGRN's variable-length
+genome is refused.
 
 Determinism: every normal draw comes from the run's ``np.random.Generator`` (cma's ``randn`` option; its global
 ``numpy.random`` seeding is switched off), so a run depends only on (seed, run), as for ALPS and the FGA. Every
@@ -45,7 +48,8 @@ class CMAES:
         self.rng = rng
         self._rng0 = rng.bit_generator.state
         self.centre = (layout.init_low + layout.init_high) / 2.0
-        self.half = (layout.init_high - layout.init_low) / 2.0
+        self.half = np.where(layout.is_mask & (layout.init_high == layout.init_low), 0.5,
+                             (layout.init_high - layout.init_low) / 2.0)
         self.free = np.nonzero(self.half > 0)[0]
         self.generation = 0
         self.restarts = 0

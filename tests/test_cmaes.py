@@ -37,6 +37,20 @@ def test_decoding_keeps_integers_masks_and_constants_in_the_layout():
     assert len(np.unique(genomes[:, ~const & ~layout.is_mask & ~layout.integer])) > 10   # real genes spread
 
 
+def test_a_receptor_that_starts_clear_is_still_searched():
+    """IMRO's receptor mask starts clear (init range [0, 0]) but is a searched gene: y = 0 decodes to clear bits,
+    y > 1 sets them."""
+    spec = parse_spec({"seed": 4, "plant": {"name": "single-pole"}, "model": {"name": "imro", "receptor": True},
+                       "search": {"name": "cma-es"}, "budget": {"evaluations": 600}})
+    search = _search(spec)
+    layout = search.model.layout
+    cols = np.array([i for i, n in enumerate(layout.names) if n.startswith("receptor.R")])
+    assert np.isin(cols, search.free).all()
+    y = np.zeros((2, len(search.free)))
+    y[1, np.searchsorted(search.free, cols)] = 1.5
+    g = search.decode(y)
+    assert (g[0, cols] == 0).all() and (g[1, cols] == 1).all()
+
 def test_a_run_depends_only_on_seed_and_run_not_on_interleaving_or_global_numpy_state():
     spec = _spec()
     alone = _search(spec, 1)
