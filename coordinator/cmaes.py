@@ -1,5 +1,5 @@
 """CMA-ES (Hansen and Ostermeier 2001) as a third search beside ALPS and the FGA, with IPOP restarts (Auger and
-Hansen 2005), through the ``cma`` package's ask/tell. Not in the thesis (§8.2 asks for other searches).
+Hansen 2005), through the ``cma`` package's ask/tell. Not in the thesis.
 
 CMA-ES samples real vectors; a fixed-layout genome (IMRO, IMRO(Landscape), the RNN) is decoded from one, gene by
 gene, around the centre of its initialisation range (``models.genome.GenomeLayout``):
