@@ -248,10 +248,17 @@ def pair_count(dims: np.ndarray) -> int:
     return 0
 
 
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+def gene_sizes(dims: np.ndarray) -> tuple[int, int, int]:
+    """Values per input, regulatory and output gene (module docstring); sigma-pi adds 2Q to the last two."""
+    n, q = dims[3], pair_count(dims)
+    return n + 1, 3 * n + 4 + 2 * q, 2 * n + 3 + 2 * q
+
+
 @njit(cache=True, error_model="numpy", _nrt=False)
 def _max_lifespan(genome: np.ndarray, g0: int, dims: np.ndarray) -> int:
     n_in, n_reg, n = dims[0], dims[1], dims[3]
-    in_sz, reg_sz = n + 1, 3 * n + 4 + 2 * pair_count(dims)
+    in_sz, reg_sz, _ = gene_sizes(dims)
     t = 1
     for g in range(n_reg):
         tau = int(genome[g0 + n_in * in_sz + g * reg_sz + 3 * n + 3])
@@ -276,7 +283,7 @@ def _plan(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: i
     """Size of the controller's block; with ``write``, writes the header and the plan into ``work[w0:]``."""
     n_in, n_reg, n_out, n = dims[0], dims[1], dims[2], dims[3]
     q = pair_count(dims)
-    in_sz, reg_sz, out_sz = n + 1, 3 * n + 4 + 2 * q, 2 * n + 3 + 2 * q
+    in_sz, reg_sz, out_sz = gene_sizes(dims)
     reg0 = g0 + n_in * in_sz
     out0 = reg0 + n_reg * reg_sz
     t_cap = _max_lifespan(genome, g0, dims)
@@ -326,7 +333,7 @@ def _plan(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: i
         if write:
             work[rec] = cnt
         if q > 0:   # sigma-pi: (pairs, pairs x (j, k, V_jk)), the pair block at the end of the gene
-            pairs = base + (3 * n + 4 if k < n_reg else 2 * n + 3)
+            pairs = base + (reg_sz if k < n_reg else out_sz) - 2 * q
             rec = p
             p += 1
             cnt = 0
@@ -381,10 +388,10 @@ def _step(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: i
     the thesis), the outputs of the last or, with dims[8] = 1, their mean (for boolean outputs: the share of
     iterations that said true, so bang-bang pushes with the majority)."""
     k = dims[ITERATIONS_AT] if dims.shape[0] > ITERATIONS_AT else 1
-    mean = k > 1 and dims[ITERATIONS_AT + 1] == 1
     if k == 1:                  # the thesis's case, with the accumulation compiled out
         _iterate(genome, g0, dims, work, w0, obs, o0, outputs, u0, False)
         return
+    mean = dims[ITERATIONS_AT + 1] == 1
     for i in range(k):
         _iterate(genome, g0, dims, work, w0, obs, o0, outputs, u0, mean and i > 0)
     if mean:
@@ -402,7 +409,7 @@ def _iterate(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0
     boolean_active = dims[5] == BOOLEAN_ACTIVE
     age_first = dims[6] == AGEING_PPSN2012
     q = pair_count(dims)
-    in_sz, reg_sz, out_sz = n + 1, 3 * n + 4 + 2 * q, 2 * n + 3 + 2 * q
+    in_sz, reg_sz, out_sz = gene_sizes(dims)
     st = work[w0:]
     x = obs[o0:]
     y = outputs[u0:]

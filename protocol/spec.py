@@ -34,6 +34,12 @@ SCHEMA_VERSION = 1
 PlantSpec = Annotated[Union[plant_specs()], Field(discriminator="name")]
 
 
+# IMRO's and the RNN's scale-first mutation option
+MutationScales = Annotated[int, Field(ge=1, le=8, description="1: a mutation step is uniform in [-delta, delta] "
+                                                              "(§6.4); k > 1: its range is first scaled by 10^-d, "
+                                                              "d uniform in {0, ..., k-1} (§8.2; Hornby 2009)")]
+
+
 class IMROSpec(FrozenSpec):
     """IMRO (§6.1-6.3) with the §6.4 constants."""
 
@@ -49,9 +55,7 @@ class IMROSpec(FrozenSpec):
                                                                  "the ppsn2012 code used 1)")
     gamma_mutation: float = Field(0.1, ge=0)
     mutation_rate: float = Field(0.1, ge=0, le=1)
-    mutation_scales: int = Field(
-        1, ge=1, le=8, description="1: a mutation step is uniform in [-delta, delta] (§6.4); k > 1: its range is "
-                                   "first scaled by 10^-d, d uniform in {0, ..., k-1} (§8.2; Hornby 2009)")
+    mutation_scales: MutationScales = 1
     boolean_output: Literal["gamma", "active"] = Field(
         "gamma", description="gamma: the §6.3.4 threshold rule; active: output true when the gene is active "
                              "(the ppsn2012 code)")
@@ -95,9 +99,7 @@ class RNNSpec(FrozenSpec):
     name: Literal["rnn"]
     neurons: int = Field(5, ge=1, le=256)
     mutation_rate: float = Field(0.1, ge=0, le=1)
-    mutation_scales: int = Field(
-        1, ge=1, le=8, description="1: a mutation step is uniform in [-delta, delta] (§6.4); k > 1: its range is "
-                                   "first scaled by 10^-d, d uniform in {0, ..., k-1} (§8.2; Hornby 2009)")
+    mutation_scales: MutationScales = 1
 
 
 class FGRNSpec(FrozenSpec):

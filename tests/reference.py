@@ -398,16 +398,16 @@ class InputGene:
 
 
 class RegulatoryGene:
-    def __init__(self, mask, weights, alpha, theta, levels, beta, tau):
+    def __init__(self, mask, weights, alpha, theta, levels, beta, tau, pairs=([], [])):
         self.mask, self.weights, self.alpha, self.theta = mask, weights, alpha, theta
         self.levels, self.beta, self.tau = levels, beta, tau
-        self.pairs = ([], [])
+        self.pairs = pairs                        # sigma-pi (§8.2): (pair mask P, pair weights V)
 
 
 class OutputGene:
-    def __init__(self, mask, weights, alpha, theta, gamma):
+    def __init__(self, mask, weights, alpha, theta, gamma, pairs=([], [])):
         self.mask, self.weights, self.alpha, self.theta, self.gamma = mask, weights, alpha, theta, gamma
-        self.pairs = ([], [])
+        self.pairs = pairs
 
 
 def merge(proteins: list, n: int, reserved=()) -> list:
@@ -479,14 +479,14 @@ class IMRO:
             alpha, theta = take(2)
             levels = take(lw)
             beta, tau = take(2)
-            self.regulatory.append(RegulatoryGene(mask, weights, alpha, theta, levels, beta, tau))
-            self.regulatory[-1].pairs = (take(q), take(q))
+            pairs = (take(q), take(q))
+            self.regulatory.append(RegulatoryGene(mask, weights, alpha, theta, levels, beta, tau, pairs))
         self.outputs = []
         for _ in range(self.n_out):
             mask, weights = take(n), take(n)
             alpha, theta, gamma = take(3)
-            self.outputs.append(OutputGene(mask, weights, alpha, theta, gamma))
-            self.outputs[-1].pairs = (take(q), take(q))
+            pairs = (take(q), take(q))
+            self.outputs.append(OutputGene(mask, weights, alpha, theta, gamma, pairs))
         receptor = take(n) if len(dims) > 10 and dims[10] == 1 else []       # §8.2: the receptor mask
         self.reserved = {j for j, r in enumerate(receptor) if r > 0.5}
         if pos != len(genome):
