@@ -89,24 +89,26 @@ class ALPS:
         """Next generation's genomes float64[B, G] in evaluation order, and their known fitness (NaN = evaluate)."""
         if self._pending is not None:
             raise RuntimeError("ask() called twice without tell()")
-        size = self.model.layout.size
         none = np.zeros(0, dtype=np.int64)
         pending: list[tuple[int, Layer, np.ndarray, np.ndarray, np.ndarray]] = []
+        # every new layer has layer_size rows (elites + children), written straight into the generation's array
+        n = self.spec.layer_size
+        genomes = np.empty((n * max(1, len(self.layers)), self.model.layout.size))
+        rows = iter(range(0, genomes.shape[0], n))
         if not self.layers:
-            pending.append((0, self._random_layer(), none, none, none))
+            pending.append((0, self._random_layer(genomes[:n]), none, none, none))
         else:
             self.generation += 1
             reset = self.generation % self.spec.age_gap == 0
             for i in range(len(self.layers) - 1, -1, -1):
+                out = genomes[(r := next(rows)):r + n]
                 if i == 0 and reset:
                     self._retired = self.layers[0]
-                    pending.append((0, self._random_layer(), none, none, none))
+                    pending.append((0, self._random_layer(out), none, none, none))
                 else:
-                    pending.append((i, *self._offspring(i)))
+                    pending.append((i, *self._offspring(i, out)))
         self._pending = pending
-        genomes = np.concatenate([p[1].genomes for p in pending]) if pending else np.zeros((0, size))
-        known = np.concatenate([p[1].fitness for p in pending])
-        return genomes, known
+        return genomes, np.concatenate([p[1].fitness for p in pending])
 
     def tell(self, fitness: np.ndarray) -> None:
         """Fitness of every genome returned by the last ``ask``, in the same order."""
@@ -142,46 +144,40 @@ class ALPS:
         self._pending = None
 
     # ---- internals -------------------------------------------------------------------------------------
-    def _random_layer(self) -> Layer:
+    def _random_layer(self, out: np.ndarray | None = None) -> Layer:
+        """A layer of random genomes (written into ``out`` when given)."""
         n = self.spec.layer_size
-        return Layer(self.model.random(self.rng, n), np.full(n, np.nan), np.zeros(n, dtype=np.int64))
+        genomes = self.model.random(self.rng, n)
+        if out is not None:
+            out[:] = genomes
+            genomes = out
+        return Layer(genomes, np.full(n, np.nan), np.zeros(n, dtype=np.int64))
 
-    def _offspring(self, i: int) -> tuple[Layer, np.ndarray, np.ndarray, np.ndarray]:
-        """New layer i: elites of layer i, then children of parents from layers i and i - 1. Returns the
-        layer, the elites' indices in layer i, and the parents used from layer i and from layer i - 1."""
+    def _offspring(self, i: int, out: np.ndarray) -> tuple[Layer, np.ndarray, np.ndarray, np.ndarray]:
+        """New layer i, written into ``out`` (layer_size rows): elites of layer i, then children of parents from
+        layers i and i - 1. Returns the layer, the elites' indices in layer i, and the parents used from layer i
+        and from layer i - 1."""
         spec = self.spec
         cur = self.layers[i]
-        use_below = i > 0 and spec.parents_from_layer_below
         n_cur = len(cur)
         n_elite = min(self.elitism, n_cur)
-        order = cur.ranked()
-        elite_idx = order[:n_elite]
         n_children = spec.layer_size - n_elite
-        none = np.zeros(0, dtype=np.int64)
-        below = self.layers[i - 1] if use_below else None
+        below = self.layers[i - 1] if i > 0 and spec.parents_from_layer_below else None
         if n_cur == 0 and (below is None or len(below) == 0):
+            none = np.zeros(0, dtype=np.int64)
             child = self._random_layer().take(np.arange(n_children))
-            own, under = none, none
+            children, child_age, elite_idx, own, under = child.genomes, child.age, none, none, none
         else:
-            top = order[:self._n_top(n_cur)]
-            if below is not None:
-                pool = cur.concat(below)
-                top = np.concatenate([top, below.ranked()[:self._n_top(len(below))] + n_cur])
-            else:
-                pool = cur
-            p1, p2 = _parents(bitgen.handle(self.rng), pool.fitness, top, n_children, spec.tournament,
-                              spec.random_parent_probability)
-            genomes = self.model.offspring(self.rng, pool.genomes[p1], pool.genomes[p2])
-            child = Layer(genomes, np.full(n_children, np.nan), np.maximum(pool.age[p1], pool.age[p2]) + 1)
-            bred = np.zeros(len(pool), dtype=bool)
-            bred[p1] = True
-            bred[p2] = True
-            used = np.flatnonzero(bred)
-            split = np.searchsorted(used, n_cur)
-            own, under = used[:split], used[split:] - n_cur
+            pool = cur.concat(below) if below is not None else cur
+            elite_idx, p1, p2, child_age, own, under = _plan(
+                bitgen.handle(self.rng), pool.fitness, pool.age, n_cur, n_elite, self._n_top(n_cur),
+                self._n_top(len(pool) - n_cur), n_children, spec.tournament, spec.random_parent_probability)
+            children = self.model.offspring(self.rng, pool.genomes, p1, p2)
+        out[:n_elite] = cur.genomes[elite_idx]
+        out[n_elite:] = children
         known = cur.fitness[elite_idx] if self.deterministic else np.full(n_elite, np.nan)
-        elites = Layer(cur.genomes[elite_idx], known, cur.age[elite_idx])
-        new = elites.concat(child) if n_children else elites
+        new = Layer(out, np.concatenate([known, np.full(n_children, np.nan)]),
+                    np.concatenate([cur.age[elite_idx], child_age]))
         return new, elite_idx, own, under
 
     def _n_top(self, n: int) -> int:
@@ -237,7 +233,58 @@ class ALPS:
                  "mean_age": float(l.age.mean()) if len(l) else None} for i, l in enumerate(self.layers)]
 
 
-# ---- parent selection (compiled: per child, the draws numpy's calls would make, from the run's Generator) -------
+# ---- breeding plan and parent selection (compiled: the draws numpy's calls would make, from the run's Generator) --
+@njit(cache=True, nogil=True)
+def _plan(h: np.ndarray, fitness: np.ndarray, age: np.ndarray, n_cur: int, n_elite: int, n_top_cur: int,
+          n_top_below: int, n: int, tournament: int, p_random: float):
+    """Who breeds a new layer from a pool of the layer (rows ``[0, n_cur)``) then the layer below: the layer's
+    ``n_elite`` best (:func:`_rank`), the ``n`` children's parents (:func:`_parents`, over the best ``n_top_cur``
+    of the layer and ``n_top_below`` of the layer below) and ages (the older parent's + 1), and the parents used
+    from the layer and from the layer below (sorted indices within each)."""
+    order = _rank(fitness[:n_cur], age[:n_cur])
+    below = _rank(fitness[n_cur:], age[n_cur:])
+    top = np.concatenate((order[:n_top_cur], below[:n_top_below] + n_cur))
+    p1, p2 = _parents(h, fitness, top, n, tournament, p_random)
+    child_age = np.maximum(age[p1], age[p2]) + 1
+    bred = np.zeros(fitness.shape[0], dtype=np.bool_)
+    bred[p1] = True
+    bred[p2] = True
+    used = np.flatnonzero(bred)
+    split = np.searchsorted(used, n_cur)
+    return order[:n_elite].copy(), p1, p2, child_age, used[:split].copy(), used[split:] - n_cur
+
+
+@njit(cache=True, nogil=True)
+def _rank(fitness: np.ndarray, age: np.ndarray) -> np.ndarray:
+    """:meth:`Layer.ranked` compiled: indices best first (NaN last, as numpy sorts), ties to the older, then to
+    the earlier; an insertion sort (layers are a few dozen)."""
+    n = fitness.shape[0]
+    order = np.arange(n)
+    for k in range(1, n):
+        x = order[k]
+        j = k - 1
+        while j >= 0 and _ranks_before(fitness, age, x, order[j]):
+            order[j + 1] = order[j]
+            j -= 1
+        order[j + 1] = x
+    return order
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _ranks_before(fitness: np.ndarray, age: np.ndarray, a: int, b: int) -> bool:
+    """Whether individual ``a`` ranks strictly before ``b``: higher fitness (a NaN after every number), then
+    older, then the smaller index."""
+    fa, fb = fitness[a], fitness[b]
+    if np.isnan(fa) or np.isnan(fb):
+        if np.isnan(fa) != np.isnan(fb):
+            return np.isnan(fb)
+    elif fa != fb:
+        return fa > fb
+    if age[a] != age[b]:
+        return age[a] > age[b]
+    return a < b
+
+
 @njit(cache=True, nogil=True)
 def _parents(h: np.ndarray, fitness: np.ndarray, top: np.ndarray, n: int, tournament: int,
              p_random: float) -> tuple[np.ndarray, np.ndarray]:

@@ -42,7 +42,8 @@ __all__ = ["WorkItem", "Lease", "Outcome", "FinishedItem", "Dispatcher"]
 
 @dataclass(frozen=True, eq=False)
 class WorkItem:
-    """One block of genomes to evaluate. Arrays are copied once, made read-only, and checked on creation.
+    """One block of genomes to evaluate. Arrays are made read-only (copied unless given as arrays that own their
+    data), and checked on creation.
 
     Attributes:
         key: hashable id of the piece of work, e.g. ``(experiment, run, generation, chunk)``.
@@ -94,7 +95,11 @@ class WorkItem:
 
 
 def _frozen(a: Any, dtype: type) -> np.ndarray:
-    out = np.array(a, dtype=dtype, copy=True, order="C")
+    """A read-only C array of ``a``: ``a`` itself when it owns its data in that form (it is frozen: a batch of
+    770 kB is then not copied once more), else a copy; a view is always copied, as its base stays writable."""
+    out = np.ascontiguousarray(a, dtype=dtype)
+    if out.base is not None:
+        out = out.copy()
     out.setflags(write=False)
     return out
 

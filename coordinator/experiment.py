@@ -151,17 +151,17 @@ class RunDriver:
         start = self._done
         # a deterministic elite keeps its known fitness: re-running it would give the same outcome
         f = fitness[start:start + n]
-        success = self.task.solved(f)
         budget = self.spec.budget
-        index = self.used + 1 + np.arange(n)      # 1-based evaluation indices
-        hits = np.flatnonzero(success)
-        # the budget in force at each row: a first success (with stop_at_success) lowers it from its row on
-        limit = np.full(n, self.limit, dtype=np.int64)
+        hits = np.flatnonzero(self.task.solved(f))
+        # the row that reaches the budget: the budget in force is lowered by a first success (with
+        # stop_at_success) from that success's row on; rows are 1-based evaluations used + 1 + k
+        over = self.limit - self.used - 1
         if self.solved_at is None and hits.size and budget.stop_at_success:
-            limit[hits[0]:] = min(self.limit, int(index[hits[0]]) + budget.after_success)
-        over = np.flatnonzero(index >= limit)
-        stopped = n == 0 or over.size > 0
-        n = int(over[0]) + 1 if over.size else n   # rows processed: up to the one that reaches the budget
+            h = int(hits[0])
+            over = min(over, max(h, min(self.limit, self.used + 1 + h + budget.after_success) - self.used - 1))
+        stopped = n == 0 or over < n
+        n = min(n, max(over, 0) + 1)              # rows processed: up to the one that reaches the budget
+        index = self.used + 1 + np.arange(n)      # 1-based evaluation indices
         f = f[:n]
         # a row improves on the best so far (NaN never does); the curve gets every improvement in row order
         improved = np.flatnonzero(f > np.fmax.accumulate(np.concatenate(([self.best], f)))[:-1])

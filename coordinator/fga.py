@@ -104,7 +104,7 @@ class FGA:
         shape = (spec.children, 2)
         anyone = rng.random(shape) < spec.random_parent_probability
         idx = np.where(anyone, rng.integers(n, size=shape), rng.integers(top, size=shape))
-        return self.model.offspring(rng, self.genomes[idx[:, 0]], self.genomes[idx[:, 1]])
+        return self.model.offspring(rng, self.genomes, idx[:, 0], idx[:, 1])
 
     def __len__(self) -> int:
         return self.fitness.shape[0]

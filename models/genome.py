@@ -9,17 +9,15 @@ crossed IMRO genes). Genomes travel as plain arrays.
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 
 from models import bitgen
-from models.genome_mutation import mutate_into
+from models.genome_mutation import breed
 
 __all__ = ["GenomeLayout", "LayoutBuilder"]
-
-_NO_DECADES = np.zeros((0, 0), dtype=np.int64)
-
 
 @dataclass(frozen=True, eq=False)
 class GenomeLayout:
@@ -44,7 +42,7 @@ class GenomeLayout:
     def n_units(self) -> int:
         return int(self.unit.max()) + 1 if self.size else 0
 
-    @property
+    @functools.cached_property
     def n_crossover_units(self) -> int:
         return int(self.crossover_unit.max()) + 1 if self.size else 0
 
@@ -62,19 +60,28 @@ class GenomeLayout:
         ``scales`` > 1 (§8.2, third point; Hornby 2009): each scalar step first draws its scale 10^-d, d uniform
         in {0, ..., scales - 1}, then its value in that range (one more matrix of draws, after the two of the
         single-scale rule, so ``scales = 1`` keeps the thesis's random stream)."""
-        g = np.array(genomes, dtype=np.float64, copy=True, order="C")
-        hit = rng.random(g.shape)
-        uniform = rng.random(g.shape)
-        decades = rng.integers(0, scales, size=g.shape) if scales > 1 else _NO_DECADES
-        positions, starts = self._mask_table
-        mutate_into(bitgen.handle(rng), g, hit, uniform, decades, float(rate), self.is_mask, self.delta,
-                    self.integer, self.clip_low, self.clip_high, positions, starts)  # models.genome_mutation
-        return g
+        rows = np.arange(genomes.shape[0], dtype=np.int64)
+        return self._breed(rng, genomes, rows, rows, False, True, rate, scales)
 
     def crossover(self, rng: np.random.Generator, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Uniform crossover: each crossover unit of each child comes from ``a`` or ``b`` with p = 0.5."""
-        take_a = rng.random((a.shape[0], self.n_crossover_units)) < 0.5
-        return np.where(take_a[:, self.crossover_unit], a, b)
+        rows = np.arange(a.shape[0], dtype=np.int64)
+        return self._breed(rng, np.concatenate([a, b]), rows, rows + a.shape[0], True, False, 0.0, 1)
+
+    def offspring(self, rng: np.random.Generator, pool: np.ndarray, p1: np.ndarray, p2: np.ndarray, rate: float,
+                  scales: int = 1) -> np.ndarray:
+        """Children of the parent rows ``p1[i]`` and ``p2[i]`` of ``pool``: :meth:`crossover`, then
+        :meth:`mutate`, in one compiled call (the same children and random stream as the two calls)."""
+        return self._breed(rng, pool, p1, p2, True, True, rate, scales)
+
+    def _breed(self, rng: np.random.Generator, pool: np.ndarray, p1: np.ndarray, p2: np.ndarray, cross: bool,
+               mutate: bool, rate: float, scales: int) -> np.ndarray:
+        """:func:`models.genome_mutation.breed` on this layout."""
+        positions, starts = self._mask_table
+        return breed(bitgen.handle(rng), np.ascontiguousarray(pool, dtype=np.float64),
+                     np.asarray(p1, dtype=np.int64), np.asarray(p2, dtype=np.int64), self.crossover_unit,
+                     self.n_crossover_units if cross else 0, mutate, float(rate), int(scales), self.is_mask,
+                     self.delta, self.integer, self.clip_low, self.clip_high, positions, starts)
 
     @property
     def _mask_units(self) -> list[np.ndarray]:

@@ -1,7 +1,9 @@
-"""The compiled body of :meth:`models.genome.GenomeLayout.mutate`: one call per population instead of a dozen
-numpy calls per mask unit. With the two uniform matrices drawn by numpy (``random((n, size))`` twice), it draws
-per mask unit what ``random(n)`` and ``integers(0, P, size=n)`` would (:mod:`models.bitgen`), in the same order,
-and does the numpy formulation's arithmetic, so mutated genomes are bit-identical.
+"""The compiled bodies of :meth:`models.genome.GenomeLayout.crossover`, ``mutate`` and ``offspring``: one call per
+population instead of a dozen numpy calls per mask unit. :func:`breed` draws from the run's bit generator
+(:mod:`models.bitgen`) exactly what the numpy formulation draws, in its order: the crossover's
+``random((n, units))``, the mutation's ``random((n, size))`` twice (and ``integers(0, k, size=(n, size))`` for
+k mutation scales), then per mask unit ``random(n)`` and ``integers(0, P, size=n)``; and it does that
+formulation's arithmetic, so children are bit-identical to it (tests/test_genome_mutation.py).
 """
 from __future__ import annotations
 
@@ -10,7 +12,7 @@ from numba import njit
 
 from models import bitgen
 
-__all__ = ["mutate_into", "scaled_delta"]
+__all__ = ["breed", "mutate_into", "scaled_delta"]
 
 
 @njit(cache=True, nogil=True)
@@ -61,3 +63,42 @@ def mutate_into(h: np.ndarray, g: np.ndarray, hit: np.ndarray, uniform: np.ndarr
             if flip[i] < rate:
                 col = mask_positions[start + which[i]]
                 g[i, col] = 1.0 - g[i, col]
+
+
+@njit(cache=True, nogil=True)
+def breed(h: np.ndarray, pool: np.ndarray, p1: np.ndarray, p2: np.ndarray, crossover_unit: np.ndarray,
+          n_crossover_units: int, mutate: bool, rate: float, scales: int, is_mask: np.ndarray, delta: np.ndarray,
+          integer: np.ndarray, clip_low: np.ndarray, clip_high: np.ndarray, mask_positions: np.ndarray,
+          mask_starts: np.ndarray) -> np.ndarray:
+    """Children float64[n, size] of the parent rows ``p1[i]``, ``p2[i]`` of ``pool``: uniform crossover of the
+    crossover units (unit u of child i from ``p1[i]`` when its draw is below 0.5; no draws and child = ``p1[i]``
+    when ``n_crossover_units`` is 0), then, when ``mutate``, :func:`mutate_into` with ``scales`` mutation scales,
+    its draws made here in numpy's order."""
+    n, size = p1.shape[0], pool.shape[1]
+    out = np.empty((n, size))
+    take_a = np.empty((n, n_crossover_units))
+    for i in range(n):
+        for u in range(n_crossover_units):
+            take_a[i, u] = bitgen.random(h)
+    for i in range(n):
+        for j in range(size):
+            src = p1[i] if n_crossover_units == 0 or take_a[i, crossover_unit[j]] < 0.5 else p2[i]
+            out[i, j] = pool[src, j]
+    if not mutate:
+        return out
+    hit = np.empty((n, size))
+    uniform = np.empty((n, size))
+    for i in range(n):
+        for j in range(size):
+            hit[i, j] = bitgen.random(h)
+    for i in range(n):
+        for j in range(size):
+            uniform[i, j] = bitgen.random(h)
+    decades = np.zeros((n if scales > 1 else 0, size), dtype=np.int64)
+    if scales > 1:
+        for i in range(n):
+            for j in range(size):
+                decades[i, j] = bitgen.integers(h, scales)
+    mutate_into(h, out, hit, uniform, decades, rate, is_mask, delta, integer, clip_low, clip_high, mask_positions,
+                mask_starts)
+    return out

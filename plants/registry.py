@@ -10,6 +10,7 @@ import functools
 from types import ModuleType
 
 import numpy as np
+from numba import njit
 
 from plants import acrobot, cartpole, gymnasium_plant, mountain_car, patterns, pendulum, pi
 from plants.cartpole import GENERALISATION_STEPS, RANDOM_START_RANGES, WHITLEY_FRACTIONS, whitley_grid
@@ -63,13 +64,21 @@ def build_task(spec) -> Task:
 def evaluation_seeds(seed: int, run: int, indices: np.ndarray) -> np.ndarray:
     """int64[len(indices)] seeds of the evaluations' own random streams (stochastic gene activation, §3.1.4):
     a pure function of (experiment seed, run, evaluation index), like the start states: the splitmix64 finaliser
-    of (a per-run key from SeedSequence([seed, run, 1])) + index, vectorised (the coordinator derives one per
-    evaluation, so a SeedSequence per row would cost more than dispatching it)."""
-    z = _run_key(seed, run) + np.asarray(indices, dtype=np.uint64) * np.uint64(0x9E3779B97F4A7C15)
-    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-    z = z ^ (z >> np.uint64(31))
-    return (z >> np.uint64(1)).astype(np.int64)
+    of (a per-run key from SeedSequence([seed, run, 1])) + index, shifted right by one (the coordinator derives
+    one per evaluation, so a SeedSequence per row would cost more than dispatching it)."""
+    return _splitmix64(_run_key(seed, run), np.asarray(indices, dtype=np.int64))
+
+
+@njit(cache=True, nogil=True)
+def _splitmix64(key: np.uint64, indices: np.ndarray) -> np.ndarray:
+    out = np.empty(indices.shape[0], dtype=np.int64)
+    for i in range(indices.shape[0]):
+        z = key + np.uint64(indices[i]) * np.uint64(0x9E3779B97F4A7C15)
+        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        z = z ^ (z >> np.uint64(31))
+        out[i] = np.int64(z >> np.uint64(1))
+    return out
 
 
 @functools.lru_cache(maxsize=4096)

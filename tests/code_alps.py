@@ -59,8 +59,9 @@ class CodeALPS:
             first.append(pool[i])
             second.append(pool[j])
         if first:
-            kids = self.model.offspring(self.rng, np.array([p.genome for p in first]),
-                                        np.array([p.genome for p in second]))
+            k = len(first)
+            kids = self.model.offspring(self.rng, np.array([p.genome for p in first + second]), np.arange(k),
+                                        np.arange(k, 2 * k))
             new += [_Individual(k, max(a.age, b.age) + 1) for k, a, b in zip(kids, first, second)]
         return new
 

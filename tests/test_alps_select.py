@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from coordinator.alps import ALPS, Layer, _parents
+from coordinator.alps import ALPS, Layer, _parents, _rank
 from models.bitgen import handle
 from protocol.spec import ALPSSpec
 from toys import ToyModel
@@ -35,16 +35,37 @@ def reference_parents(rng, fitness, top, n, tournament, p_random):
 
 
 class ReferenceALPS(ALPS):
-    """ALPS with the reference selection, and parents aged by set membership (np.isin) in ``tell``."""
+    """ALPS with the numpy formulation of breeding (layers ranked by lexsort, the reference selection, parents
+    marked in a boolean mask) and parents aged by set membership (np.isin) in ``tell``."""
 
-    def _offspring(self, i: int):
-        import coordinator.alps as alps
-        saved = alps._parents
-        alps._parents = lambda h, *args: reference_parents(self.rng, *args)   # h: this search's bit generator
-        try:
-            return super()._offspring(i)
-        finally:
-            alps._parents = saved
+    def _offspring(self, i: int, out: np.ndarray):
+        spec, cur = self.spec, self.layers[i]
+        below = self.layers[i - 1] if i > 0 and spec.parents_from_layer_below else None
+        n_cur = len(cur)
+        n_elite = min(self.elitism, n_cur)
+        order = cur.ranked()
+        elite_idx = order[:n_elite]
+        n_children = spec.layer_size - n_elite
+        none = np.zeros(0, dtype=np.int64)
+        if n_cur == 0 and (below is None or len(below) == 0):
+            child = self._random_layer().take(np.arange(n_children))
+            own, under = none, none
+        else:
+            top = order[:self._n_top(n_cur)]
+            pool = cur
+            if below is not None:
+                pool = cur.concat(below)
+                top = np.concatenate([top, below.ranked()[:self._n_top(len(below))] + n_cur])
+            p1, p2 = reference_parents(self.rng, pool.fitness, top, n_children, spec.tournament,
+                                       spec.random_parent_probability)
+            genomes = self.model.offspring(self.rng, pool.genomes, p1, p2)
+            child = Layer(genomes, np.full(n_children, np.nan), np.maximum(pool.age[p1], pool.age[p2]) + 1)
+            used = np.union1d(p1, p2)
+            own, under = used[used < n_cur], used[used >= n_cur] - n_cur
+        known = cur.fitness[elite_idx] if self.deterministic else np.full(n_elite, np.nan)
+        new = Layer(cur.genomes[elite_idx], known, cur.age[elite_idx]).concat(child)
+        out[:] = new.genomes
+        return Layer(out, new.fitness, new.age), elite_idx, own, under
 
     def tell(self, fitness: np.ndarray) -> None:
         fitness = np.asarray(fitness, dtype=np.float64)
@@ -120,3 +141,16 @@ def test_alps_asks_the_same_genomes_as_with_the_numpy_selection(settings, determ
         assert np.array_equal(a.genomes, b.genomes) and np.array_equal(a.age, b.age)
         assert np.array_equal(a.fitness, b.fitness)
     assert isinstance(fast.layers[0], Layer)
+
+
+@pytest.mark.parametrize("n", [0, 1, 2, 7, 25, 60])
+def test_rank_orders_like_lexsort_with_nan_ties_and_ages(n):
+    gen = np.random.default_rng(n)
+    for _ in range(30):
+        fitness = np.round(gen.normal(size=n), 1)
+        fitness[gen.random(n) < 0.2] = -np.inf
+        fitness[gen.random(n) < 0.1] = np.nan
+        fitness[gen.random(n) < 0.1] = -0.0
+        age = gen.integers(0, 4, size=n)
+        layer = Layer(np.zeros((n, 1)), fitness, age)
+        assert np.array_equal(_rank(fitness, age), layer.ranked())

@@ -71,7 +71,7 @@ def _diverse(model, rng, n: int) -> np.ndarray:
     regulatory genes also behavioural (several outputs for the pi series)."""
     genomes = model.random(rng, n)
     for _ in range(3):
-        genomes = model.offspring(rng, genomes, genomes[rng.permutation(n)])
+        genomes = model.offspring(rng, genomes, np.arange(n), rng.permutation(n))
     f = int(model.dims[fgrn.D_F])
     for g in genomes:
         for k in range(int(g[0])):
@@ -504,7 +504,7 @@ def test_the_batch_protein_table_holds_each_distinct_definition_once(opts):
     _, model = setup(spec)
     rng = np.random.default_rng(11)
     parents = _diverse(model, rng, 8)
-    genomes = np.concatenate([parents, model.offspring(rng, parents, parents[::-1]), parents[:3]])
+    genomes = np.concatenate([parents, model.offspring(rng, parents, np.arange(8), np.arange(8)[::-1]), parents[:3]])
     dims = model.dims
     f, p, length, mx = (int(dims[k]) for k in (fgrn.D_F, fgrn.D_P, fgrn.D_LEN, fgrn.D_MAX))
     table, slots = fgrn.protein_table(genomes.reshape(-1), len(genomes), genomes.shape[1], dims)

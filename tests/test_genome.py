@@ -297,7 +297,7 @@ def test_rate_zero_changes_nothing_rate_given_by_model(layout, population):
     np.testing.assert_array_equal(layout.mutate(np.random.default_rng(0), population, 0.0), population)
     model = Model(MODEL_IMRO, IMROConfig(N_IN, N_OUT).dims(), layout, 0.0)
     a = population[:50]
-    np.testing.assert_array_equal(model.offspring(np.random.default_rng(0), a, a), a)
+    np.testing.assert_array_equal(model.offspring(np.random.default_rng(0), a, np.arange(50), np.arange(50)), a)
 
 
 
@@ -328,7 +328,8 @@ def test_one_mutation_scale_is_the_thesis_rule_bit_for_bit(layout, population):
     a = population[:40]
     r = np.random.default_rng(8)
     expected = layout.mutate(r, layout.crossover(r, a, a[::-1]), 0.1, scales=3)
-    np.testing.assert_array_equal(model.offspring(np.random.default_rng(8), a, a[::-1]), expected)
+    np.testing.assert_array_equal(model.offspring(np.random.default_rng(8), a, np.arange(40), np.arange(40)[::-1]),
+                                  expected)
 
 
 def test_sigma_pi_layout_appends_pair_mask_and_weights_to_each_gene():
@@ -388,7 +389,7 @@ def test_offspring_is_crossover_then_mutation(layout):
     model = Model(MODEL_IMRO, IMROConfig(N_IN, N_OUT).dims(), layout, 0.1)
     rng = np.random.default_rng(51)
     a, b = layout.random(rng, 100), layout.random(rng, 100)
-    got = model.offspring(np.random.default_rng(52), a, b)
+    got = model.offspring(np.random.default_rng(52), np.concatenate([a, b]), np.arange(100), np.arange(100, 200))
     r = np.random.default_rng(52)
     expected = layout.mutate(r, layout.crossover(r, a, b), 0.1)
     np.testing.assert_array_equal(got, expected)

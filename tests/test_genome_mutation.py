@@ -80,3 +80,55 @@ def test_mutate_of_no_genomes_draws_nothing_and_leaves_the_input_alone():
     copy = pop.copy()
     layout.mutate(rng, pop, 1.0)
     assert np.array_equal(pop, copy)
+
+
+def reference_crossover(layout: GenomeLayout, rng: np.random.Generator, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Uniform crossover as numpy calls: one draw per crossover unit of each child, ``a`` below 0.5."""
+    take_a = rng.random((a.shape[0], layout.n_crossover_units)) < 0.5
+    return np.where(take_a[:, layout.crossover_unit], a, b)
+
+
+def reference_mutate_scaled(layout, rng, genomes, rate, scales):
+    """Mutation with ``scales`` decades as numpy calls: the two matrices, the decades, the steps, the masks."""
+    g = np.array(genomes, dtype=np.float64, copy=True)
+    shape = g.shape
+    hit = (rng.random(shape) < rate) & ~layout.is_mask & (layout.delta > 0)
+    u = rng.random(shape)
+    decades = rng.integers(0, scales, size=shape)
+    d = layout.delta * 10.0 ** -decades
+    d = np.where(layout.integer, np.maximum(1.0, np.floor(d)), d)
+    g += np.where(hit, np.where(layout.integer, np.floor(u * (2.0 * d + 1.0)) - d, (2.0 * u - 1.0) * d), 0.0)
+    np.clip(g, layout.clip_low, layout.clip_high, out=g)
+    for positions in layout._mask_units:
+        flip = rng.random(shape[0]) < rate
+        which = rng.integers(0, positions.shape[0], size=shape[0])
+        rows = np.nonzero(flip)[0]
+        g[rows, positions[which[rows]]] = 1.0 - g[rows, positions[which[rows]]]
+    return g
+
+
+@pytest.mark.parametrize("name", sorted(LAYOUTS))
+@pytest.mark.parametrize("scales", [1, 3])
+def test_offspring_is_bit_identical_to_numpy_crossover_then_mutation(name, scales):
+    layout = LAYOUTS[name]()
+    for seed in range(5):
+        pool = layout.random(np.random.default_rng(200 + seed), 3 + 5 * seed)
+        pick = np.random.default_rng(300 + seed)
+        p1, p2 = pick.integers(0, len(pool), size=(2, 2 + 4 * seed))
+        a, b = np.random.default_rng(seed), np.random.default_rng(seed)
+        got = layout.offspring(a, pool, p1, p2, 0.3, scales)
+        child = reference_crossover(layout, b, pool[p1], pool[p2])
+        want = (reference_mutate(layout, b, child, 0.3) if scales == 1
+                else reference_mutate_scaled(layout, b, child, 0.3, scales))
+        assert got.tobytes() == want.tobytes()
+        assert a.bit_generator.state == b.bit_generator.state
+
+
+@pytest.mark.parametrize("name", sorted(LAYOUTS))
+def test_crossover_is_bit_identical_to_the_numpy_formulation(name):
+    layout = LAYOUTS[name]()
+    for seed in range(5):
+        a, b = (layout.random(np.random.default_rng(400 + seed + k), 1 + 6 * seed) for k in (0, 50))
+        r1, r2 = np.random.default_rng(seed), np.random.default_rng(seed)
+        assert layout.crossover(r1, a, b).tobytes() == reference_crossover(layout, r2, a, b).tobytes()
+        assert r1.bit_generator.state == r2.bit_generator.state

@@ -459,3 +459,16 @@ def test_nan_genome_gives_minus_inf_and_status_nan(plant, model, position):
     assert ev.fitness[1] == -np.inf and ev.status[1] == kinds.STATUS_NAN and not ev.success[1]
     np.testing.assert_array_equal(ev.fitness[[0, 2]], clean.fitness[[0, 2]])
     np.testing.assert_array_equal(ev.status[[0, 2]], clean.status[[0, 2]])
+
+
+def test_evaluation_seeds_are_the_vectorised_splitmix64_finaliser():
+    """The compiled seeds equal the numpy formulation (and so every stored FGRN and random-start result)."""
+    from plants.registry import _run_key, evaluation_seeds
+    for seed, run in [(0, 0), (1, 7), (2 ** 40, 3)]:
+        idx = np.random.default_rng(seed % 97).integers(0, 10 ** 9, 500)
+        z = _run_key(seed, run) + idx.astype(np.uint64) * np.uint64(0x9E3779B97F4A7C15)
+        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        want = ((z ^ (z >> np.uint64(31))) >> np.uint64(1)).astype(np.int64)
+        assert np.array_equal(evaluation_seeds(seed, run, idx), want)
+    assert evaluation_seeds(1, 2, [0, 1]).tolist() == [1114278349349615231, 923247314037490038]

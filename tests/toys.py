@@ -20,6 +20,6 @@ class ToyModel:
     def random(self, rng, n):
         return self.layout.random(rng, n)
 
-    def offspring(self, rng, a, b):
-        self.calls.append((a.copy(), b.copy()))
-        return self.layout.mutate(rng, self.layout.crossover(rng, a, b), self.mutation_rate)
+    def offspring(self, rng, pool, p1, p2):
+        self.calls.append((pool[p1], pool[p2]))
+        return self.layout.offspring(rng, pool, p1, p2, self.mutation_rate)
