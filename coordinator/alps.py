@@ -166,15 +166,15 @@ class ALPS:
         if n_cur == 0 and (below is None or len(below) == 0):
             none = np.zeros(0, dtype=np.int64)
             child = self._random_layer().take(np.arange(n_children))
-            children, child_age, elite_idx, own, under = child.genomes, child.age, none, none, none
+            out[n_elite:] = child.genomes
+            child_age, elite_idx, own, under = child.age, none, none, none
         else:
             pool = cur.concat(below) if below is not None else cur
             elite_idx, p1, p2, child_age, own, under = _plan(
                 bitgen.handle(self.rng), pool.fitness, pool.age, n_cur, n_elite, self._n_top(n_cur),
                 self._n_top(len(pool) - n_cur), n_children, spec.tournament, spec.random_parent_probability)
-            children = self.model.offspring(self.rng, pool.genomes, p1, p2)
+            self.model.offspring(self.rng, pool.genomes, p1, p2, out[n_elite:])
         out[:n_elite] = cur.genomes[elite_idx]
-        out[n_elite:] = children
         known = cur.fitness[elite_idx] if self.deterministic else np.full(n_elite, np.nan)
         new = Layer(out, np.concatenate([known, np.full(n_children, np.nan)]),
                     np.concatenate([cur.age[elite_idx], child_age]))

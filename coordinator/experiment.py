@@ -140,7 +140,7 @@ class RunDriver:
         if fitness.shape != self._asked.shape:
             raise ValueError(f"expected {self._asked.size} fitness values, got {fitness.shape}")
         self._gen[1][self._asked] = fitness
-        self.void += int(np.isneginf(fitness).sum())
+        self.void += int(np.count_nonzero(fitness == -np.inf))
         n = self._asked_n
         self._asked = None
         self._account(n)

@@ -69,19 +69,23 @@ class GenomeLayout:
         return self._breed(rng, np.concatenate([a, b]), rows, rows + a.shape[0], True, False, 0.0, 1)
 
     def offspring(self, rng: np.random.Generator, pool: np.ndarray, p1: np.ndarray, p2: np.ndarray, rate: float,
-                  scales: int = 1) -> np.ndarray:
-        """Children of the parent rows ``p1[i]`` and ``p2[i]`` of ``pool``: :meth:`crossover`, then
-        :meth:`mutate`, in one compiled call (the same children and random stream as the two calls)."""
-        return self._breed(rng, pool, p1, p2, True, True, rate, scales)
+                  scales: int = 1, out: np.ndarray | None = None) -> np.ndarray:
+        """Children of the parent rows ``p1[i]`` and ``p2[i]`` of ``pool`` (written into ``out`` when given):
+        :meth:`crossover`, then :meth:`mutate`, in one compiled call (the same children and random stream as the
+        two calls)."""
+        return self._breed(rng, pool, p1, p2, True, True, rate, scales, out)
 
     def _breed(self, rng: np.random.Generator, pool: np.ndarray, p1: np.ndarray, p2: np.ndarray, cross: bool,
-               mutate: bool, rate: float, scales: int) -> np.ndarray:
+               mutate: bool, rate: float, scales: int, out: np.ndarray | None = None) -> np.ndarray:
         """:func:`models.genome_mutation.breed` on this layout."""
         positions, starts = self._mask_table
-        return breed(bitgen.handle(rng), np.ascontiguousarray(pool, dtype=np.float64),
-                     np.asarray(p1, dtype=np.int64), np.asarray(p2, dtype=np.int64), self.crossover_unit,
-                     self.n_crossover_units if cross else 0, mutate, float(rate), int(scales), self.is_mask,
-                     self.delta, self.integer, self.clip_low, self.clip_high, positions, starts)
+        p1, p2 = np.asarray(p1, dtype=np.int64), np.asarray(p2, dtype=np.int64)
+        if out is None:
+            out = np.empty((p1.shape[0], self.size))
+        breed(bitgen.handle(rng), np.ascontiguousarray(pool, dtype=np.float64), p1, p2, self.crossover_unit,
+              self.n_crossover_units if cross else 0, mutate, float(rate), int(scales), self.is_mask, self.delta,
+              self.integer, self.clip_low, self.clip_high, positions, starts, out)
+        return out
 
     @property
     def _mask_units(self) -> list[np.ndarray]:

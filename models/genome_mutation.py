@@ -69,13 +69,13 @@ def mutate_into(h: np.ndarray, g: np.ndarray, hit: np.ndarray, uniform: np.ndarr
 def breed(h: np.ndarray, pool: np.ndarray, p1: np.ndarray, p2: np.ndarray, crossover_unit: np.ndarray,
           n_crossover_units: int, mutate: bool, rate: float, scales: int, is_mask: np.ndarray, delta: np.ndarray,
           integer: np.ndarray, clip_low: np.ndarray, clip_high: np.ndarray, mask_positions: np.ndarray,
-          mask_starts: np.ndarray) -> np.ndarray:
-    """Children float64[n, size] of the parent rows ``p1[i]``, ``p2[i]`` of ``pool``: uniform crossover of the
+          mask_starts: np.ndarray, out: np.ndarray) -> None:
+    """Children float64[n, size], written into ``out``, of the parent rows ``p1[i]``, ``p2[i]`` of ``pool``:
+    uniform crossover of the
     crossover units (unit u of child i from ``p1[i]`` when its draw is below 0.5; no draws and child = ``p1[i]``
     when ``n_crossover_units`` is 0), then, when ``mutate``, :func:`mutate_into` with ``scales`` mutation scales,
     its draws made here in numpy's order."""
     n, size = p1.shape[0], pool.shape[1]
-    out = np.empty((n, size))
     take_a = np.empty((n, n_crossover_units))
     for i in range(n):
         for u in range(n_crossover_units):
@@ -85,7 +85,7 @@ def breed(h: np.ndarray, pool: np.ndarray, p1: np.ndarray, p2: np.ndarray, cross
             src = p1[i] if n_crossover_units == 0 or take_a[i, crossover_unit[j]] < 0.5 else p2[i]
             out[i, j] = pool[src, j]
     if not mutate:
-        return out
+        return
     hit = np.empty((n, size))
     uniform = np.empty((n, size))
     for i in range(n):
@@ -101,4 +101,3 @@ def breed(h: np.ndarray, pool: np.ndarray, p1: np.ndarray, p2: np.ndarray, cross
                 decades[i, j] = bitgen.integers(h, scales)
     mutate_into(h, out, hit, uniform, decades, rate, is_mask, delta, integer, clip_low, clip_high, mask_positions,
                 mask_starts)
-    return out

@@ -34,9 +34,11 @@ class Model:
     def random(self, rng: np.random.Generator, n: int) -> np.ndarray:
         return self.layout.random(rng, n)
 
-    def offspring(self, rng: np.random.Generator, pool: np.ndarray, p1: np.ndarray, p2: np.ndarray) -> np.ndarray:
-        """Children of the parent rows ``p1[i]``, ``p2[i]`` of ``pool``: crossover always, then mutation (§6.4)."""
-        return self.layout.offspring(rng, pool, p1, p2, self.mutation_rate, self.mutation_scales)
+    def offspring(self, rng: np.random.Generator, pool: np.ndarray, p1: np.ndarray, p2: np.ndarray,
+                  out: np.ndarray | None = None) -> np.ndarray:
+        """Children of the parent rows ``p1[i]``, ``p2[i]`` of ``pool`` (into ``out`` when given): crossover
+        always, then mutation (§6.4)."""
+        return self.layout.offspring(rng, pool, p1, p2, self.mutation_rate, self.mutation_scales, out)
 
 
 @dataclass(frozen=True, eq=False)
@@ -53,8 +55,13 @@ class FGRNModel:
     def random(self, rng: np.random.Generator, n: int) -> np.ndarray:
         return self.genetics.random(rng, n)
 
-    def offspring(self, rng: np.random.Generator, pool: np.ndarray, p1: np.ndarray, p2: np.ndarray) -> np.ndarray:
-        return self.genetics.offspring(rng, pool[p1], pool[p2], self.mutation_rate)
+    def offspring(self, rng: np.random.Generator, pool: np.ndarray, p1: np.ndarray, p2: np.ndarray,
+                  out: np.ndarray | None = None) -> np.ndarray:
+        children = self.genetics.offspring(rng, pool[p1], pool[p2], self.mutation_rate)
+        if out is None:
+            return children
+        out[:] = children
+        return out
 
 
 def fgrn_config(spec: FGRNSpec, n_inputs: int, n_outputs: int, real_outputs: bool) -> FGRNConfig:

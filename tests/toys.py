@@ -20,6 +20,6 @@ class ToyModel:
     def random(self, rng, n):
         return self.layout.random(rng, n)
 
-    def offspring(self, rng, pool, p1, p2):
+    def offspring(self, rng, pool, p1, p2, out=None):
         self.calls.append((pool[p1], pool[p2]))
-        return self.layout.offspring(rng, pool, p1, p2, self.mutation_rate)
+        return self.layout.offspring(rng, pool, p1, p2, self.mutation_rate, out=out)
