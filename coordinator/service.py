@@ -118,11 +118,13 @@ class Coordinator:
         self._submitted: queue.Queue = queue.Queue()
         self._finished: queue.Queue = queue.Queue()
         self._wake = threading.Event()
+        self._serve = threading.Event()           # wakes the thread answering parked pulls: there is work
         self._stop = threading.Event()
         self._workers: set[str] = set()
         self._accepted: dict[str, ExperimentSpec] = {}  # submitted, not yet admitted by the loop
         self._seq = 0
         self._thread: threading.Thread | None = None
+        self._answerer: threading.Thread | None = None
         self.session = None
         self.bad_messages = 0
 
@@ -146,14 +148,18 @@ class Coordinator:
         ]
         self._token = s.liveliness().declare_token(self.keys.coordinator_token)
         self._thread = threading.Thread(target=self._loop, name="coordinator-loop", daemon=True)
+        self._answerer = threading.Thread(target=self._answer_parked, name="coordinator-answers", daemon=True)
         self._thread.start()
+        self._answerer.start()
         return self
 
     def stop(self) -> None:
         self._stop.set()
         self._wake.set()
-        if self._thread is not None:
-            self._thread.join(timeout=30)
+        self._serve.set()
+        for thread in (self._answerer, self._thread):
+            if thread is not None:
+                thread.join(timeout=30)
         if self.session is not None:
             for d in self._decls:
                 d.undeclare()
@@ -260,7 +266,18 @@ class Coordinator:
     def _park(self, query, msg: PullRequest) -> None:
         with self._parked_lock:
             self._parked.append((query, msg, time.monotonic() + self.park_s))
-        self._wake.set()   # work may have come in meanwhile: the loop looks at once
+        self._serve.set()   # work may have come in meanwhile: look at once
+
+    def _answer_parked(self) -> None:
+        """The thread answering parked pulls, woken when work is queued (and every 50 ms, to time pulls out):
+        encoding and sending a batch then does not hold up the loop feeding the next runs."""
+        while not self._stop.is_set():
+            self._serve.wait(0.05)
+            self._serve.clear()
+            try:
+                self._serve_parked()
+            except Exception:  # noqa: BLE001 - a failed answer must not stop the answers; its lease expires
+                log.exception("answering parked pulls")
 
     def _serve_parked(self, stopping: bool = False) -> None:
         """Answer parked pulls, oldest first, while there is work; then those parked ``park_s`` with NoWork
@@ -385,12 +402,14 @@ class Coordinator:
                 self._deliver_finished(store)
                 self._expire_leases()
                 self._feed(store)
-                self._serve_parked()
+                self._serve.set()   # rows may be queued again (expired leases, lost workers)
         except Exception:  # noqa: BLE001
             log.exception("coordinator loop crashed")
             raise
         finally:
             try:
+                if self._answerer is not None and self._stop.is_set():
+                    self._answerer.join(timeout=30)
                 self._serve_parked(stopping=True)
                 self._write_runs(store)
                 self._write_checkpoints(store, force=True)
@@ -521,9 +540,11 @@ class Coordinator:
                 rows += len(req.genomes)
                 if rows >= pack:
                     self._submit(exp, wave)
+                    self._serve.set()   # idle workers start on it while the other runs are fed
                     wave, rows = [], 0
             if wave:
                 self._submit(exp, wave)
+                self._serve.set()
         self._write_runs(store)
 
     def _submit(self, exp: _Experiment, wave: list) -> None:
