@@ -535,13 +535,13 @@ class Coordinator:
                 if req is None:
                     self._finish_run(store, exp, run)
                     continue
-                wave.append((run, req, driver.generations))
-                exp.waiting.add(run)
-                rows += len(req.genomes)
-                if rows >= pack:
+                if wave and rows + len(req.genomes) > pack:   # items of at most a batch: no small leftovers
                     self._submit(exp, wave)
                     self._serve.set()   # idle workers start on it while the other runs are fed
                     wave, rows = [], 0
+                wave.append((run, req, driver.generations))
+                exp.waiting.add(run)
+                rows += len(req.genomes)
             if wave:
                 self._submit(exp, wave)
                 self._serve.set()
