@@ -98,3 +98,19 @@ def test_the_interval_grows_with_the_runs_so_that_checkpoints_stay_under_their_s
     assert not h.coord._checkpoint_due(h.exp, 0, now) and h.coord._checkpoint_due(h.exp, 1, now)
     h.coord._checkpoint_s = 0.0001                          # cheap checkpoints: the interval itself
     assert h.coord._checkpoint_due(h.exp, 0, now) and not h.coord._checkpoint_due(h.exp, 0, now - 1.5)
+
+
+def test_an_experiments_items_hold_at_most_one_batch_so_every_lease_takes_a_whole_item(tmp_path):
+    """Quick generations of several runs travel together, in items of at most ``max_batch`` rows: a run whose
+    rows would overfill the item starts the next one (no leftover of a few rows taking a round trip alone)."""
+    h = Harness(tmp_path / "p.sqlite", max_batch=60, checkpoint_interval_s=3600.0)
+    items, leases = [], []
+    submit, pull = h.coord.dispatcher.submit, h.coord.dispatcher.pull
+    h.coord.dispatcher.submit = lambda item: (items.append(item.size), submit(item))[1]
+    h.coord.dispatcher.pull = lambda w, n: (lambda lease: (leases.append(lease and lease.size), lease)[1])(pull(w, n))
+    h.tick()
+    while not h.exp.done:
+        h.serve_all()
+    assert SPEC.search.layer_size < max(items) <= 60                 # several runs' rows in one item, at most 60
+    assert sorted(x for x in leases if x) == sorted(items)          # one lease per item, none cut
+    assert h.store.runs(h.eid) == [run_one(SPEC, r, evaluate) for r in range(SPEC.runs)]
