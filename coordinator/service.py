@@ -142,7 +142,7 @@ class Coordinator:
             s.declare_queryable(self.keys.submit, self._guard(self._on_submit)),
             s.declare_queryable(self.keys.status, self._guard(self._on_status)),
             s.declare_queryable(self.keys.work, self._guard(self._on_work, parks=True)),
-            s.declare_queryable(self.keys.result, self._guard(self._on_result)),
+            s.declare_queryable(self.keys.result, self._guard(self._on_result, parks=True)),
             s.declare_queryable(self.keys.summary_any, self._guard(self._on_summary)),
             s.liveliness().declare_subscriber(self.keys.workers_any, self._on_worker, history=True),
         ]
@@ -175,15 +175,15 @@ class Coordinator:
 
     # ---- Zenoh callbacks (Zenoh threads) --------------------------------------------------------------
     def _guard(self, handler, parks: bool = False):
-        """A queryable callback answering ``handler(payload, key)``'s reply, or an ErrorReply. With ``parks``, the
-        handler may park the query instead (``park=``: the query is answered later, by the loop)."""
+        """A queryable callback answering ``handler(payload, key)``'s reply (a message, or a list of them replied
+        in order), or an ErrorReply. With ``parks``, the handler may park the query after its replies (``park=``;
+        its reply, or the last of its list, is then ``_PARKED``: the query is answered later, by the thread
+        answering parked pulls)."""
         def wrapped(query) -> None:
             try:
                 payload = query.payload.to_bytes() if query.payload is not None else b""
                 if parks:
                     reply = handler(payload, str(query.key_expr), park=lambda msg: self._park(query, msg))
-                    if reply is _PARKED:
-                        return
                 else:
                     reply = handler(payload, str(query.key_expr))
             except codec.CodecError as exc:
@@ -193,10 +193,14 @@ class Coordinator:
             except Exception as exc:  # noqa: BLE001 - a callback must always answer
                 log.exception("error serving %s", query.key_expr)
                 reply = ErrorReply(code="internal", message=f"{type(exc).__name__}: {exc}", field=None)
+            replies = reply if isinstance(reply, list) else [reply]
+            parked = replies[-1] is _PARKED
             try:
-                query.reply(query.key_expr, codec.encode(reply))
+                for r in replies[:-1] if parked else replies:
+                    query.reply(query.key_expr, codec.encode(r))
             finally:
-                query.drop()  # final at once: the querier's get returns now, not at its timeout
+                if not parked:
+                    query.drop()  # final at once: the querier's get returns now, not at its timeout
         return wrapped
 
     def _on_submit(self, payload: bytes, key: str):
@@ -253,8 +257,11 @@ class Coordinator:
 
     def _on_work(self, payload: bytes, key: str, park=None):
         """A Batch for the pulling worker, or NoWork; with ``park``, a pull that finds no work is parked
-        (answered by the loop as soon as there is work, or with NoWork after ``park_s``)."""
-        msg = codec.decode(payload, PullRequest)
+        (answered as soon as there is work, or with NoWork after ``park_s``)."""
+        return self._pull_reply(codec.decode(payload, PullRequest), park)
+
+    def _pull_reply(self, msg: PullRequest, park=None):
+        """A pull's reply: a Batch, or NoWork, or (with ``park``) _PARKED."""
         batch = self._lease_batch(msg)
         if batch is not None:
             return batch
@@ -336,7 +343,9 @@ class Coordinator:
                      max_steps=int(p["max_steps"]) if grid else None,
                      seeds=p["seeds"][lease.offset:lease.offset + lease.size] if grid else None)
 
-    def _on_result(self, payload: bytes, key: str):
+    def _on_result(self, payload: bytes, key: str, park=None):
+        """The Ack of a worker's result; for a result that is also the worker's next pull (``next_capacity``),
+        the Ack and then the pull's reply (:meth:`_pull_reply`)."""
         msg = codec.decode(payload, Result)
         out = self.dispatcher.complete(msg.batch, msg.worker, msg.fitness, msg.steps, msg.status, msg.reasons)
         if out.accepted and msg.compute_s > 0:
@@ -347,7 +356,10 @@ class Coordinator:
         if out.finished is not None:
             self._finished.put(out.finished)
             self._wake.set()
-        return Ack(batch=msg.batch, accepted=out.accepted, reason=out.reason)
+        ack = Ack(batch=msg.batch, accepted=out.accepted, reason=out.reason)
+        if msg.next_capacity == 0:
+            return ack
+        return [ack, self._pull_reply(PullRequest(worker=msg.worker, capacity=msg.next_capacity), park)]
 
     def _on_summary(self, payload: bytes, key: str):
         """A finished experiment's summary (for watchers that arrive after the end), read from the store."""

@@ -283,7 +283,8 @@ class NoWork(_Message):
 
 
 class Result(_ArrayMessage):
-    """Worker -> coordinator: the evaluation of every genome of ``batch``, row i answering genome i.
+    """Worker -> coordinator: the evaluation of every genome of ``batch``, row i answering genome i, and, with
+    ``next_capacity`` > 0, the worker's next pull (answered as a :class:`PullRequest` is, after the Ack).
 
     ``fitness`` float64 [B] (finite or -inf, never NaN); ``steps`` int64 [B] >= 0 (simulated steps);
     ``status`` int64 [B] (a worker status code per genome); ``reasons`` [B] (why a genome got -inf, or None).
@@ -298,6 +299,9 @@ class Result(_ArrayMessage):
     reasons: list[str | None]
     # seconds the worker spent evaluating the batch (0 = not reported): the coordinator sizes batches from it
     compute_s: float = Field(default=0.0, ge=0.0, allow_inf_nan=False)
+    # > 0: this result is also the worker's next pull, for up to this many genomes; the reply to it is then the
+    # Ack followed by a Batch or a NoWork (one query per batch instead of two)
+    next_capacity: int = Field(default=0, ge=0, le=MAX_CAPACITY)
 
     @field_validator("fitness")
     @classmethod

@@ -9,15 +9,16 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+import pytest
 import zenoh
 
 from coordinator.dispatch import Dispatcher
 from coordinator.experiment import run_one
-from coordinator.service import Coordinator
+from coordinator.service import _PARKED, Coordinator
 from coordinator.store import Store, experiment_id
 from protocol import codec
 from protocol.bus import BusOptions
-from protocol.messages import Ack, Batch, PullRequest, SubmitRequest
+from protocol.messages import Ack, Batch, NoWork, PullRequest, Result, SubmitRequest
 from protocol.spec import ExperimentSpec
 from workers.evaluate import evaluate
 from workers.service import _Setups, evaluate_batch
@@ -195,3 +196,34 @@ def test_a_resumed_experiment_from_its_checkpoints_gives_the_uninterrupted_resul
     second.work(lambda: exp2.done)
     assert second.store.runs(eid) == references()
     assert exp2.simulated < sum(r.evaluations for r in references())
+
+
+def test_a_result_that_is_also_the_next_pull_is_acked_then_answered_like_a_pull(tmp_path):
+    """``next_capacity``: the reply to a result is its Ack, then the next batch (or, with no work queued, the pull
+    is parked); a worker that pulls only this way (and by plain pulls when parked) gets the stored runs."""
+    h = Harness(tmp_path / "c.sqlite")
+    eid = h.admit()
+    h.tick()
+    batch, parked, chained = h.pull("w", 16), [], 0
+    while not h.coord.experiments[eid].done:
+        if batch is None:
+            h.tick()
+            batch = h.pull("w", 16)
+            continue
+        result = evaluate_batch(batch, h.setups, "w").model_copy(update={"next_capacity": 16})
+        ack, nxt = h.coord._on_result(codec.encode(result), "grn/t/result", park=parked.append)
+        assert codec.decode(codec.encode(ack)).accepted
+        assert nxt is _PARKED or isinstance(nxt, (Batch, NoWork))
+        batch = codec.decode(codec.encode(nxt)) if isinstance(nxt, Batch) else None
+        chained += batch is not None
+        assert batch is None or batch.size <= 16
+    assert chained > 0 and parked and all(p.worker == "w" and p.capacity == 16 for p in parked)
+    assert h.store.runs(eid) == references()
+
+
+def test_a_result_asking_for_more_than_a_pull_may_is_refused():
+    bad = Result.model_construct(type="result", batch="b", worker="w", fitness=np.zeros(1),
+                                 steps=np.zeros(1, np.int64), status=np.zeros(1, np.int64), reasons=[None],
+                                 compute_s=0.0, next_capacity=10 ** 6)
+    with pytest.raises(codec.CodecError, match="next_capacity"):
+        codec.decode(codec.encode(bad), Result)

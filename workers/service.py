@@ -113,26 +113,42 @@ class Worker:
         seconds = warm_up()
         self.serving = True
         log.info("worker %s warmed up in %.2f s", self.id, seconds)
+        self._run_session()
+
+    def _run_session(self) -> None:
+        """Open the session, announce this worker (its liveliness token) and serve until stopped."""
         session = self._open()
         if session is None:
             return
         with session:
             token = session.liveliness().declare_token(self.keys.worker_token(self.id))
             try:
-                while not self.stopping.is_set():
-                    if not self._seen and not self._coordinator_visible(session):
-                        continue
-                    batch = self._pull(session)
-                    if batch is None:
-                        continue
-                    log.info("batch %s: %d rows of run %d of %s", batch.batch, batch.genomes.shape[0], batch.run,
-                             batch.experiment)
-                    result = evaluate_batch(batch, self.setups, self.id)
-                    log.info("batch %s evaluated in %.3f s; delivering", batch.batch, result.compute_s)
-                    self._deliver(session, result)
-                    self.batches_done += 1
+                self._serve(session)
             finally:
                 token.undeclare()
+
+    def answer(self, batch: Batch) -> Result:
+        """The Result of one batch: :func:`evaluate_batch`."""
+        result = evaluate_batch(batch, self.setups, self.id)
+        log.info("batch %s evaluated in %.3f s; delivering", batch.batch, result.compute_s)
+        return result
+
+    def _serve(self, session) -> None:
+        """Pull a batch, answer it, and deliver the result, which is also the next pull (its reply may hold the
+        next batch), until stopped; a batch in hand when stopped is answered first."""
+        batch = None
+        while batch is not None or not self.stopping.is_set():
+            if batch is None:
+                if not self._seen and not self._coordinator_visible(session):
+                    continue
+                batch = self._pull(session)
+                if batch is None:
+                    continue
+            log.info("batch %s: %d rows of run %d of %s", batch.batch, batch.genomes.shape[0], batch.run,
+                     batch.experiment)
+            result = self.answer(batch)
+            self.batches_done += 1
+            batch = self._deliver(session, result)
 
     def _open(self):
         """Open the session, retrying with backoff: in client mode zenoh.open fails while nothing listens
@@ -167,19 +183,27 @@ class Worker:
         return False
 
     def _ask(self, session, key: str, message, timeout_s: float | None = None):
-        """One query; returns the decoded reply or None (no coordinator, timeout, error reply)."""
-        replies = list(session.get(key, payload=codec.encode(message), timeout=timeout_s or self.timeout_s))
+        """One query; returns the first decoded reply or None (no coordinator, timeout, error reply)."""
+        replies = self._ask_all(session, key, message, timeout_s)
+        return replies[0] if replies else None
+
+    def _ask_all(self, session, key: str, message, timeout_s: float | None = None) -> list:
+        """One query; its decoded replies in order (error and undecodable replies logged and left out)."""
+        # no consolidation: a result's reply is two messages on one key (its Ack, then the next batch or NoWork)
+        replies = list(session.get(key, payload=codec.encode(message), timeout=timeout_s or self.timeout_s,
+                                   consolidation=zenoh.ConsolidationMode.NONE))
         if not replies:
             self._seen = False  # no coordinator answered: wait for its token again
+        out = []
         for reply in replies:
             if reply.ok is None:
                 log.warning("error reply on %s: %s", key, reply.err.payload.to_bytes()[:200])
                 continue
             try:
-                return codec.decode(reply.ok.payload.to_bytes())
+                out.append(codec.decode(reply.ok.payload.to_bytes()))
             except codec.CodecError as exc:
                 log.warning("undecodable reply on %s: %s", key, exc)
-        return None
+        return out
 
     def _pull(self, session) -> Batch | None:
         msg = self._ask(session, self.keys.work, PullRequest(worker=self.id, capacity=MAX_CAPACITY), timeout_s=2.0)
@@ -191,15 +215,23 @@ class Worker:
             self.stopping.wait(self.poll_s)
         return None
 
-    def _deliver(self, session, result: Result) -> None:
+    def _deliver(self, session, result: Result) -> Batch | None:
+        """Deliver ``result`` as the next pull too (unless stopping); returns the next batch if its reply has one.
+        NoWork is waited out as after a pull."""
         for _ in range(5):  # the coordinator may be restarting: retry, the result is idempotent
-            msg = self._ask(session, self.keys.result, result)
-            if isinstance(msg, Ack):
-                if not msg.accepted:
-                    log.info("result %s not accepted: %s", result.batch, msg.reason)
-                return
+            capacity = 0 if self.stopping.is_set() else MAX_CAPACITY
+            replies = self._ask_all(session, self.keys.result, result.model_copy(update={"next_capacity": capacity}))
+            ack = next((m for m in replies if isinstance(m, Ack)), None)
+            if ack is not None:
+                if not ack.accepted:
+                    log.info("result %s not accepted: %s", result.batch, ack.reason)
+                nxt = next((m for m in replies if isinstance(m, (Batch, NoWork))), None)
+                if isinstance(nxt, NoWork):
+                    self.stopping.wait(min(nxt.retry_after_s, 1.0))
+                return nxt if isinstance(nxt, Batch) else None
             if self.stopping.wait(0.5):
-                return
+                return None
+        return None
 
 
 def serve(opts: BusOptions, worker_id: str | None = None, *, announce: bool = True,

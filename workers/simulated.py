@@ -63,6 +63,7 @@ class SimulatedWorker(Worker):
         super().__init__(opts, worker_id, poll_s=0.1)
         self.row_cost_s = row_cost_s
         self.stats = WorkerStats(self.id)
+        self._start: float | None = None
 
     def answer(self, batch: Batch) -> Result:
         """The modelled evaluation of ``batch`` (its compute time slept, as reported in ``compute_s``)."""
@@ -74,31 +75,24 @@ class SimulatedWorker(Worker):
         seconds = n * self.row_cost_s
         self.stopping.wait(seconds)
         self.stats.busy_s += seconds
+        self.stats.batches += 1
+        self.stats.rows += n
         return Result(batch=batch.batch, worker=self.id, fitness=modelled_fitness(batch.genomes),
                       steps=np.zeros(n, np.int64), status=np.full(n, STATUS_TIMEOUT, np.int64), reasons=[None] * n,
                       compute_s=seconds)
 
     def run(self) -> None:
-        session = self._open()
-        if session is None:
-            return
-        with session:
-            token = session.liveliness().declare_token(self.keys.worker_token(self.id))
-            start = None
-            try:
-                while not self.stopping.is_set():
-                    if not self._seen and not self._coordinator_visible(session):
-                        continue
-                    start = time.perf_counter() if start is None else start
-                    batch = self._pull(session)
-                    if batch is None:
-                        continue
-                    self._deliver(session, self.answer(batch))
-                    self.stats.batches += 1
-                    self.stats.rows += batch.size
-            finally:
-                self.stats.wall_s = time.perf_counter() - start if start is not None else 0.0
-                token.undeclare()
+        self._run_session()   # no warm-up: there are no rollout kernels to load
+
+    def _serve(self, session) -> None:
+        try:
+            super()._serve(session)
+        finally:
+            self.stats.wall_s = time.perf_counter() - self._start if self._start is not None else 0.0
+
+    def _pull(self, session) -> Batch | None:
+        self._start = time.perf_counter() if self._start is None else self._start   # the coordinator is seen
+        return super()._pull(session)
 
 
 def main(argv: list[str] | None = None) -> int:
