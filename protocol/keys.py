@@ -11,7 +11,7 @@ Keys (``<ns>`` the namespace, ``<id>`` a worker id, ``<eid>`` an experiment id):
 - ``grn/<ns>/submit``   (``submit``)   queryable: SubmitRequest -> SubmitReply | ErrorReply
 - ``grn/<ns>/status``   (``status``)   queryable: StatusRequest -> StatusReply | ErrorReply
 - ``grn/<ns>/work``     (``work``)     queryable: PullRequest -> Batch | NoWork
-- ``grn/<ns>/result``   (``result``)   queryable: Result -> Ack
+- ``grn/<ns>/result``   (``result``)   queryable: Result -> Ack (then Batch | NoWork for a Result that is also a pull)
 - ``grn/<ns>/workers/<id>`` (``worker_token(id)``), ``grn/<ns>/workers/*`` (``workers_any``): liveliness
 - ``grn/<ns>/coordinator`` (``coordinator_token``): liveliness of the coordinator
 - ``grn/<ns>/exp/<eid>/progress`` (``progress(eid)``), ``grn/<ns>/exp/*/progress`` (``progress_any``): Progress
