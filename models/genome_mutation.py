@@ -71,29 +71,19 @@ def breed(h: np.ndarray, pool: np.ndarray, p1: np.ndarray, p2: np.ndarray, cross
           integer: np.ndarray, clip_low: np.ndarray, clip_high: np.ndarray, mask_positions: np.ndarray,
           mask_starts: np.ndarray, out: np.ndarray) -> None:
     """Children float64[n, size], written into ``out``, of the parent rows ``p1[i]``, ``p2[i]`` of ``pool``:
-    uniform crossover of the
-    crossover units (unit u of child i from ``p1[i]`` when its draw is below 0.5; no draws and child = ``p1[i]``
-    when ``n_crossover_units`` is 0), then, when ``mutate``, :func:`mutate_into` with ``scales`` mutation scales,
-    its draws made here in numpy's order."""
+    uniform crossover of the crossover units (unit u of child i from ``p1[i]`` when its draw is below 0.5; no draws
+    and child = ``p1[i]`` when ``n_crossover_units`` is 0), then, when ``mutate``, :func:`mutate_into` with
+    ``scales`` mutation scales, its draws made here in numpy's order."""
     n, size = p1.shape[0], pool.shape[1]
-    take_a = np.empty((n, n_crossover_units))
-    for i in range(n):
-        for u in range(n_crossover_units):
-            take_a[i, u] = bitgen.random(h)
+    take_a = _uniform(h, n, n_crossover_units)
     for i in range(n):
         for j in range(size):
             src = p1[i] if n_crossover_units == 0 or take_a[i, crossover_unit[j]] < 0.5 else p2[i]
             out[i, j] = pool[src, j]
     if not mutate:
         return
-    hit = np.empty((n, size))
-    uniform = np.empty((n, size))
-    for i in range(n):
-        for j in range(size):
-            hit[i, j] = bitgen.random(h)
-    for i in range(n):
-        for j in range(size):
-            uniform[i, j] = bitgen.random(h)
+    hit = _uniform(h, n, size)
+    uniform = _uniform(h, n, size)
     decades = np.zeros((n if scales > 1 else 0, size), dtype=np.int64)
     if scales > 1:
         for i in range(n):
@@ -101,3 +91,13 @@ def breed(h: np.ndarray, pool: np.ndarray, p1: np.ndarray, p2: np.ndarray, cross
                 decades[i, j] = bitgen.integers(h, scales)
     mutate_into(h, out, hit, uniform, decades, rate, is_mask, delta, integer, clip_low, clip_high, mask_positions,
                 mask_starts)
+
+
+@njit(cache=True, nogil=True)
+def _uniform(h: np.ndarray, rows: int, cols: int) -> np.ndarray:
+    """``Generator.random((rows, cols))`` drawn from the bit generator ``h``: one double per entry, row by row."""
+    out = np.empty((rows, cols))
+    for i in range(rows):
+        for j in range(cols):
+            out[i, j] = bitgen.random(h)
+    return out
