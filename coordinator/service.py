@@ -176,14 +176,15 @@ class Coordinator:
     # ---- Zenoh callbacks (Zenoh threads) --------------------------------------------------------------
     def _guard(self, handler, parks: bool = False):
         """A queryable callback answering ``handler(payload, key)``'s reply (a message, or a list of them replied
-        in order), or an ErrorReply. With ``parks``, the handler may park the query after its replies (``park=``;
-        its reply, or the last of its list, is then ``_PARKED``: the query is answered later, by the thread
-        answering parked pulls)."""
+        in order), or an ErrorReply. With ``parks``, the handler may ask for the query to be parked after its
+        replies (``park=``; its reply, or the last of its list, is then ``_PARKED``): the query is answered later,
+        by the thread answering parked pulls."""
         def wrapped(query) -> None:
+            to_park: list[PullRequest] = []   # parked only once this callback has sent its replies
             try:
                 payload = query.payload.to_bytes() if query.payload is not None else b""
                 if parks:
-                    reply = handler(payload, str(query.key_expr), park=lambda msg: self._park(query, msg))
+                    reply = handler(payload, str(query.key_expr), park=to_park.append)
                 else:
                     reply = handler(payload, str(query.key_expr))
             except codec.CodecError as exc:
@@ -194,12 +195,16 @@ class Coordinator:
                 log.exception("error serving %s", query.key_expr)
                 reply = ErrorReply(code="internal", message=f"{type(exc).__name__}: {exc}", field=None)
             replies = reply if isinstance(reply, list) else [reply]
-            parked = replies[-1] is _PARKED
+            parked = replies[-1] is _PARKED and bool(to_park)
             try:
                 for r in replies[:-1] if parked else replies:
                     query.reply(query.key_expr, codec.encode(r))
             finally:
-                if not parked:
+                if parked:
+                    # the last use of the query here: another thread may answer it from now on (doing so while
+                    # this callback still replies would send the batch first, or fail on the binding's borrow)
+                    self._park(query, to_park[0])
+                else:
                     query.drop()  # final at once: the querier's get returns now, not at its timeout
         return wrapped
 
