@@ -194,13 +194,12 @@ class Coordinator:
             except Exception as exc:  # noqa: BLE001 - a callback must always answer
                 log.exception("error serving %s", query.key_expr)
                 reply = ErrorReply(code="internal", message=f"{type(exc).__name__}: {exc}", field=None)
-            replies = reply if isinstance(reply, list) else [reply]
-            parked = replies[-1] is _PARKED and bool(to_park)
+            replies = [r for r in (reply if isinstance(reply, list) else [reply]) if r is not _PARKED]
             try:
-                for r in replies[:-1] if parked else replies:
+                for r in replies:
                     query.reply(query.key_expr, codec.encode(r))
             finally:
-                if parked:
+                if to_park:
                     # the last use of the query here: another thread may answer it from now on (doing so while
                     # this callback still replies would send the batch first, or fail on the binding's borrow)
                     self._park(query, to_park[0])

@@ -10,14 +10,20 @@ from models.imro import IMROConfig
 from models.rnn import RNNConfig
 
 
-def reference_mutate(layout: GenomeLayout, rng: np.random.Generator, genomes: np.ndarray, rate: float) -> np.ndarray:
-    """Mutation as numpy calls: a step per hit scalar, clip, then one flipped bit per hit mask unit."""
+def reference_mutate(layout: GenomeLayout, rng: np.random.Generator, genomes: np.ndarray, rate: float,
+                     scales: int = 1) -> np.ndarray:
+    """Mutation as numpy calls: a step per hit scalar (with ``scales`` > 1 its range first scaled by a drawn
+    decade), clip, then one flipped bit per hit mask unit."""
     g = np.array(genomes, dtype=np.float64, copy=True)
     n = g.shape[0]
     hit = (rng.random((n, layout.size)) < rate) & ~layout.is_mask & (layout.delta > 0)
     u = rng.random((n, layout.size))
-    step_real = (2.0 * u - 1.0) * layout.delta
-    step_int = np.floor(u * (2.0 * layout.delta + 1.0)) - layout.delta
+    d = layout.delta
+    if scales > 1:
+        d = layout.delta * 10.0 ** -rng.integers(0, scales, size=(n, layout.size))
+        d = np.where(layout.integer, np.maximum(1.0, np.floor(d)), d)
+    step_real = (2.0 * u - 1.0) * d
+    step_int = np.floor(u * (2.0 * d + 1.0)) - d
     g += np.where(hit, np.where(layout.integer, step_int, step_real), 0.0)
     np.clip(g, layout.clip_low, layout.clip_high, out=g)
     for positions in layout._mask_units:
@@ -88,25 +94,6 @@ def reference_crossover(layout: GenomeLayout, rng: np.random.Generator, a: np.nd
     return np.where(take_a[:, layout.crossover_unit], a, b)
 
 
-def reference_mutate_scaled(layout, rng, genomes, rate, scales):
-    """Mutation with ``scales`` decades as numpy calls: the two matrices, the decades, the steps, the masks."""
-    g = np.array(genomes, dtype=np.float64, copy=True)
-    shape = g.shape
-    hit = (rng.random(shape) < rate) & ~layout.is_mask & (layout.delta > 0)
-    u = rng.random(shape)
-    decades = rng.integers(0, scales, size=shape)
-    d = layout.delta * 10.0 ** -decades
-    d = np.where(layout.integer, np.maximum(1.0, np.floor(d)), d)
-    g += np.where(hit, np.where(layout.integer, np.floor(u * (2.0 * d + 1.0)) - d, (2.0 * u - 1.0) * d), 0.0)
-    np.clip(g, layout.clip_low, layout.clip_high, out=g)
-    for positions in layout._mask_units:
-        flip = rng.random(shape[0]) < rate
-        which = rng.integers(0, positions.shape[0], size=shape[0])
-        rows = np.nonzero(flip)[0]
-        g[rows, positions[which[rows]]] = 1.0 - g[rows, positions[which[rows]]]
-    return g
-
-
 @pytest.mark.parametrize("name", sorted(LAYOUTS))
 @pytest.mark.parametrize("scales", [1, 3])
 def test_offspring_is_bit_identical_to_numpy_crossover_then_mutation(name, scales):
@@ -118,8 +105,7 @@ def test_offspring_is_bit_identical_to_numpy_crossover_then_mutation(name, scale
         a, b = np.random.default_rng(seed), np.random.default_rng(seed)
         got = layout.offspring(a, pool, p1, p2, 0.3, scales)
         child = reference_crossover(layout, b, pool[p1], pool[p2])
-        want = (reference_mutate(layout, b, child, 0.3) if scales == 1
-                else reference_mutate_scaled(layout, b, child, 0.3, scales))
+        want = reference_mutate(layout, b, child, 0.3, scales)
         assert got.tobytes() == want.tobytes()
         assert a.bit_generator.state == b.bit_generator.state
 
