@@ -22,6 +22,15 @@ Goal: tip more than one link above the bar, -(cos t1 + cos(t1 + t2)) > 1, checke
 Reward -1 per step before the goal; an evaluation ends at the goal or after 4,000 steps (§6.4).
 Actions: bang-zero-bang, argmax of three real outputs mapped to torques [0, -1, +1] (ties to the first; the
 output order of the original code).
+
+Option ``task = "handstand"`` (not in the thesis; §8.2 names it): swing up, then hold both links upright, the
+task of Spong (1995) and Sutton and Barto (1998, §11.3). Upright: link 1 and link 2 (its absolute angle
+t1 + t2) both within ``handstand_tolerance`` (0.3 rad) of vertical; success: upright for ``handstand_steps``
+consecutive steps (400 = 20 s), which ends the evaluation. benchmarks/acrobot_lqr.py shows the task feasible: a
+linear-quadratic regulator with the same 20 Hz bang-zero-bang torques holds it from starts within 0.005 rad of the
+handstand at rest (per N m of ``torque``). The state gains (current hold, longest hold, highest tip) after the
+plant's four entries; fitness: the longest hold plus (highest tip + 2) / 8 (the swing-up's shaping, below one
+step), and a success scores HANDSTAND_SOLVED - k for a hold completed at step k.
 """
 from __future__ import annotations
 
@@ -32,7 +41,7 @@ import numpy as np
 from numba import njit
 from pydantic import Field
 
-from plants.interface import Rules, fixed_start, goal_fitness, goal_solved, goal_steps, one_kernel, pad, unit_scale
+from plants.interface import Rules, fixed_start, goal_fitness, goal_solved, goal_steps, one_kernel, pad
 from plants.kinds import ACTION_ARGMAX3, PLANT_ACROBOT, STATUS_GOAL, STATUS_TIMEOUT
 from plants.task import Task
 from plants.spec_base import FrozenSpec
@@ -40,23 +49,31 @@ from plants.spec_base import FrozenSpec
 CODE = PLANT_ACROBOT
 NAME = "acrobot"
 
-P_M1, P_M2, P_L1, P_LC1, P_LC2, P_I1, P_I2, P_G, P_DT, P_SUBSTEPS, P_V1MAX, P_V2MAX = range(12)
+(P_M1, P_M2, P_L1, P_LC1, P_LC2, P_I1, P_I2, P_G, P_DT, P_SUBSTEPS, P_V1MAX, P_V2MAX, P_TORQUE, P_TOLERANCE,
+ P_HOLD) = range(15)
 CONTROL_DT = 0.05  # s (20 Hz)
 SUBSTEPS = 2
 MAX_STEPS = 4000
+HANDSTAND_SLOTS = 3            # state entries after the plant's: current hold, longest hold, highest tip (m)
+HANDSTAND_SOLVED = 1e6         # a success scores this minus its step; every other fitness is below 1e5
 
 
 class AcrobotSpec(FrozenSpec):
     """Acrobot swing-up at 20 Hz (§2.1.3)."""
 
     name: Literal["acrobot"]
-    max_steps: int = Field(MAX_STEPS, gt=0)
+    max_steps: int = Field(MAX_STEPS, gt=0, le=100_000)
+    task: Literal["swing-up", "handstand"] = Field("swing-up", description="the thesis's swing-up, or swing-up "
+                                                   "then handstand (§8.2; not in the thesis)")
+    torque: float = Field(1.0, gt=0, le=10, description="torque magnitude (N m); the thesis's is 1")
+    handstand_tolerance: float = Field(0.3, gt=0, le=math.pi / 2, description="rad from vertical, both links")
+    handstand_steps: int = Field(400, gt=0, le=100_000, description="consecutive upright steps for success")
 
 
-def make_params() -> np.ndarray:
-    """Table 2.4 constants."""
+def make_params(torque: float = 1.0, tolerance: float = 0.3, hold: int = 400) -> np.ndarray:
+    """Table 2.4 constants, the torque magnitude, and the handstand's tolerance (rad) and hold (steps)."""
     return np.array([1.0, 1.0, 1.0, 0.5, 0.5, 1.0, 1.0, 9.8, CONTROL_DT / SUBSTEPS, SUBSTEPS,
-                     4.0 * math.pi, 9.0 * math.pi])
+                     4.0 * math.pi, 9.0 * math.pi, torque, tolerance, hold])
 
 
 @njit(cache=True)
@@ -156,16 +173,57 @@ def _step(state, s0, act, c, params, scratch) -> None:
 
 KERNELS = ((_consts, _step),)
 kernel_for = one_kernel
-fitness = goal_fitness
-action_scale = unit_scale
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def action_scale(params: np.ndarray) -> float:
+    """The torque magnitude (N m)."""
+    return params[P_TORQUE]
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _off_vertical(angle: float) -> float:
+    """|angle - pi| wrapped into [0, pi]: how far a link of this absolute angle is from upright (rad)."""
+    d = (angle - math.pi) % (2.0 * math.pi)
+    return min(d, 2.0 * math.pi - d)
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def upright(t1: float, t2: float, tolerance: float) -> bool:
+    """Both links within ``tolerance`` of vertical: link 1 at t1, link 2 at t1 + t2 (absolute)."""
+    return _off_vertical(t1) <= tolerance and _off_vertical(t1 + t2) <= tolerance
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
 def check(state: np.ndarray, s0: int, dim: int, params: np.ndarray):
-    """Goal: the tip more than one link length (1 m) above the bar; -1 for every step before it."""
-    if -(math.cos(state[s0]) + math.cos(state[s0] + state[s0 + 1])) > 1.0:
-        return STATUS_GOAL, 0.0
-    return STATUS_TIMEOUT, -1.0
+    """Swing-up: the goal is the tip more than one link length (1 m) above the bar; -1 for every step before it.
+    Handstand (the state has its three extra entries): +1 for an upright step; the goal is a hold of
+    ``P_HOLD`` consecutive upright steps."""
+    height = -(math.cos(state[s0]) + math.cos(state[s0] + state[s0 + 1]))
+    if dim == 4:
+        if height > 1.0:
+            return STATUS_GOAL, 0.0
+        return STATUS_TIMEOUT, -1.0
+    h = s0 + 4
+    up = upright(state[s0], state[s0 + 1], params[P_TOLERANCE])
+    state[h] = state[h] + 1.0 if up else 0.0
+    state[h + 1] = max(state[h + 1], state[h])
+    state[h + 2] = max(state[h + 2], height)
+    if state[h] >= params[P_HOLD]:
+        return STATUS_GOAL, 1.0
+    return STATUS_TIMEOUT, 1.0 if up else 0.0
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def fitness(status: int, steps: int, matches: float, ret: float, target: np.ndarray, state: np.ndarray, s0: int,
+            dim: int, params: np.ndarray):
+    """Swing-up: :func:`plants.interface.goal_fitness`. Handstand: HANDSTAND_SOLVED - k for a hold completed at
+    step k; else the longest hold (steps) + (highest tip + 2) / 8."""
+    if dim == 4:
+        return goal_fitness(status, steps, matches, ret, target)
+    if status == STATUS_GOAL:
+        return HANDSTAND_SOLVED - float(steps), status
+    return state[s0 + 5] + (state[s0 + 6] + 2.0) / 8.0, status
 
 
 def goal_reached(state: np.ndarray) -> bool:
@@ -174,14 +232,37 @@ def goal_reached(state: np.ndarray) -> bool:
 
 
 def build_task(spec: AcrobotSpec) -> Task:
-    """Inputs [sin t1, cos t1, sin t2, cos t2, t1'/(4 pi), t2'/(9 pi)]; three outputs, argmax -> [0, -1, +1]."""
+    """Inputs [sin t1, cos t1, sin t2, cos t2, t1'/(4 pi), t2'/(9 pi)]; three outputs, argmax -> [0, -T, +T]."""
     obs = np.array([[1, 0, 0, 0], [2, 0, 0, 0], [1, 1, 0, 0], [2, 1, 0, 0],
                     [0, 2, 1 / (4 * math.pi), 0], [0, 3, 1 / (9 * math.pi), 0]], dtype=np.float64)
-    return Task(CODE, make_params(), obs, ACTION_ARGMAX3, 6, 3, True, spec.max_steps, np.zeros(4), False,
-                rules=RULES)
+    start = np.zeros(4)
+    if spec.task == "handstand":
+        start = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -2.0])   # holds 0, 0; the tip hangs 2 m below the bar
+    params = make_params(spec.torque, spec.handstand_tolerance, spec.handstand_steps)
+    return Task(CODE, params, obs, ACTION_ARGMAX3, 6, 3, True, spec.max_steps, start, False, rules=RULES)
 
 
-RULES = Rules(fixed_start, goal_solved, goal_steps)
+def handstand(task: Task) -> bool:
+    """The task is the handstand (its state carries the hold counters)."""
+    return task.fixed_start.shape[0] > 4
+
+
+def solved(task: Task, fitness: np.ndarray) -> np.ndarray:
+    """Swing-up: the goal reached. Handstand: the hold completed (fitness HANDSTAND_SOLVED - k, k <= max_steps)."""
+    if not handstand(task):
+        return goal_solved(task, fitness)
+    return np.isfinite(fitness) & (fitness >= HANDSTAND_SOLVED - task.max_steps)
+
+
+def steps_of(task: Task, fitness: np.ndarray) -> np.ndarray:
+    """The trajectory length: k for a goal (or a completed hold) at step k, max_steps otherwise."""
+    if not handstand(task):
+        return goal_steps(task, fitness)
+    done = solved(task, fitness)
+    return np.where(done, HANDSTAND_SOLVED - np.where(done, fitness, 0), task.max_steps).astype(np.int64)
+
+
+RULES = Rules(fixed_start, solved, steps_of)
 
 
 def tip_height(state: np.ndarray) -> float:

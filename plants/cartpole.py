@@ -27,6 +27,13 @@ Start: all zero, except the long pole of DPB at 4 deg; or (§7.3) uniform over x
 x' in [-1, 1] m/s, theta in [-12, 12] deg, theta' in [-1.5, 1.5] deg/s (the units as printed in §7.3).
 Failure: |x| > 2.4 m or any |theta_i| > 12 deg (SPB) / 36 deg (DPB). Reward: +1 per step balanced;
 fitness = steps balanced; success at 100,000 steps (120,000 for random starts, §7.3).
+
+Option ``fitness = "damping"`` (not in the thesis): Gruau, Whitley and Pyeatt's (1996) fitness for the double
+pole without velocities, F = 0.1 f1 + 0.9 f2 with f1 = t/1000 and f2 = 0.75 / sum of (|x| + |x'| + |theta_1| +
+|theta_1'|) over the last 100 balanced steps (0 before 100 steps), t the steps balanced within the first 1,000:
+it rewards damping the swings, not only staying up. The evaluation still runs to the success step count, and an
+evaluation that balances them all scores F + SOLVED_BONUS (success stays the thesis's rule). The window lives in
+the state vector after the plant's 2 + 2N entries (``check`` records it; the dynamics ignore it).
 """
 from __future__ import annotations
 
@@ -72,6 +79,14 @@ RANDOM_START_RANGES = ((-2.4, 2.4), (-1.0, 1.0), (-12.0, 12.0), (-1.5, 1.5))
 WHITLEY_FRACTIONS = (0.05, 0.275, 0.5, 0.725, 0.95)
 GENERALISATION_STEPS = 1000
 
+# Gruau et al. (1996)'s damping fitness: the first 1,000 steps, a window of the last 100 balanced ones. State
+# entries after the plant's: the number of steps recorded (up to DAMPING_STEPS), then the window as a ring.
+DAMPING_STEPS = 1000
+DAMPING_WINDOW = 100
+DAMPING_SLOTS = 1 + DAMPING_WINDOW
+DAMPING_CAP = 1e5        # F is capped here (a window summing to < 7e-6), so that a success is always above it
+SOLVED_BONUS = 1e6       # added to F by an evaluation that balances every step: success as a function of fitness
+
 
 class PoleSpec(FrozenSpec):
     """Pole balancing (§2.1.2): single pole of full length ``pole_length``, or the double-pole system."""
@@ -84,6 +99,8 @@ class PoleSpec(FrozenSpec):
     input_range: Literal["symmetric", "unit"] = "symmetric"
     success_steps: int | None = Field(None, gt=0, description="default 100,000 (120,000 with random starts)")
     generalisation: bool = Field(False, description="run Whitley's 625-state test (§7.3) on the final controller")
+    fitness: Literal["steps", "damping"] = Field("steps", description="steps balanced (the thesis), or Gruau's "
+                                                "damping fitness (Gruau et al. 1996; not in the thesis)")
 
     @model_validator(mode="after")
     def _check(self) -> "PoleSpec":
@@ -360,9 +377,9 @@ KERNELS = ((_consts1, _step1), (_consts2, _step2), (padded_no_consts, _step_n))
 def kernel_for(params: np.ndarray, dim: int) -> int:
     """The register kernels for one and two poles; any other number through :func:`step_generic`."""
     n = int(params[P_NPOLES])
-    if n == 1 and dim == 4:
+    if n == 1 and (dim == 4 or dim == 4 + DAMPING_SLOTS):
         return 0
-    if n == 2 and dim == 6:
+    if n == 2 and (dim == 6 or dim == 6 + DAMPING_SLOTS):
         return 1
     return 2
 
@@ -373,15 +390,50 @@ def check(state: np.ndarray, s0: int, dim: int, params: np.ndarray):
     if abs(state[s0]) > params[P_TRACK]:
         return STATUS_FAILED, 0.0
     lim = params[P_ANGLE]
-    for i in range(int(params[P_NPOLES])):
+    n = int(params[P_NPOLES])
+    for i in range(n):
         if abs(state[s0 + 2 + 2 * i]) > lim:
             return STATUS_FAILED, 0.0
+    if dim > 2 + 2 * n:
+        _record_swing(state, s0, s0 + 2 + 2 * n)
     return STATUS_TIMEOUT, 1.0
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
-def fitness(status: int, steps: int, matches: float, ret: float, target: np.ndarray):
-    """Fitness = steps balanced (§2.1.2)."""
+def _record_swing(state: np.ndarray, s0: int, w: int) -> None:
+    """Damping fitness: |x| + |x'| + |theta_1| + |theta_1'| of a balanced step into the window ring, for the
+    first DAMPING_STEPS steps (state[w] counts them; step k goes to slot (k - 1) mod DAMPING_WINDOW)."""
+    k = state[w]
+    if k < DAMPING_STEPS:
+        slot = int(k) % DAMPING_WINDOW
+        state[w + 1 + slot] = abs(state[s0]) + abs(state[s0 + 1]) + abs(state[s0 + 2]) + abs(state[s0 + 3])
+        state[w] = k + 1.0
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def damping_fitness(state: np.ndarray, w: int, balanced_all: bool) -> float:
+    """Gruau et al. (1996): 0.1 t/1000 + 0.9 * 0.75 / (the window's sum, oldest step first; no term before 100
+    steps), capped at DAMPING_CAP, plus SOLVED_BONUS when every step of the evaluation was balanced."""
+    k = int(state[w])
+    f = 0.1 * k / DAMPING_STEPS
+    if k >= DAMPING_WINDOW:
+        total = 0.0
+        for j in range(DAMPING_WINDOW):
+            total += state[w + 1 + (k - DAMPING_WINDOW + j) % DAMPING_WINDOW]
+        f += 0.9 * (0.75 / total)
+    f = min(f, DAMPING_CAP)
+    if balanced_all:
+        f += SOLVED_BONUS
+    return f
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def fitness(status: int, steps: int, matches: float, ret: float, target: np.ndarray, state: np.ndarray, s0: int,
+            dim: int, params: np.ndarray):
+    """Fitness = steps balanced (§2.1.2), or with the damping window in the state, :func:`damping_fitness`."""
+    w = 2 + 2 * int(params[P_NPOLES])
+    if dim > w:
+        return damping_fitness(state, s0 + w, status == STATUS_TIMEOUT), status
     return float(steps), status
 
 
@@ -422,9 +474,9 @@ def build_task(spec: PoleSpec) -> Task:
     idx, scale = observation_scales(len(lengths), spec.velocities, limit)
     a, b = (1.0, 0.0) if spec.input_range == "symmetric" else (0.5, 0.5)
     obs = np.stack([np.zeros_like(idx), idx, scale * a, np.full_like(idx, b)], axis=1)
-    start = np.zeros(2 + 2 * len(lengths))
+    start = np.zeros(2 + 2 * len(lengths) + (DAMPING_SLOTS if spec.fitness == "damping" else 0))
     if spec.name == "double-pole":
-        start[2] = math.radians(4.0)  # the long pole starts at 4 degrees (§2.1.2)
+        start[2] = math.radians(4.0)  # the long pole starts at 4 degrees (§2.1.2; Gruau et al. used 4.5)
     mode = ACTION_REAL if spec.output == "real" else ACTION_BANG_BANG
     grid = whitley_grid(len(lengths)) if spec.generalisation else None
     return Task(CODE, params, obs, mode, len(idx), 1, spec.output == "real", spec.steps, start,
@@ -443,14 +495,24 @@ def draw_start(task: Task, rng: np.random.Generator) -> np.ndarray:
     return s
 
 
+def damping(task: Task) -> bool:
+    """The task scores with Gruau's damping fitness (its state carries the window)."""
+    return task.fixed_start.shape[0] > 2 + 2 * int(task.params[P_NPOLES])
+
+
 def solved(task: Task, fitness: np.ndarray) -> np.ndarray:
-    """Balanced ``max_steps`` steps."""
-    return fitness >= task.max_steps
+    """Balanced ``max_steps`` steps (with the damping fitness: the SOLVED_BONUS it then carries)."""
+    return fitness >= (SOLVED_BONUS if damping(task) else task.max_steps)
 
 
 def steps_of(task: Task, fitness: np.ndarray) -> np.ndarray:
-    """The fitness is the number of steps."""
-    return np.where(np.isfinite(fitness), fitness, 0).astype(np.int64)
+    """The fitness is the number of steps. The damping fitness tells the steps of a success (``max_steps``)
+    and of a fall within 100 steps (F = t / 10,000); otherwise -1, not known from the fitness."""
+    if not damping(task):
+        return np.where(np.isfinite(fitness), fitness, 0).astype(np.int64)
+    early = np.isfinite(fitness) & (fitness < 0.1 * DAMPING_WINDOW / DAMPING_STEPS)
+    out = np.where(fitness >= SOLVED_BONUS, task.max_steps, -1)
+    return np.where(early, np.rint(np.where(early, fitness, 0) * 10 * DAMPING_STEPS), out).astype(np.int64)
 
 
 def grid_solved(task: Task, steps: np.ndarray, status: np.ndarray) -> np.ndarray:

@@ -7,6 +7,7 @@ code: this module writes them from :data:`plants.registry.PLANTS`. ``python -m p
 """
 from __future__ import annotations
 
+import inspect
 import sys
 from pathlib import Path
 from types import ModuleType
@@ -36,6 +37,17 @@ def _name(module: ModuleType, fn) -> str:
         if getattr(module, attr, None) is fn:
             return f"{module.__name__.split('.')[-1]}.{attr}"
     raise ValueError(f"{module.__name__}: {py.__name__} is not an attribute of the module")
+
+
+def _fitness_arguments(module: ModuleType) -> str:
+    """A plant's ``fitness`` takes (status, steps, matches, ret, target), optionally followed by the final
+    (state, s0, dim, params)."""
+    fn = getattr(module.fitness, "py_func", module.fitness)
+    n = len(inspect.signature(fn).parameters)
+    if n not in (5, 9):
+        raise ValueError(f"{module.__name__}.fitness takes {n} arguments: 5 (status, steps, matches, ret, target) "
+                         f"or 9 (those, then state, s0, dim, params)")
+    return "status, steps, matches, ret, target" + (", state, s0, dim, params" if n == 9 else "")
 
 
 def render() -> str:
@@ -77,11 +89,12 @@ def render() -> str:
         lines += [f"    if plant == {m.CODE}:", f"        return {_name(m, m.check)}(state, s0, dim, params)"]
     lines += ["    return STATUS_TIMEOUT, 0.0"]
 
-    lines += ["", "", _JIT, "def fitness(plant: int, status: int, steps: int, matches: float, ret: float, target):",
-              '    """(fitness, status) of a finished evaluation."""']
+    lines += ["", "", _JIT, "def fitness(plant: int, status: int, steps: int, matches: float, ret: float, target, state, "
+                            "s0: int, dim: int, params):",
+              '    """(fitness, status) of a finished evaluation (``state[s0:s0 + dim]``: its final state)."""']
     for m, _ in table:
         lines += [f"    if plant == {m.CODE}:",
-                  f"        return {_name(m, m.fitness)}(status, steps, matches, ret, target)"]
+                  f"        return {_name(m, m.fitness)}({_fitness_arguments(m)})"]
     lines += ["    return -np.inf, STATUS_NAN"]
 
     lines += ["", "", _JIT, "def action_scale(plant: int, params: np.ndarray) -> float:",

@@ -91,12 +91,12 @@ def check(plant: int, state, s0: int, dim: int, params):
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
-def fitness(plant: int, status: int, steps: int, matches: float, ret: float, target):
-    """(fitness, status) of a finished evaluation."""
+def fitness(plant: int, status: int, steps: int, matches: float, ret: float, target, state, s0: int, dim: int, params):
+    """(fitness, status) of a finished evaluation (``state[s0:s0 + dim]``: its final state)."""
     if plant == 0:
-        return cartpole.fitness(status, steps, matches, ret, target)
+        return cartpole.fitness(status, steps, matches, ret, target, state, s0, dim, params)
     if plant == 1:
-        return acrobot.goal_fitness(status, steps, matches, ret, target)
+        return acrobot.fitness(status, steps, matches, ret, target, state, s0, dim, params)
     if plant == 2:
         return mountain_car.goal_fitness(status, steps, matches, ret, target)
     if plant == 3:
@@ -114,7 +114,7 @@ def action_scale(plant: int, params: np.ndarray) -> float:
     if plant == 0:
         return cartpole.action_scale(params)
     if plant == 1:
-        return acrobot.unit_scale(params)
+        return acrobot.action_scale(params)
     if plant == 2:
         return mountain_car.unit_scale(params)
     if plant == 3:

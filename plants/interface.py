@@ -15,8 +15,9 @@ A plant module owns its whole definition, the way a Gymnasium environment does:
   - ``kernel_for(params, dim) -> int``: which of ``KERNELS`` a task uses;
   - ``check(state, s0, dim, params) -> (status, reward)``: after a step whose state is finite: STATUS_FAILED
     (the step earns no reward), STATUS_GOAL, or STATUS_TIMEOUT (go on), and the step's reward;
-  - ``fitness(status, steps, matches, ret, target) -> (fitness, status)``: the evaluation's fitness from its
-    final status, steps taken, pattern matches, return (sum of rewards) and target;
+  - ``fitness(status, steps, matches, ret, target[, state, s0, dim, params]) -> (fitness, status)``: the
+    evaluation's fitness from its final status, steps taken, pattern matches, return (sum of rewards) and target,
+    and (when it takes nine arguments) its final state ``state[s0:s0 + dim]`` and the parameters;
   - ``action_scale(params) -> float``: the magnitude actions are scaled to (force, torque).
 
 The rollout itself (workers/rollout.py) handles what is common: a non-finite state ends the evaluation with

@@ -252,7 +252,7 @@ def _episode(model, genomes, g0, dims, plant, kernel, params, c, obs_spec, okind
         return -np.inf, steps, status
     if action_mode == ACTION_PI_SERIES:
         return pi.series_fitness(acc[0], acc[1]), steps, status
-    f, status = dispatch.fitness(plant, status, steps, matches, ret, target)
+    f, status = dispatch.fitness(plant, status, steps, matches, ret, target, state, 0, dim, params)
     return f, steps, status
 
 
