@@ -507,11 +507,11 @@ def solved(task: Task, fitness: np.ndarray) -> np.ndarray:
 
 def steps_of(task: Task, fitness: np.ndarray) -> np.ndarray:
     """The fitness is the number of steps. The damping fitness tells the steps of a success (``max_steps``)
-    and of a fall within 100 steps (F = t / 10,000); otherwise -1, not known from the fitness."""
+    and of a fall within 100 steps (F = t / 10,000); otherwise -1, not known from the fitness (0 for -inf)."""
     if not damping(task):
         return np.where(np.isfinite(fitness), fitness, 0).astype(np.int64)
     early = np.isfinite(fitness) & (fitness < 0.1 * DAMPING_WINDOW / DAMPING_STEPS)
-    out = np.where(fitness >= SOLVED_BONUS, task.max_steps, -1)
+    out = np.where(fitness >= SOLVED_BONUS, task.max_steps, np.where(np.isfinite(fitness), -1, 0))
     return np.where(early, np.rint(np.where(early, fitness, 0) * 10 * DAMPING_STEPS), out).astype(np.int64)
 
 

@@ -250,7 +250,10 @@ class MountainCar:
 class ReferenceTask:
     """What a rollout needs, derived from a plant spec without plants.registry."""
 
-    def __init__(self, plant, system, obs_rows, action_mode, max_steps, start, target=None, n_outputs=1):
+    def __init__(self, plant, system, obs_rows, action_mode, max_steps, start, target=None, n_outputs=1,
+                 damping=False, handstand=None):
+        self.damping = damping              # pole balancing: Gruau et al. (1996)'s damping fitness
+        self.handstand = handstand          # acrobot: (tolerance rad, hold steps) of the handstand task, or None
         self.plant = plant
         self.system = system
         self.obs_rows = obs_rows            # [(kind, state index, scale, offset)]: 0 linear, 1 sin, 2 cos
@@ -286,12 +289,15 @@ def task_from_spec(spec) -> ReferenceTask:
             rows = [(0, i, sc, 0.0) for i, sc in scales]
         mode = ACTION_REAL if spec.output == "real" else ACTION_BANG_BANG
         steps = spec.success_steps or (120_000 if spec.start == "random" else 100_000)
-        return ReferenceTask(PLANT_CARTPOLE, system, rows, mode, steps, start)
+        return ReferenceTask(PLANT_CARTPOLE, system, rows, mode, steps, start, damping=spec.fitness == "damping")
     if name == "acrobot":
         rows = [(1, 0, 0, 0), (2, 0, 0, 0), (1, 1, 0, 0), (2, 1, 0, 0),
                 (0, 2, 1 / (4 * math.pi), 0.0), (0, 3, 1 / (9 * math.pi), 0.0)]
-        return ReferenceTask(PLANT_ACROBOT, Acrobot(), rows, ACTION_ARGMAX3, spec.max_steps, [0.0] * 4,
-                             n_outputs=3)
+        system = Acrobot()
+        system.force = spec.torque
+        hand = (spec.handstand_tolerance, spec.handstand_steps) if spec.task == "handstand" else None
+        return ReferenceTask(PLANT_ACROBOT, system, rows, ACTION_ARGMAX3, spec.max_steps, [0.0] * 4,
+                             n_outputs=3, handstand=hand)
     if name == "mountain-car":
         mc = MountainCar()
         span = mc.x_max - mc.x_min
@@ -807,7 +813,11 @@ def rollout(task: ReferenceTask, ctrl, start=None, max_steps=None, obs_rows=None
     n_steps = task.max_steps if max_steps is None else max_steps
     rows_spec = task.obs_rows if obs_rows is None else obs_rows
     system = task.system
-    magnitude = system.force if task.plant == PLANT_CARTPOLE else 1.0
+    if system is not None:
+        state = state[:system.dim]          # the plant's own entries (a compiled start may carry more)
+    magnitude = system.force if task.plant in (PLANT_CARTPOLE, PLANT_ACROBOT) else 1.0
+    swings = []                             # damping fitness: |x| + |x'| + |theta_1| + |theta_1'| per balanced step
+    hold, longest, highest = 0, 0, -2.0     # handstand: current and longest upright run, highest tip (m)
     ctrl.reset()
     rows = []
     matches = 0
@@ -844,6 +854,17 @@ def rollout(task: ReferenceTask, ctrl, start=None, max_steps=None, obs_rows=None
                 steps = t
             else:
                 reward = 1.0
+                if task.damping and len(swings) < 1000:
+                    swings.append(abs(state[0]) + abs(state[1]) + abs(state[2]) + abs(state[3]))
+        elif task.handstand is not None:
+            tolerance, needed = task.handstand
+            up = all(abs(math.remainder(a - math.pi, 2 * math.pi)) <= tolerance for a in (state[0], state[0] + state[1]))
+            hold = hold + 1 if up else 0
+            longest = max(longest, hold)
+            highest = max(highest, -(math.cos(state[0]) + math.cos(state[0] + state[1])))
+            reward = 1.0 if up else 0.0
+            if hold >= needed:
+                status = STATUS_GOAL
         elif task.plant in (PLANT_ACROBOT, PLANT_MOUNTAIN_CAR):
             if system.goal(state):
                 status = STATUS_GOAL
@@ -854,8 +875,19 @@ def rollout(task: ReferenceTask, ctrl, start=None, max_steps=None, obs_rows=None
             break
     if status == STATUS_NAN:
         return Rollout(-math.inf, steps, status, rows)
+    if task.plant == PLANT_CARTPOLE and task.damping:
+        # Gruau et al. (1996): 0.1 t/1000 + 0.9 * 0.75 / (sum over the last 100 balanced steps), capped at 1e5,
+        # plus 1e6 when every step was balanced
+        f = 0.1 * len(swings) / 1000
+        if len(swings) >= 100:
+            f += 0.9 * (0.75 / sum(swings[-100:]))
+        f = min(f, 1e5) + (1e6 if status == STATUS_TIMEOUT else 0.0)
+        return Rollout(f, steps, status, rows)
     if task.plant == PLANT_CARTPOLE:
         return Rollout(float(steps), steps, status, rows)
+    if task.handstand is not None:
+        f = 1e6 - steps if status == STATUS_GOAL else longest + (highest + 2.0) / 8.0
+        return Rollout(f, steps, status, rows)
     if task.action_mode == ACTION_PI_SERIES:
         return Rollout(-pi_series_error(series), steps, status, rows)
     if task.plant in (PLANT_PATTERN, PLANT_PI):

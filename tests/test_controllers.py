@@ -33,6 +33,12 @@ PLANTS = {
     "dpb": {"name": "double-pole"},
     "dpb-nv-real": {"name": "double-pole", "velocities": False, "output": "real"},
     "acrobot": {"name": "acrobot"},
+    # beyond the thesis: Gruau's damping fitness; the handstand (a wide, short one: random genomes complete it)
+    "dpb-nv-real-damping": {"name": "double-pole", "velocities": False, "output": "real", "fitness": "damping"},
+    "spb-damping": {"name": "single-pole", "fitness": "damping"},
+    "acrobot-handstand": {"name": "acrobot", "task": "handstand"},
+    "acrobot-handstand-wide": {"name": "acrobot", "task": "handstand", "handstand_tolerance": 1.2,
+                               "handstand_steps": 5, "torque": 2.0},
     "mountain-car": {"name": "mountain-car"},
     "pattern-1": {"name": "pattern", "pattern": 1},
     "pattern-2": {"name": "pattern", "pattern": 2},
@@ -53,7 +59,8 @@ EXTENSION_MODELS = {"imro-sigma-pi": {"name": "imro", "promoter": "sigma-pi"},
 # Step caps for the cross-check (the reference runs ~30-60 us per step): pole genomes that balance this long
 # end as timeouts, which covers that status too.
 CAPS = {"spb": 1500, "spb-0.5-nv-real-unit": 1500, "spb-2.0-random": 1500, "dpb": 1500, "dpb-nv-real": 1500,
-        "acrobot": 4000, "mountain-car": 1000}
+        "acrobot": 4000, "mountain-car": 1000, "dpb-nv-real-damping": 1500, "spb-damping": 1500,
+        "acrobot-handstand": 4000, "acrobot-handstand-wide": 4000}
 POOL = 300          # random genomes screened with the compiled code
 PER_STATUS = 2      # cross-checked per status seen in the pool
 # The pools are drawn from fixed seeds, so the statuses they reach are a fixed fact of this code. A harmless
@@ -99,9 +106,14 @@ def check_against_reference(spec, task, model, genome, start, cap):
     rt = ref.task_from_spec(spec.plant)
     ctrl = ref.controller("imro" if model.kind == MODEL_IMRO else "rnn", genome.tolist(), model.dims.tolist())
     r = ref.rollout(rt, ctrl, start=start.tolist(), max_steps=cap, obs_rows=task.obs_spec.tolist())
-    assert (fitness, steps, status) == (r.fitness, r.steps, r.status)
+    assert (steps, status) == (r.steps, r.status)
+    if rt.damping or rt.handstand is not None:     # a function of the states, which agree to 1e-9
+        assert fitness == pytest.approx(r.fitness, rel=1e-9, abs=1e-12)
+    else:
+        assert fitness == r.fitness
     assert rows.shape[0] == len(r.rows)
     dim = task.fixed_start.shape[0]
+    phys = len(r.rows[0][0]) if r.rows else dim   # the plant's own state entries (the task's may carry more)
     n_obs = task.obs_spec.shape[0]
     actions = rows[:, dim + n_obs]
     if task.action_mode == kinds.ACTION_REAL:
@@ -109,7 +121,7 @@ def check_against_reference(spec, task, model, genome, start, cap):
     else:
         np.testing.assert_array_equal(actions, r.actions)
     np.testing.assert_array_equal(rows[:, dim + n_obs + 1], [row[3] for row in r.rows])    # rewards
-    np.testing.assert_allclose(rows[:, :dim], [row[0] for row in r.rows], rtol=1e-9, atol=1e-13)
+    np.testing.assert_allclose(rows[:, :phys], [row[0] for row in r.rows], rtol=1e-9, atol=1e-13)
     if n_obs:
         np.testing.assert_allclose(rows[:, dim:dim + n_obs], [row[1] for row in r.rows], rtol=1e-9, atol=1e-13)
     return status
@@ -211,6 +223,8 @@ def cross_check_random_genomes(plant_key: str, model_key: str, receptor_bits: bo
     # the screening found the interesting outcomes, so the cross-check covered them
     if task.plant == kinds.PLANT_CARTPOLE:
         assert kinds.STATUS_FAILED in seen
+    elif plant_key == "acrobot-handstand":       # no random genome holds the real handstand
+        assert seen == {kinds.STATUS_TIMEOUT}
     elif task.plant in (kinds.PLANT_ACROBOT, kinds.PLANT_MOUNTAIN_CAR):
         assert seen == {kinds.STATUS_TIMEOUT, kinds.STATUS_GOAL}
 
