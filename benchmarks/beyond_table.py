@@ -105,9 +105,11 @@ def main(argv: list[str] | None = None) -> int:
             p_base, p_thesis, measure = welch(stats, base), welch(stats, ACROBOT_THESIS), shortest_swing_up(runs)
         else:
             base = base or (solved, len(runs))
-            p_base, p_thesis = fisher(solved, len(runs), *base), fisher(solved, len(runs), *thesis)
+            p_base = fisher(solved, len(runs), *base)
+            p_thesis = fisher(solved, len(runs), *thesis) if thesis else None
             measure = evaluations(runs)
-        print(f"| {name} | {solved}/{len(runs)} | {measure} | {p_base:.3g} | {p_thesis:.3g} |", flush=True)
+        thesis_p = "-" if p_thesis is None else f"{p_thesis:.3g}"
+        print(f"| {name} | {solved}/{len(runs)} | {measure} | {p_base:.3g} | {thesis_p} |", flush=True)
     return 0
 
 
