@@ -35,6 +35,9 @@ TASKS: dict[str, tuple[tuple[int, int] | None, list[str]]] = {
     **{task: (row, [f"{task}-{c}" for c in ("default", "iterations-2", "sigma-pi", "sigma-pi-iterations-2")])
        for task, row in (("dpb-real", (50, 50)), ("dpb-nv", (0, 50)), ("spb", (50, 50)), ("acrobot", None),
                          ("pattern-3", (50, 50)))},
+    # Gruau's damping fitness (not in the thesis) against the thesis's fitness on Table 7.2's task
+    "dpb-nv-damping": ((0, 50), ["dpb-nv-default", "dpb-nv-damping", "dpb-nv-rnn-cma-es-real",
+                                 "dpb-nv-rnn-8-cma-es-real-damping", "dpb-nv-rnn-3-cma-es-real-damping"]),
 }
 
 

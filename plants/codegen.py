@@ -89,8 +89,8 @@ def render() -> str:
         lines += [f"    if plant == {m.CODE}:", f"        return {_name(m, m.check)}(state, s0, dim, params)"]
     lines += ["    return STATUS_TIMEOUT, 0.0"]
 
-    lines += ["", "", _JIT, "def fitness(plant: int, status: int, steps: int, matches: float, ret: float, target, state, "
-                            "s0: int, dim: int, params):",
+    lines += ["", "", _JIT, "def fitness(plant: int, status: int, steps: int, matches: float, ret: float, target, "
+                            "state, s0: int, dim: int, params):",
               '    """(fitness, status) of a finished evaluation (``state[s0:s0 + dim]``: its final state)."""']
     for m, _ in table:
         lines += [f"    if plant == {m.CODE}:",

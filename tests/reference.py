@@ -858,7 +858,8 @@ def rollout(task: ReferenceTask, ctrl, start=None, max_steps=None, obs_rows=None
                     swings.append(abs(state[0]) + abs(state[1]) + abs(state[2]) + abs(state[3]))
         elif task.handstand is not None:
             tolerance, needed = task.handstand
-            up = all(abs(math.remainder(a - math.pi, 2 * math.pi)) <= tolerance for a in (state[0], state[0] + state[1]))
+            links = (state[0], state[0] + state[1])      # absolute angles of the two links
+            up = all(abs(math.remainder(a - math.pi, 2 * math.pi)) <= tolerance for a in links)
             hold = hold + 1 if up else 0
             longest = max(longest, hold)
             highest = max(highest, -(math.cos(state[0]) + math.cos(state[0] + state[1])))
