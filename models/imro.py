@@ -8,7 +8,8 @@ Genome: one float64 vector (:mod:`models.genome`), genes in the order inputs, re
 
 §8.2's options, off by default (dims[7:11]): sigma-pi promoters append a pair mask P[Q] and pair weights V[Q]
 (Q = N(N-1)/2) to every regulatory and output gene; a receptor mask R[N] follows the output genes; k iterations
-of the control step below run per plant step, their last or mean outputs going to the plant.
+of the control step below run per plant step, their last or mean outputs going to the plant, optionally stopping
+early once the first output passes an evolved threshold eta (the genome's last value).
 
 Control step (Alg. 6.1): input proteins (value beta * x, lifespan 1) join the stored proteins; merge into the
 cell state S; age (tau - 1, expired removed); each regulatory/output gene computes its matching score
@@ -38,6 +39,7 @@ AGEING_PPSN2012 = 1     # the ppsn2012 code: age, inputs, merge, regulate (merge
 ITERATIONS_AT = 7       # dims[7]: iterations per control step, dims[8]: 1 = output their mean (§8.2)
 SIGMA_PI_AT = 9         # dims[9]: 1 = sigma-pi promoters (§8.2): pair mask P and pair weights V after each gene
 RECEPTOR_AT = 10        # dims[10]: 1 = a receptor mask R[N] after the output genes (§8.2)
+STOP_AT = 11            # dims[11]: 1 = iterations stop once output 0 exceeds the genome's last value eta (§8.2)
 
 
 @dataclass(frozen=True)
@@ -64,6 +66,7 @@ class IMROConfig:
     iteration_mean: bool = False  # output the iterations' mean, not the last iteration's
     sigma_pi: bool = False       # §8.2, first point: promoters add masked weighted products of state pairs
     receptor: bool = False       # §8.2, second point: cell positions reserved for regulatory proteins
+    iteration_stop: bool = False  # §8.2, sixth point: stop the iterations once output 0 exceeds an evolved eta
 
     @property
     def input_beta_max(self) -> float:
@@ -75,7 +78,7 @@ class IMROConfig:
                          self.boolean_rule, self.ageing], dtype=np.int64)
 
     def dims(self) -> np.ndarray:
-        extra = [self.iterations, self.iteration_mean, self.sigma_pi, self.receptor]
+        extra = [self.iterations, self.iteration_mean, self.sigma_pi, self.receptor, self.iteration_stop]
         return np.concatenate([self.base_dims(), np.array(extra, dtype=np.int64)])
 
     def layout(self) -> GenomeLayout:
@@ -106,6 +109,12 @@ class IMROConfig:
             # genome's inputs reach the cell as in §6.3); a mutation flips one bit, as for a promoter mask.
             with part:
                 b.mask("receptor.R", self.state_size, clear=True)
+        if self.iteration_stop:
+            # §8.2's early stop: a control step's iterations end once output 0 exceeds eta. eta in [0, 1] (the
+            # range of every output value: activations, boolean and real outputs), mutation +-0.5 (half its
+            # maximum, §6.4's rule), clipped back into [0, 1]; eta = 1 never stops.
+            with part:
+                b.scalar("stop.eta", 0.0, 1.0, 0.5, clip=(0.0, 1.0))
         return b.build()
 
     def _pair_terms(self, b: LayoutBuilder, part: "_Components", name: str) -> None:
@@ -392,17 +401,38 @@ def _step(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: i
         _iterate(genome, g0, dims, work, w0, obs, o0, outputs, u0, False)
         return
     mean = dims[ITERATIONS_AT + 1] == 1
+    eta = 2.0                   # above every output value: no early stop
+    if dims.shape[0] > STOP_AT and dims[STOP_AT] == 1:
+        eta = genome[g0 + genome_size(dims) - 1]
+    ran = k
     for i in range(k):
-        _iterate(genome, g0, dims, work, w0, obs, o0, outputs, u0, mean and i > 0)
+        first = _iterate(genome, g0, dims, work, w0, obs, o0, outputs, u0, mean and i > 0)
+        if first > eta:         # §8.2: the first output passed the evolved threshold
+            ran = i + 1
+            break
     if mean:
         for j in range(dims[2]):
-            outputs[u0 + j] /= k
+            outputs[u0 + j] /= ran
+
+
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+def genome_size(dims: np.ndarray) -> int:
+    """Values in a genome with these dims (module docstring; the receptor mask and eta are optional)."""
+    n_in, n_reg, n_out, n = dims[0], dims[1], dims[2], dims[3]
+    in_sz, reg_sz, out_sz = gene_sizes(dims)
+    size = n_in * in_sz + n_reg * reg_sz + n_out * out_sz
+    if dims.shape[0] > RECEPTOR_AT and dims[RECEPTOR_AT] == 1:
+        size += n
+    if dims.shape[0] > STOP_AT and dims[STOP_AT] == 1:
+        size += 1
+    return size
 
 
 @njit(cache=True, error_model="numpy", _nrt=False, inline="always")
 def _iterate(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0: int, obs: np.ndarray, o0: int,
-             outputs: np.ndarray, u0: int, accumulate: bool) -> None:
-    """One iteration of Alg. 6.1, writing (or with ``accumulate`` adding to) ``outputs[u0:]``. (Views are free
+             outputs: np.ndarray, u0: int, accumulate: bool) -> float:
+    """One iteration of Alg. 6.1, writing (or with ``accumulate`` adding to) ``outputs[u0:]``; returns this
+    iteration's value of output 0 (the early stop's test). (Views are free
     without reference counting; unsigned indices need no negative-index wraparound code, which otherwise doubles
     the instructions of these short loops.)"""
     n_in, n_reg, n_out, n, mode = dims[0], dims[1], dims[2], dims[3], dims[4]
@@ -493,6 +523,7 @@ def _iterate(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0
                     break
         _recount(st, _U(g), slots, vals, _U(t_cap), sum0, cnt0)
     # output genes: a deactivated gene outputs 0 (§6.1.2)
+    first = 0.0
     for k in range(n_out):
         gene = out + _U(k * out_sz)
         cnt = int(st[gp])
@@ -511,6 +542,9 @@ def _iterate(genome: np.ndarray, g0: int, dims: np.ndarray, work: np.ndarray, w0
         else:
             v = scalar_output(a, genome[gene + alpha_at + _2], mode)
         y[k] = y[k] + v if accumulate else v
+        if k == 0:
+            first = v
+    return first
 
 
 @njit(cache=True, error_model="numpy", _nrt=False, inline="always")

@@ -91,7 +91,8 @@ def build_model(spec, n_inputs: int, n_outputs: int, real_outputs: bool) -> Mode
                      component_crossover=spec.crossover == "component",
                      negative_input_levels=spec.input_levels == "negative",
                      iterations=spec.iterations, iteration_mean=spec.iteration_output == "mean",
-                     sigma_pi=spec.promoter == "sigma-pi", receptor=spec.receptor)
+                     sigma_pi=spec.promoter == "sigma-pi", receptor=spec.receptor,
+                     iteration_stop=spec.iteration_stop)
         kind = MODEL_IMRO_LANDSCAPE if spec.protein == "landscape" else MODEL_IMRO
         return Model(kind, cfg.dims(), cfg.layout(), spec.mutation_rate, spec.mutation_scales)
     if isinstance(spec, RNNSpec):

@@ -73,6 +73,8 @@ class IMROSpec(FrozenSpec):
                                                         "observation (§8.2, sixth point; direct proteins only)")
     iteration_output: Literal["last", "mean"] = Field(
         "last", description="with iterations > 1: the last iteration's outputs, or their mean (§8.2)")
+    iteration_stop: bool = Field(False, description="with iterations > 1: stop a control step's iterations early "
+                                                    "once the first output passes an evolved threshold (§8.2)")
     promoter: Literal["weighted-sum", "sigma-pi"] = Field(
         "weighted-sum", description="weighted-sum: m = sum_j M_j W_j S_j (§6.3.1); sigma-pi: plus masked "
                                     "weighted products of state pairs, sum_jk P_jk V_jk S_j S_k (§8.2; direct "
@@ -90,6 +92,8 @@ class IMROSpec(FrozenSpec):
                 raise ValueError("model.promoter = 'sigma-pi' needs model.protein = 'direct'")
             if self.receptor:
                 raise ValueError("model.receptor = true needs model.protein = 'direct'")
+        if self.iteration_stop and self.iterations == 1:
+            raise ValueError("model.iteration_stop = true needs model.iterations > 1 (it stops the iterations early)")
         return self
 
 

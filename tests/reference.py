@@ -495,6 +495,8 @@ class IMRO:
             self.outputs.append(OutputGene(mask, weights, alpha, theta, gamma, pairs))
         receptor = take(n) if len(dims) > 10 and dims[10] == 1 else []       # §8.2: the receptor mask
         self.reserved = {j for j, r in enumerate(receptor) if r > 0.5}
+        # §8.2: a step's iterations stop once output 0 exceeds eta (the genome's last value)
+        self.eta = take(1)[0] if len(dims) > 11 and dims[11] == 1 else None
         if pos != len(genome):
             raise ValueError(f"genome has {len(genome)} values, the layout {pos}")
         self.proteins: list[Protein] = []
@@ -514,13 +516,15 @@ class IMRO:
         self.proteins = [p for p in self.proteins if p.ttl > 0]
 
     def step(self, inputs) -> list:
-        """One control step: ``iterations`` passes of Alg. 6.1 on the same inputs; the last outputs or their mean
-        (summed in iteration order, then divided)."""
+        """One control step: ``iterations`` passes of Alg. 6.1 on the same inputs (fewer when output 0 of a pass
+        exceeds eta); the last outputs or their mean over the passes run (summed in iteration order, then divided)."""
         outs = self._iterate(inputs)
-        for _ in range(1, self.iterations):
-            more = self._iterate(inputs)
-            outs = [a + b for a, b in zip(outs, more)] if self.iteration_mean else more
-        return [o / self.iterations for o in outs] if self.iteration_mean else outs
+        last, ran = outs, 1
+        while ran < self.iterations and not (self.eta is not None and last[0] > self.eta):
+            last = self._iterate(inputs)
+            outs = [a + b for a, b in zip(outs, last)] if self.iteration_mean else last
+            ran += 1
+        return [o / ran for o in outs] if self.iteration_mean else outs
 
     def _iterate(self, inputs) -> list:
         if self.age_first:                        # the ppsn2012 order: age, inputs, merge, regulate

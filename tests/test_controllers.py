@@ -48,7 +48,11 @@ MODELS = {"imro": {"name": "imro"}, "rnn": {"name": "rnn"},
           "imro-ppsn2012": {"name": "imro", "protein_ageing": "ppsn2012", "boolean_output": "active"}}
 # §8.2's several iterations per control step: the last outputs, or their mean (boolean, real and argmax plants)
 ITERATION_MODELS = {"imro-2-iterations-last": {"name": "imro", "iterations": 2},
-                    "imro-3-iterations-mean": {"name": "imro", "iterations": 3, "iteration_output": "mean"}}
+                    "imro-3-iterations-mean": {"name": "imro", "iterations": 3, "iteration_output": "mean"},
+                    # with the early stop on an evolved threshold
+                    "imro-3-iterations-stop": {"name": "imro", "iterations": 3, "iteration_stop": True},
+                    "imro-4-iterations-mean-stop": {"name": "imro", "iterations": 4, "iteration_output": "mean",
+                                                    "iteration_stop": True}}
 ITERATION_PLANTS = ["spb", "dpb-nv-real", "acrobot", "pattern-3"]
 # §8.2: sigma-pi promoters (alone, with two iterations) and the receptor (alone, with sigma-pi), same plants
 EXTENSION_MODELS = {"imro-sigma-pi": {"name": "imro", "promoter": "sigma-pi"},
@@ -208,6 +212,52 @@ def test_more_iterations_change_the_controller():
         steps.append(rollout_batch(model.kind, genomes, model.dims, task.plant, task.params, task.obs_spec,
                                    task.action_mode, starts, 1500, task.target, _seeds(starts))[1])
     assert not np.array_equal(steps[0], steps[1]) and not np.array_equal(steps[1], steps[2])
+
+
+def test_iteration_stop_at_eta_one_is_the_full_count_and_below_it_stops_early():
+    """§8.2's early stop: eta = 1 never stops (no output value exceeds 1), so those genomes, without their last
+    value, behave as with iteration_stop off; eta = 0 stops whenever output 0 is positive, which changes the
+    rollouts; and the stop is counted: a mean over the iterations run, not over k."""
+    rng = np.random.default_rng(5)
+    results = {}
+    for eta in (1.0, 0.0):
+        for key in ("imro-4-iterations-mean-stop", "imro-3-iterations-stop"):
+            _, task, model = setup("dpb-nv-real", key)
+            genomes = model.random(np.random.default_rng(8), 200)
+            genomes[:, -1] = eta
+            plain = {**ITERATION_MODELS[key], "iteration_stop": False}
+            spec = parse_spec({"plant": PLANTS["dpb-nv-real"], "model": plain})
+            off = build_model(spec.model, task.n_inputs, task.n_outputs, task.real_outputs)
+            starts = task.starts(3, 0, np.arange(200))
+            run = [rollout_batch(m.kind, g, m.dims, task.plant, task.params, task.obs_spec, task.action_mode,
+                                 starts, 1500, task.target, _seeds(starts))
+                   for m, g in ((model, genomes), (off, genomes[:, :-1]))]
+            results[eta, key] = (run[0][0], run[1][0])
+    for key in ("imro-4-iterations-mean-stop", "imro-3-iterations-stop"):
+        stop, full = results[1.0, key]
+        np.testing.assert_array_equal(stop, full)
+        stop, full = results[0.0, key]
+        assert not np.array_equal(stop, full)
+    # the passes run: up to the first whose output 0 exceeds eta = 0, at most four; the mean is over them
+    _, task, model = setup("dpb-nv-real", "imro-4-iterations-mean-stop")
+    seen = set()
+    for genome in model.random(rng, 40):
+        genome[-1] = 0.0
+        ctrl = ref.controller("imro", genome.tolist(), model.dims.tolist())
+        ctrl.reset()
+        inner, passes = ctrl._iterate, []
+        ctrl._iterate = lambda x: passes.append(1) or inner(x)
+        out = ctrl.step([0.3, -0.2, 0.1])
+        alone = ref.controller("imro", genome.tolist(), model.dims.tolist())
+        alone.reset()
+        expected = []                      # passes one by one until output 0 exceeds eta = 0, at most four
+        while len(expected) < 4 and not (expected and expected[-1][0] > 0.0):
+            expected.append(alone._iterate([0.3, -0.2, 0.1]))
+        assert len(passes) == len(expected)
+        sums = [sum(p[k] for p in expected[1:]) for k in range(len(out))]
+        assert out == pytest.approx([(expected[0][k] + sums[k]) / len(expected) for k in range(len(out))])
+        seen.add(len(expected))
+    assert {1, 4} <= seen                  # stopped at once, and never
 
 
 def cross_check_random_genomes(plant_key: str, model_key: str, receptor_bits: bool = False) -> None:
