@@ -37,7 +37,8 @@ TASKS: dict[str, tuple[tuple[int, int] | None, list[str]]] = {
                          ("pattern-3", (50, 50)))},
     # Gruau's damping fitness (not in the thesis) against the thesis's fitness on Table 7.2's task
     "dpb-nv-damping": ((0, 50), ["dpb-nv-default", "dpb-nv-damping", "dpb-nv-rnn-cma-es-real",
-                                 "dpb-nv-rnn-8-cma-es-real-damping", "dpb-nv-rnn-3-cma-es-real-damping"]),
+                                 "dpb-nv-rnn-8-cma-es-real-damping", "dpb-nv-rnn-3-cma-es-real-damping",
+                                 "dpb-nv-rnn-3-cma-es-real"]),
 }
 
 
@@ -63,6 +64,14 @@ def shortest_swing_up(runs: list[dict]) -> str:
     steps = [r["best_steps"] for r in runs]
     mean, sd, _ = swing_up_stats(runs)
     return f"{mean:.1f} ({sd:.1f}) steps [{min(steps)}, {max(steps)}]"
+
+
+def longest_hold(runs: list[dict]) -> str:
+    """The handstand's unsolved measure: per run, the longest hold (the integer part of its best fitness)."""
+    holds = [int(r["best_fitness"]) for r in runs if not r["solved"]]
+    if not holds:
+        return "-"
+    return f"{statistics.median(holds):g} [{min(holds)}, {max(holds)}]"
 
 
 def welch(a: tuple[float, float, int], b: tuple[float, float, int]) -> float:
@@ -93,11 +102,13 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     thesis, names = TASKS[args.task]
     acrobot = args.task == "acrobot"
+    handstand = args.task == "handstand"
     measure = ("shortest swing-up mean (SD) [best, worst]" if acrobot else
                "evaluations to success mean (SD), median [best, worst]")
     test = "Welch" if acrobot else "Fisher"
-    print(f"| spec (examples/beyond/) | solved | {measure} | "
-          f"{test} p vs default | {test} p vs thesis |\n|---|---:|---|---:|---:|")
+    hold = " longest hold of unsolved runs, steps: median [worst, best] |" if handstand else ""
+    print(f"| spec (examples/beyond/) | solved | {measure} |{hold} "
+          f"{test} p vs default | {test} p vs thesis |\n|---|---:|---|{'---|' if handstand else ''}---:|---:|")
     base = None
     for name in names:
         runs = run(name, args.runs, args.seed, args.jobs, args.db)
@@ -112,7 +123,8 @@ def main(argv: list[str] | None = None) -> int:
             p_thesis = fisher(solved, len(runs), *thesis) if thesis else None
             measure = evaluations(runs)
         thesis_p = "-" if p_thesis is None else f"{p_thesis:.3g}"
-        print(f"| {name} | {solved}/{len(runs)} | {measure} | {p_base:.3g} | {thesis_p} |", flush=True)
+        held = f" {longest_hold(runs)} |" if handstand else ""
+        print(f"| {name} | {solved}/{len(runs)} | {measure} |{held} {p_base:.3g} | {thesis_p} |", flush=True)
     return 0
 
 
