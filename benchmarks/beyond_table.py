@@ -39,6 +39,8 @@ TASKS: dict[str, tuple[tuple[int, int] | None, list[str]]] = {
     "dpb-nv-damping": ((0, 50), ["dpb-nv-default", "dpb-nv-damping", "dpb-nv-rnn-cma-es-real",
                                  "dpb-nv-rnn-8-cma-es-real-damping", "dpb-nv-rnn-3-cma-es-real-damping",
                                  "dpb-nv-rnn-3-cma-es-real"]),
+    # the acrobot swing-up then handstand (§8.2): no thesis row
+    "handstand": (None, ["handstand-default", "handstand-torque-4", "handstand-rnn-cma-es-torque-4"]),
 }
 
 
