@@ -7,8 +7,9 @@ nonlinear plant with its torque clipped to the bound (or rounded to the bang-zer
 the thesis's controllers). From every start on a grid of angle offsets at rest, a start is held when both links
 stay above the horizontal for 20 s and end within 0.01 rad of vertical (the underactuated correction swings the
 second link well away from vertical on the way: from dt1 = 0.05 rad it passes 0.5 rad); with bang-zero-bang
-torques, which chatter in a limit cycle and never settle, when both links stay within 0.3 rad for 20 s. Printed: per control rate and torque bound,
-the largest offset d such that every start with |dt1|, |dt2| <= d is held.
+torques, which chatter in a limit cycle and never settle, when both links stay within 0.3 rad for 20 s: the
+success rule of the handstand task (`[plant] task = "handstand"`). Printed: per control rate and torque bound, the
+largest offset d such that every start with |dt1|, |dt2| <= d is held.
 
     python benchmarks/acrobot_lqr.py
 """
@@ -68,7 +69,7 @@ def held(x0: np.ndarray, k: np.ndarray, c, bound: float, steps: int, bang: bool)
         if bang:
             u = bound * round(u / bound)    # the nearest of -b, 0, +b
         x = step(x, u, c)
-        if abs(x[0] - math.pi) > band or abs(x[0] + x[1] - math.pi) > band:
+        if not acrobot.upright(x[0], x[1], band):     # the handstand task's test (plants/acrobot.py)
             return False
     return bang or (abs(x[0] - math.pi) < SETTLE and abs(x[1]) < SETTLE)
 
