@@ -55,11 +55,11 @@ CONTROL_DT = 0.05  # s (20 Hz)
 SUBSTEPS = 2
 MAX_STEPS = 4000
 HANDSTAND_SLOTS = 3            # state entries after the plant's: current hold, longest hold, highest tip (m)
-HANDSTAND_SOLVED = 1e6         # a success scores this minus its step; every other fitness is below 1e5
+HANDSTAND_SOLVED = 1e6         # a success scores this minus its step (>= 900,000); any other, below hold + 1
 
 
 class AcrobotSpec(FrozenSpec):
-    """Acrobot swing-up at 20 Hz (§2.1.3)."""
+    """Acrobot swing-up at 20 Hz (§2.1.3), or swing-up then handstand (§8.2)."""
 
     name: Literal["acrobot"]
     max_steps: int = Field(MAX_STEPS, gt=0, le=100_000)
