@@ -444,8 +444,9 @@ def action_scale(params: np.ndarray) -> float:
 
 
 def failed(state: np.ndarray, params: np.ndarray) -> bool:
-    """True once the cart leaves the track or a pole passes the failure angle."""
-    return check(state, 0, state.shape[0], params)[0] == STATUS_FAILED
+    """True once the cart leaves the track or a pole passes the failure angle (a pure test: asked about the
+    plant's own entries, ``check`` records no damping window)."""
+    return check(state, 0, 2 + 2 * int(params[P_NPOLES]), params)[0] == STATUS_FAILED
 
 
 def whitley_grid(n_poles: int) -> np.ndarray:
@@ -508,11 +509,13 @@ def solved(task: Task, fitness: np.ndarray) -> np.ndarray:
 def steps_of(task: Task, fitness: np.ndarray) -> np.ndarray:
     """The fitness is the number of steps. The damping fitness tells the steps of a success (``max_steps``)
     and of a fall within 100 steps (F = t / 10,000); otherwise -1, not known from the fitness (0 for -inf)."""
+    finite = np.isfinite(fitness)
     if not damping(task):
-        return np.where(np.isfinite(fitness), fitness, 0).astype(np.int64)
-    early = np.isfinite(fitness) & (fitness < 0.1 * DAMPING_WINDOW / DAMPING_STEPS)
-    out = np.where(fitness >= SOLVED_BONUS, task.max_steps, np.where(np.isfinite(fitness), -1, 0))
-    return np.where(early, np.rint(np.where(early, fitness, 0) * 10 * DAMPING_STEPS), out).astype(np.int64)
+        return np.where(finite, fitness, 0).astype(np.int64)
+    known = np.where(finite, fitness, 0.0)
+    early = finite & (known < 0.1 * DAMPING_WINDOW / DAMPING_STEPS)
+    return np.select([~finite, known >= SOLVED_BONUS, early],
+                     [0, task.max_steps, np.rint(known * 10 * DAMPING_STEPS)], -1).astype(np.int64)
 
 
 def grid_solved(task: Task, steps: np.ndarray, status: np.ndarray) -> np.ndarray:

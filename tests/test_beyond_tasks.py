@@ -76,6 +76,9 @@ def test_failing_step_is_not_recorded():
     state[0] = 3.0                                          # off the track
     assert cartpole.check(state, 0, state.shape[0], task.params) == (STATUS_FAILED, 0.0)
     assert state[6] == 10
+    state[0] = 0.0                                          # back on it: the predicate records nothing
+    assert not cartpole.failed(state, task.params)
+    assert state[6] == 10
 
 
 def test_damping_rules_success_and_steps():
