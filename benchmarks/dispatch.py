@@ -37,15 +37,29 @@ def timed_bus(spec, workers: int, db: str) -> tuple[float, dict, float]:
         return time.perf_counter() - t0, summary, time.clock_gettime(clock) - c0
 
 
-def once(runs: int, tmp: str, k: int) -> dict:
+def once(runs: int, tmp: str, k: int, sections: set[str]) -> dict:
+    out: dict = {}
+    if "capacity" in sections:
+        out["capacity"] = capacity(tmp, k)
+    if sections & {"scaling", "bus_overhead"}:
+        out.update(scaling(runs, tmp, k))
+    return out
+
+
+def capacity(tmp: str, k: int) -> dict:
+    """Section (a): 100,000 trivial evaluations through the coordinator and two workers."""
     trivial = parse_spec({"title": "dispatch capacity", "plant": {"name": "pattern", "pattern": 1},
                           "model": {"name": "imro"}, "runs": 40, "seed": 1,
                           "budget": {"evaluations": 2500, "stop_at_success": False}})
     t, s, loop_cpu = timed_bus(trivial, 2, f"{tmp}/a{k}.sqlite")
     n = sum(r["evaluations"] for r in s["runs"])
-    out = {"capacity": {"evaluations": n, "seconds": round(t, 2), "evaluations_per_s": round(n / t),
-                        "loop_thread_cpu_share": round(loop_cpu / t, 3)}}
+    return {"evaluations": n, "seconds": round(t, 2), "evaluations_per_s": round(n / t),
+            "loop_thread_cpu_share": round(loop_cpu / t, 3)}
 
+
+def scaling(runs: int, tmp: str, k: int) -> dict:
+    """Sections (b) and (c): a thesis experiment on 1 and 2 workers, and in-process on one core."""
+    out: dict = {}
     real = parse_spec({"title": "scaling: IMRO acrobot (Table 6.3)", "plant": {"name": "acrobot"},
                        "model": {"name": "imro"}, "runs": runs, "seed": 1,
                        "budget": {"evaluations": 1000, "stop_at_success": False}})
@@ -71,18 +85,25 @@ def main() -> int:
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--runs", type=int, default=8, help="runs of the scaling experiment")
     ap.add_argument("--repeat", type=int, default=1, help="measure every section this many times (medians)")
+    ap.add_argument("--only", default="capacity,scaling", help="sections: capacity (a), scaling ((b) and (c))")
     args = ap.parse_args()
-    if args.runs < 1 or args.repeat < 1:
-        print("dispatch.py: --runs and --repeat must be >= 1", file=sys.stderr)
+    sections = set(args.only.split(","))
+    if args.runs < 1 or args.repeat < 1 or not sections <= {"capacity", "scaling"}:
+        print("dispatch.py: --runs and --repeat must be >= 1; --only takes capacity and scaling", file=sys.stderr)
         return 2
+    if "scaling" in sections:
+        sections.add("bus_overhead")
     tmp = tempfile.mkdtemp()
-    results = [once(args.runs, tmp, k) for k in range(args.repeat)]
+    results = [once(args.runs, tmp, k, sections) for k in range(args.repeat)]
     out = results[0] if args.repeat == 1 else {}
     if args.repeat > 1:
         for section, keys in MEDIANS.items():
+            if section not in sections:
+                continue
             out[section] = {f"median_{key}": statistics.median(r[section][key] for r in results) for key in keys}
             out[section]["all"] = [r[section] for r in results]
-        out["scaling"]["identical_results"] = all(r["scaling"]["identical_results"] for r in results)
+        if "scaling" in sections:
+            out["scaling"]["identical_results"] = all(r["scaling"]["identical_results"] for r in results)
     if args.json:
         print(json.dumps(out))
     else:

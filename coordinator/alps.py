@@ -11,7 +11,9 @@ was a parent), then moves individuals that reached their layer's age limit up on
 keeps its best ``layer_size`` (ties to the older). The top layer (``max_layers``) has no age limit.
 
 The parents' tournaments are compiled (:func:`_parents`) and draw from the run's Generator exactly the numbers
-the per-child numpy calls would (:mod:`models.bitgen`), so a run's stream, and so its results, are numpy's.
+the per-child numpy calls would (:mod:`models.bitgen`), so a run's stream, and so its results, are numpy's. For a
+flat-genome model (:class:`models.registry.Model`) a whole generation is bred by one compiled call
+(:func:`_breed_generation`), with the draws and arithmetic of the per-layer calls, in their order.
 """
 from __future__ import annotations
 
@@ -22,6 +24,8 @@ import numpy as np
 from numba import njit
 
 from models import bitgen
+from models.genome_mutation import breed, random_into
+from models.registry import Model
 from protocol.spec import ALPSSpec
 
 __all__ = ["ALPS", "Layer", "age_limits"]
@@ -71,6 +75,8 @@ class ALPS:
 
     def __init__(self, spec: ALPSSpec, model, rng: np.random.Generator, *, elitism: bool = True,
                  deterministic: bool = True) -> None:
+        # one compiled call per generation for flat genomes (the per-layer path's stream; False: per layer)
+        self.compiled_generation = isinstance(model, Model)
         self.spec = spec
         self.model = model
         self.rng = rng
@@ -83,6 +89,7 @@ class ALPS:
         # parents used from this layer, parents used from the layer below)
         self._pending: list[tuple[int, Layer, np.ndarray, np.ndarray, np.ndarray]] | None = None
         self._retired: Layer | None = None
+        self._aged = False   # the pending generation's ages are final (the compiled generation)
 
     # ---- ask / tell -------------------------------------------------------------------------------------
     def ask(self) -> tuple[np.ndarray, np.ndarray]:
@@ -97,6 +104,9 @@ class ALPS:
         rows = iter(range(0, genomes.shape[0], n))
         if not self.layers:
             pending.append((0, self._random_layer(genomes[:n]), none, none, none))
+        elif self.compiled_generation:
+            self.generation += 1
+            return self._ask_compiled(genomes, self.generation % self.spec.age_gap == 0)
         else:
             self.generation += 1
             reset = self.generation % self.spec.age_gap == 0
@@ -122,7 +132,8 @@ class ALPS:
         new_layers = list(self.layers) if self.layers else [Layer.empty(self.model.layout.size)]
         # an individual ages by one in a generation in which it was a parent (for its own layer or the one
         # above); of an old layer only the elites live on, and the retired bottom layer on reset generations
-        bred = [np.zeros(len(layer), dtype=bool) for layer in self.layers]   # per old layer: was a parent
+        aged, self._aged = self._aged, False   # the compiled generation aged them already
+        bred = [np.zeros(0 if aged else len(layer), dtype=bool) for layer in self.layers]   # per old layer
         for i, _, _, own, below in self._pending:
             if own.size:
                 bred[i][own] = True
@@ -137,13 +148,49 @@ class ALPS:
         self.layers = new_layers
         if self._retired is not None:
             retired = self._retired
-            retired.age = retired.age + bred[0]
+            if not aged:
+                retired.age = retired.age + bred[0]
             self._insert(1, retired)
             self._retired = None
         self._promote()
         self._pending = None
 
     # ---- internals -------------------------------------------------------------------------------------
+    def _ask_compiled(self, genomes: np.ndarray, reset: bool) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`ask` after the first generation in one compiled call (:func:`_breed_generation`). The new layers'
+        elites get their ages for this generation at once (nothing reads them before ``tell``), so the pending
+        layers carry no parent indices."""
+        spec, layout, layers = self.spec, self.model.layout, self.layers
+        n, size = spec.layer_size, layout.size
+        if len(layers) == 1:
+            old_g, old_f, old_a = layers[0].genomes, layers[0].fitness, layers[0].age
+        else:
+            old_g = np.concatenate([l.genomes for l in layers])
+            old_f = np.concatenate([l.fitness for l in layers])
+            old_a = np.concatenate([l.age for l in layers])
+        starts = np.zeros(len(layers) + 1, dtype=np.int64)
+        np.cumsum([len(l) for l in layers], out=starts[1:])
+        known = np.empty(genomes.shape[0])
+        age = np.empty(genomes.shape[0], dtype=np.int64)
+        retired_age = np.empty(len(layers[0]) if reset else 0, dtype=np.int64)
+        positions, mask_starts = layout._mask_table
+        _breed_generation(bitgen.handle(self.rng), np.ascontiguousarray(old_g, dtype=np.float64), old_f, old_a,
+                          starts, reset, n, self.elitism, spec.parent_pool_fraction, spec.tournament,
+                          spec.random_parent_probability, spec.parents_from_layer_below, self.deterministic,
+                          layout.init_low, layout.init_high, layout.integer, layout.crossover_unit,
+                          layout.n_crossover_units, float(self.model.mutation_rate), int(self.model.mutation_scales),
+                          layout.is_mask, layout.delta, layout.clip_low, layout.clip_high, positions, mask_starts,
+                          genomes, known, age, retired_age)
+        if reset:
+            bottom = layers[0]
+            self._retired = Layer(bottom.genomes, bottom.fitness, retired_age)
+        none = np.zeros(0, dtype=np.int64)
+        self._pending = [(len(layers) - 1 - k, Layer(genomes[k * n:(k + 1) * n], known[k * n:(k + 1) * n],
+                                                    age[k * n:(k + 1) * n]), none, none, none)
+                         for k in range(len(layers))]
+        self._aged = True
+        return genomes, known.copy()
+
     def _random_layer(self, out: np.ndarray | None = None) -> Layer:
         """A layer of random genomes (written into ``out`` when given)."""
         n = self.spec.layer_size
@@ -252,6 +299,65 @@ def _plan(h: np.ndarray, fitness: np.ndarray, age: np.ndarray, n_cur: int, n_eli
     used = np.flatnonzero(bred)
     split = np.searchsorted(used, n_cur)
     return order[:n_elite].copy(), p1, p2, child_age, used[:split].copy(), used[split:] - n_cur
+
+
+@njit(cache=True, nogil=True)
+def _breed_generation(h: np.ndarray, genomes: np.ndarray, fitness: np.ndarray, age: np.ndarray, starts: np.ndarray,
+                      reset: bool, n: int, elitism: int, pool_fraction: float, tournament: int, p_random: float,
+                      parents_below: bool, deterministic: bool, init_low: np.ndarray, init_high: np.ndarray,
+                      integer: np.ndarray, crossover_unit: np.ndarray, n_crossover_units: int, rate: float,
+                      scales: int, is_mask: np.ndarray, delta: np.ndarray, clip_low: np.ndarray, clip_high: np.ndarray,
+                      mask_positions: np.ndarray, mask_starts: np.ndarray, out: np.ndarray, known: np.ndarray,
+                      out_age: np.ndarray, retired_age: np.ndarray) -> None:
+    """One ALPS generation after the first (:meth:`ALPS.ask`) for a flat genome, from the old layers (layer i is
+    rows ``starts[i]:starts[i + 1]`` of ``genomes``, ``fitness``, ``age``): for each layer from the top down,
+    ``n`` rows of ``out`` (elites, then children) with their known fitness and ages, as
+    :meth:`ALPS._offspring` (:func:`_plan`, then :func:`models.genome_mutation.breed`) or, for the bottom layer
+    on a ``reset`` and for a layer with no parents, a random layer
+    (:func:`models.genome_mutation.random_into`), drawing in that order. An elite's age already counts this
+    generation (one more if it was a parent, for its layer or the one above); so does ``retired_age``, the
+    replaced bottom layer's ages on a reset."""
+    n_layers = starts.shape[0] - 1
+    bred = np.zeros(genomes.shape[0], dtype=np.bool_)
+    for k in range(n_layers):
+        i = n_layers - 1 - k
+        rows = out[k * n:(k + 1) * n]
+        lo, hi = starts[i], starts[i + 1]
+        n_cur = hi - lo
+        b_lo = starts[i - 1] if i > 0 and parents_below else lo   # the layer below (empty when unused)
+        n_below = lo - b_lo
+        if (i == 0 and reset) or (n_cur == 0 and n_below == 0):
+            random_into(h, init_low, init_high, integer, rows)
+            known[k * n:(k + 1) * n] = np.nan
+            out_age[k * n:(k + 1) * n] = 0
+            continue
+        n_elite = min(elitism, n_cur)
+        # the pool: the layer, then the layer below (rows b_lo:lo), as ALPS._offspring concatenates them
+        pool_f = np.concatenate((fitness[lo:hi], fitness[b_lo:lo]))
+        pool_a = np.concatenate((age[lo:hi], age[b_lo:lo]))
+        elite, p1, p2, child_age, own, under = _plan(
+            h, pool_f, pool_a, n_cur, n_elite, _n_top(pool_fraction, n_cur), _n_top(pool_fraction, n_below),
+            n - n_elite, tournament, p_random)
+        rows_of = np.concatenate((np.arange(lo, hi), np.arange(b_lo, lo)))   # pool row -> row of ``genomes``
+        breed(h, genomes, rows_of[p1], rows_of[p2], crossover_unit, n_crossover_units, True, rate, scales, is_mask,
+              delta, integer, clip_low, clip_high, mask_positions, mask_starts, rows[n_elite:])
+        bred[lo + own] = True      # the layer's parents: final now (only this layer and the one above use it)
+        bred[b_lo + under] = True
+        for e in range(n_elite):
+            src = lo + elite[e]
+            rows[e] = genomes[src]
+            known[k * n + e] = fitness[src] if deterministic else np.nan
+            out_age[k * n + e] = age[src] + bred[src]
+        known[k * n + n_elite:(k + 1) * n] = np.nan
+        out_age[k * n + n_elite:(k + 1) * n] = child_age
+    for j in range(retired_age.shape[0]):
+        retired_age[j] = age[starts[0] + j] + bred[starts[0] + j]
+
+
+@njit(cache=True, nogil=True)
+def _n_top(fraction: float, n: int) -> int:
+    """:meth:`ALPS._n_top`: the best ``fraction`` of a layer of ``n`` (at least one; none of an empty one)."""
+    return max(1, math.ceil(fraction * n)) if n else 0
 
 
 @njit(cache=True, nogil=True)

@@ -12,7 +12,7 @@ from numba import njit
 
 from models import bitgen
 
-__all__ = ["breed", "mutate_into", "scaled_delta"]
+__all__ = ["breed", "mutate_into", "random_into", "scaled_delta"]
 
 
 @njit(cache=True, nogil=True)
@@ -91,6 +91,22 @@ def breed(h: np.ndarray, pool: np.ndarray, p1: np.ndarray, p2: np.ndarray, cross
                 decades[i, j] = bitgen.integers(h, scales)
     mutate_into(h, out, hit, uniform, decades, rate, is_mask, delta, integer, clip_low, clip_high, mask_positions,
                 mask_starts)
+
+
+@njit(cache=True, nogil=True)
+def random_into(h: np.ndarray, init_low: np.ndarray, init_high: np.ndarray, integer: np.ndarray,
+                out: np.ndarray) -> None:
+    """:meth:`models.genome.GenomeLayout.random` into ``out`` float64[n, size]: one ``random()`` per entry, row by
+    row (numpy's ``random((n, size))``), then its arithmetic: reals low + u (high - low), integers
+    min(floor(low + u (high - low + 1)), high)."""
+    n, size = out.shape
+    for i in range(n):
+        for j in range(size):
+            u = bitgen.random(h)
+            if integer[j]:
+                out[i, j] = min(np.floor(init_low[j] + u * (init_high[j] - init_low[j] + 1.0)), init_high[j])
+            else:
+                out[i, j] = init_low[j] + u * (init_high[j] - init_low[j])
 
 
 @njit(cache=True, nogil=True)

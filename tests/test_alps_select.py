@@ -1,7 +1,7 @@
 """ALPS parent selection (coordinator.alps._parents, compiled) draws the same numbers in the same order as a
 per-child numpy selection, and ``tell`` ages the same parents as a set-membership formulation, so every search
 asks the same genomes and leaves its Generator in the same state: checked against both, written out here as the
-reference."""
+reference. For flat-genome models a whole generation is one compiled call; it asks what the per-layer calls ask."""
 from __future__ import annotations
 
 import numpy as np
@@ -9,8 +9,9 @@ import pytest
 
 from coordinator.alps import ALPS, Layer, _parents, _rank
 from models.bitgen import handle
-from protocol.spec import ALPSSpec
+from protocol.spec import ALPSSpec, parse_spec
 from toys import ToyModel
+from workers.setup import setup
 
 
 def reference_select(rng: np.random.Generator, pool_fitness: np.ndarray, top: np.ndarray, exclude: int,
@@ -154,3 +155,38 @@ def test_rank_orders_like_lexsort_with_nan_ties_and_ages(n):
         age = gen.integers(0, 4, size=n)
         layer = Layer(np.zeros((n, 1)), fitness, age)
         assert np.array_equal(_rank(fitness, age), layer.ranked())
+
+
+@pytest.mark.parametrize("model", [{"name": "imro"}, {"name": "rnn", "neurons": 3}, {"name": "imro", "mutation_scales": 3},
+                                   {"name": "imro", "promoter": "sigma-pi"}])
+@pytest.mark.parametrize("settings", [
+    {}, {"random_parent_probability": 0.4, "tournament": 1},
+    {"layer_size": 4, "elitism": 1, "age_gap": 2, "max_layers": 4},
+    {"parents_from_layer_below": False, "layer_size": 4, "elitism": 1, "age_gap": 2, "max_layers": 5},
+    {"aging": "linear", "age_gap": 1, "layer_size": 3, "elitism": 0, "parents_from_layer_below": False}])
+@pytest.mark.parametrize("deterministic", [True, False])
+def test_the_compiled_generation_asks_what_the_per_layer_calls_ask(model, settings, deterministic):
+    _, flat = setup(parse_spec({"title": "t", "plant": {"name": "pattern", "pattern": 1}, "model": model}))
+    spec = ALPSSpec(name="alps", **settings)
+    fast = ALPS(spec, flat, np.random.default_rng(3), elitism=deterministic, deterministic=deterministic)
+    slow = ALPS(spec, flat, np.random.default_rng(3), elitism=deterministic, deterministic=deterministic)
+    slow.compiled_generation = False
+    assert fast.compiled_generation
+    noise, empty = np.random.default_rng(1), 0
+    for _ in range(60):
+        empty += sum(len(layer) == 0 for layer in fast.layers)
+        g1, k1 = fast.ask()
+        g2, k2 = slow.ask()
+        assert np.array_equal(g1, g2) and np.array_equal(k1, k2, equal_nan=True)
+        fitness = np.round(g1.sum(axis=1), 1) + (0 if deterministic else noise.normal(size=len(g1)))
+        fitness[::5] = -np.inf
+        fitness[1::9] = np.nan
+        fast.tell(fitness)
+        slow.tell(fitness)
+        for a, b in zip(fast.layers, slow.layers, strict=True):
+            assert np.array_equal(a.genomes, b.genomes) and np.array_equal(a.age, b.age)
+            assert np.array_equal(a.fitness, b.fitness, equal_nan=True)
+    assert fast.rng.bit_generator.state == slow.rng.bit_generator.state
+    assert fast.generation == slow.generation == 59 and len(fast.layers) > 1
+    if settings.get("layer_size") == 3:
+        assert empty > 0   # a layer with no parents is bred as a random layer on this setting
