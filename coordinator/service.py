@@ -68,6 +68,8 @@ class _Experiment:
     pending: dict[int, RunDriver] = field(default_factory=dict)   # runs evolved, their grid out
     grids: dict[tuple, int] = field(default_factory=dict)         # grid item key -> run
     progress: object | None = None                                # its Progress publisher (on a bus)
+    listened: bool = False            # some subscriber matches the progress key (kept by a matching listener)
+    progress_listener: object | None = None
 
     @property
     def done(self) -> bool:
@@ -526,6 +528,11 @@ class Coordinator:
             return
         if self.session is not None:
             exp.progress = self.session.declare_publisher(self.keys.progress(eid))
+            # a listener keeps ``listened`` current: asking the publisher's matching status per generation costs
+            # a call into Zenoh each time (declared first, so no change between the two is missed)
+            exp.progress_listener = exp.progress.declare_matching_listener(
+                lambda status: setattr(exp, "listened", status.matching))
+            exp.listened = exp.progress.matching_status.matching
         with self._lock:
             self.experiments[eid] = exp
         restored = sum(run in ckpt for run in exp.drivers)
@@ -666,8 +673,9 @@ class Coordinator:
     def _close(self, store: Store, exp: _Experiment) -> None:
         self._checkpoints = {k: v for k, v in self._checkpoints.items() if k[0] != exp.eid}
         if exp.progress is not None:
+            exp.progress_listener.undeclare()
             exp.progress.undeclare()
-            exp.progress = None
+            exp.progress, exp.progress_listener = None, None
         store.finish(exp.eid)
         runs = [exp.results[r] for r in sorted(exp.results)]
         self._publish(self.keys.events(exp.eid), Event(experiment=exp.eid, kind="experiment_done", run=None,
@@ -678,7 +686,7 @@ class Coordinator:
         """Publish a run's latest generation, if anyone subscribes to the experiment's progress (otherwise the
         message is not even built: on quick evaluations a generation ends hundreds of times a second)."""
         publisher = exp.progress
-        if publisher is None or not publisher.matching_status.matching:
+        if publisher is None or not exp.listened:
             return
         msg = Progress(experiment=exp.eid, run=run, generation=driver.generations, evaluations=driver.used,
                        best_fitness=float(driver.best), solved=driver.solved_at is not None,

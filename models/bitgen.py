@@ -9,6 +9,12 @@ function pointers in a uint64[4] array (unboxed in well under a microsecond); :f
 generator's own ``next_double``, the second numpy's Lemire rejection on 32-bit draws (numpy's
 ``random_bounded_uint64_fill``, for ranges below 2**32), so the stream and the Generator's state after it are
 numpy's. Only the thread that owns the Generator may draw from it (as with numpy's calls, which lock).
+
+For numpy's default bit generator, PCG64, the draws are inlined instead of called through the pointers: one step
+of the 128-bit LCG (multiplier 0x2360ED051FC65DA44385DF649FCCF645) and the XSL-RR output, as numpy's ``pcg64.h``
+(O'Neill 2014), on the bit generator's own state, with its 32-bit buffer for ``next_uint32``. That halves a
+draw's cost. The handle's fifth entry is the address of the LCG state when a self-check against numpy's own draws
+passes on this numpy build (its state layout is numpy's, not a public API), else 0 and the pointers are used.
 """
 from __future__ import annotations
 
@@ -20,28 +26,63 @@ from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
 
-__all__ = ["handle", "random", "integers"]
+__all__ = ["handle", "random", "integers", "fill"]
 
 _CACHE: OrderedDict[int, tuple[object, np.ndarray]] = OrderedDict()
 _CACHE_SIZE = 256
+_PCG64_INLINE: bool | None = None   # the inlined PCG64 draws agree with numpy's (checked once per process)
 
 
 def handle(rng: np.random.Generator) -> np.ndarray:
-    """uint64[4]: state address, next_uint64, next_uint32, next_double of ``rng``'s bit generator (cached per bit
-    generator; the cache keeps the last few alive so that an id is never reused while cached)."""
+    """uint64[5]: state address, next_uint64, next_uint32, next_double of ``rng``'s bit generator, and the address
+    of its PCG64 LCG state when the draws are inlined (else 0); cached per bit generator (the cache keeps the last
+    few alive so that an id is never reused while cached)."""
     bg = rng.bit_generator
     hit = _CACHE.get(id(bg))
     if hit is not None and hit[0] is bg:
         return hit[1]
-    c = bg.ctypes
-    addr = [c.state_address] + [ctypes.cast(f, ctypes.c_void_p).value for f in (c.next_uint64, c.next_uint32,
-                                                                             c.next_double)]
-    h = np.array(addr, dtype=np.uint64)
-    h.setflags(write=False)
+    h = _handle_of(bg, _pcg64_inline())
     _CACHE[id(bg)] = (bg, h)
     while len(_CACHE) > _CACHE_SIZE:
         _CACHE.popitem(last=False)
     return h
+
+
+def _handle_of(bg: np.random.BitGenerator, inline: bool) -> np.ndarray:
+    c = bg.ctypes
+    addr = [c.state_address] + [ctypes.cast(f, ctypes.c_void_p).value for f in (c.next_uint64, c.next_uint32,
+                                                                             c.next_double)]
+    # pcg64_state starts with a pointer to the LCG's {state, increment} (two 128-bit integers)
+    lcg = ctypes.c_uint64.from_address(c.state_address).value if inline and type(bg) is np.random.PCG64 else 0
+    h = np.array(addr + [lcg], dtype=np.uint64)
+    h.setflags(write=False)
+    return h
+
+
+def _pcg64_inline() -> bool:
+    """Whether the inlined PCG64 draws are numpy's on this build: doubles and bounded integers, interleaved (so
+    the 32-bit buffer too), and the bit generator's state after them, against a twin drawn by numpy."""
+    global _PCG64_INLINE
+    if _PCG64_INLINE is None:
+        ours, theirs = np.random.PCG64(20261222), np.random.PCG64(20261222)
+        h = _handle_of(ours, True)
+        got = _self_check(h, 200)
+        gen = np.random.Generator(theirs)
+        want = np.array([v for _ in range(200) for v in (gen.random(), gen.integers(1000), gen.integers(2**32),
+                                                          gen.random())], dtype=np.float64)
+        _PCG64_INLINE = bool(np.array_equal(got, want)) and ours.state == theirs.state
+    return _PCG64_INLINE
+
+
+@njit(cache=True, nogil=True)
+def _self_check(h: np.ndarray, k: int) -> np.ndarray:
+    out = np.empty(4 * k)
+    for i in range(k):
+        out[4 * i] = random(h)
+        out[4 * i + 1] = integers(h, 1000)
+        out[4 * i + 2] = integers(h, 2**32)
+        fill(h, out[4 * i + 3:4 * i + 4])
+    return out
 
 
 def _caller(ret: ir.Type, numba_ret: types.Type):
@@ -59,11 +100,117 @@ def _caller(ret: ir.Type, numba_ret: types.Type):
 _next_uint32 = _caller(ir.IntType(32), types.uint32)
 _next_double = _caller(ir.DoubleType(), types.float64)
 
+_PCG64_MULTIPLIER = 0x2360ED051FC65DA44385DF649FCCF645
+
+
+@intrinsic
+def _pcg64_next64(typingctx, lcg):
+    """One PCG64 step at the LCG state address ``lcg``: state = state * multiplier + increment (mod 2**128), then
+    the XSL-RR output of the new state, rotr64(high ^ low, state >> 122)."""
+    def codegen(context, builder, signature, args):
+        i128, i64 = ir.IntType(128), ir.IntType(64)
+        ptr = builder.inttoptr(args[0], i128.as_pointer())
+        state = builder.load(ptr, align=8)
+        inc = builder.load(builder.gep(ptr, [ir.Constant(ir.IntType(32), 1)]), align=8)
+        state = builder.add(builder.mul(state, ir.Constant(i128, _PCG64_MULTIPLIER)), inc)
+        builder.store(state, ptr, align=8)
+        x = builder.xor(builder.trunc(builder.lshr(state, ir.Constant(i128, 64)), i64), builder.trunc(state, i64))
+        rot = builder.trunc(builder.lshr(state, ir.Constant(i128, 122)), i64)
+        left = builder.and_(builder.neg(rot), ir.Constant(i64, 63))
+        return builder.or_(builder.lshr(x, rot), builder.shl(x, left))
+    return types.uint64(types.uint64), codegen
+
+
+@intrinsic
+def _pcg64_step(typingctx, high, low, inc_high, inc_low):
+    """:func:`_pcg64_next64` on a state held in values (so a loop keeps it in registers): returns the new state's
+    high and low halves and its output."""
+    def codegen(context, builder, signature, args):
+        i128, i64 = ir.IntType(128), ir.IntType(64)
+        wide = [builder.zext(a, i128) for a in args]
+        c64 = ir.Constant(i128, 64)
+        state = builder.or_(builder.shl(wide[0], c64), wide[1])
+        inc = builder.or_(builder.shl(wide[2], c64), wide[3])
+        state = builder.add(builder.mul(state, ir.Constant(i128, _PCG64_MULTIPLIER)), inc)
+        hi, lo = builder.trunc(builder.lshr(state, c64), i64), builder.trunc(state, i64)
+        x = builder.xor(hi, lo)
+        rot = builder.trunc(builder.lshr(state, ir.Constant(i128, 122)), i64)
+        left = builder.and_(builder.neg(rot), ir.Constant(i64, 63))
+        out = builder.or_(builder.lshr(x, rot), builder.shl(x, left))
+        return context.make_tuple(builder, signature.return_type, [hi, lo, out])
+    return types.UniTuple(types.uint64, 3)(types.uint64, types.uint64, types.uint64, types.uint64), codegen
+
+
+@intrinsic
+def _load_u64(typingctx, address):
+    def codegen(context, builder, signature, args):
+        return builder.load(builder.inttoptr(args[0], ir.IntType(64).as_pointer()), align=8)
+    return types.uint64(types.uint64), codegen
+
+
+@intrinsic
+def _store_u64(typingctx, address, value):
+    def codegen(context, builder, signature, args):
+        builder.store(args[1], builder.inttoptr(args[0], ir.IntType(64).as_pointer()), align=8)
+        return context.get_dummy_value()
+    return types.none(types.uint64, types.uint64), codegen
+
+
+@intrinsic
+def _load_u32(typingctx, address):
+    def codegen(context, builder, signature, args):
+        return builder.load(builder.inttoptr(args[0], ir.IntType(32).as_pointer()), align=4)
+    return types.uint32(types.uint64), codegen
+
+
+@intrinsic
+def _store_u32(typingctx, address, value):
+    def codegen(context, builder, signature, args):
+        builder.store(args[1], builder.inttoptr(args[0], ir.IntType(32).as_pointer()), align=4)
+        return context.get_dummy_value()
+    return types.none(types.uint64, types.uint32), codegen
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _uint32(h: np.ndarray) -> np.uint32:
+    """``next_uint32``: PCG64's buffered upper half (pcg64_state's has_uint32 at +8, uinteger at +12), else a
+    new 64-bit draw whose lower half is returned and upper half kept."""
+    if h[4] == 0:
+        return _next_uint32(h[2], h[0])
+    if _load_u32(h[0] + np.uint64(8)) != 0:
+        _store_u32(h[0] + np.uint64(8), np.uint32(0))
+        return _load_u32(h[0] + np.uint64(12))
+    x = _pcg64_next64(h[4])
+    _store_u32(h[0] + np.uint64(8), np.uint32(1))
+    _store_u32(h[0] + np.uint64(12), np.uint32(x >> np.uint64(32)))
+    return np.uint32(x & np.uint64(0xFFFFFFFF))
+
 
 @njit(cache=True, nogil=True, inline="always")
 def random(h: np.ndarray) -> float:
-    """``Generator.random()``: the bit generator's next double in [0, 1)."""
+    """``Generator.random()``: the bit generator's next double in [0, 1) (PCG64: the top 53 bits of a draw)."""
+    if h[4] != 0:
+        return np.float64(_pcg64_next64(h[4]) >> np.uint64(11)) * (1.0 / 9007199254740992.0)
     return _next_double(h[3], h[0])
+
+
+@njit(cache=True, nogil=True)
+def fill(h: np.ndarray, out: np.ndarray) -> None:
+    """``out[:] = Generator.random(len(out))`` for a 1-d ``out``: the draws of as many :func:`random` calls, with
+    PCG64's state kept in registers over the loop (little-endian 128-bit halves, low first; then the increment)."""
+    n = out.shape[0]
+    if h[4] == 0:
+        for k in range(n):
+            out[k] = _next_double(h[3], h[0])
+        return
+    a = h[4]
+    lo, hi = _load_u64(a), _load_u64(a + np.uint64(8))
+    inc_lo, inc_hi = _load_u64(a + np.uint64(16)), _load_u64(a + np.uint64(24))
+    for k in range(n):
+        hi, lo, x = _pcg64_step(hi, lo, inc_hi, inc_lo)
+        out[k] = np.float64(x >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+    _store_u64(a, lo)
+    _store_u64(a + np.uint64(8), hi)
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -76,13 +223,13 @@ def integers(h: np.ndarray, n: int) -> int:
     if rng > np.uint64(0xFFFFFFFF):
         raise ValueError("integers: ranges of 2**32 and more are not supported")
     if rng == np.uint64(0xFFFFFFFF):
-        return np.int64(_next_uint32(h[2], h[0]))
+        return np.int64(_uint32(h))
     excl = rng + np.uint64(1)
-    m = np.uint64(_next_uint32(h[2], h[0])) * excl
+    m = np.uint64(_uint32(h)) * excl
     leftover = m & np.uint64(0xFFFFFFFF)
     if leftover < excl:
         threshold = (np.uint64(0xFFFFFFFF) - rng) % excl
         while leftover < threshold:
-            m = np.uint64(_next_uint32(h[2], h[0])) * excl
+            m = np.uint64(_uint32(h)) * excl
             leftover = m & np.uint64(0xFFFFFFFF)
     return np.int64(m >> np.uint64(32))

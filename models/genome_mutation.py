@@ -55,8 +55,7 @@ def mutate_into(h: np.ndarray, g: np.ndarray, hit: np.ndarray, uniform: np.ndarr
     which = np.empty(n, dtype=np.int64)
     for unit in range(mask_starts.shape[0] - 1):
         start, stop = mask_starts[unit], mask_starts[unit + 1]
-        for i in range(n):
-            flip[i] = bitgen.random(h)
+        bitgen.fill(h, flip)
         for i in range(n):
             which[i] = bitgen.integers(h, stop - start)
         for i in range(n):
@@ -113,7 +112,5 @@ def random_into(h: np.ndarray, init_low: np.ndarray, init_high: np.ndarray, inte
 def _uniform(h: np.ndarray, rows: int, cols: int) -> np.ndarray:
     """``Generator.random((rows, cols))`` drawn from the bit generator ``h``: one double per entry, row by row."""
     out = np.empty((rows, cols))
-    for i in range(rows):
-        for j in range(cols):
-            out[i, j] = bitgen.random(h)
+    bitgen.fill(h, out.reshape(rows * cols))
     return out

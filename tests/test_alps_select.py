@@ -157,8 +157,8 @@ def test_rank_orders_like_lexsort_with_nan_ties_and_ages(n):
         assert np.array_equal(_rank(fitness, age), layer.ranked())
 
 
-@pytest.mark.parametrize("model", [{"name": "imro"}, {"name": "rnn", "neurons": 3}, {"name": "imro", "mutation_scales": 3},
-                                   {"name": "imro", "promoter": "sigma-pi"}])
+@pytest.mark.parametrize("model", [{"name": "imro"}, {"name": "rnn", "neurons": 3},
+                                   {"name": "imro", "mutation_scales": 3}, {"name": "imro", "promoter": "sigma-pi"}])
 @pytest.mark.parametrize("settings", [
     {}, {"random_parent_probability": 0.4, "tournament": 1},
     {"layer_size": 4, "elitism": 1, "age_gap": 2, "max_layers": 4},

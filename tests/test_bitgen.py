@@ -1,12 +1,15 @@
 """models.bitgen: compiled draws from a numpy Generator's bit generator are the draws of ``Generator.random()``
-and ``Generator.integers(0, n)``, in any interleaving, and leave the Generator in the same state."""
+and ``Generator.integers(0, n)`` (and ``random(n)`` for :func:`fill`), in any interleaving, and leave the Generator in
+the same state: PCG64's inlined draws, and the bit generator's own functions (other bit generators, or PCG64 with
+the inlining off)."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 from numba import njit
 
-from models.bitgen import handle, integers, random
+from models import bitgen
+from models.bitgen import fill, handle, integers, random
 
 # small ranges, ranges near 2**31 (where Lemire's method rejects about half the draws), the 2**32 edge, and 1
 RANGES = np.array([1, 2, 3, 5, 7, 10, 25, 49, 100, 1000, 2**31, 2**31 + 12345, 2**32 - 1, 2**32, 3], dtype=np.int64)
@@ -22,6 +25,17 @@ def interleaved(h, ranges, k):
         for _ in range(k):
             out[j] = integers(h, n)
             j += 1
+    return out
+
+
+@njit
+def with_fills(h, ranges, sizes):
+    out = np.empty(len(ranges) + sizes.sum())
+    j = 0
+    for n, size in zip(ranges, sizes):
+        out[j] = integers(h, n)
+        fill(h, out[j + 1:j + 1 + size])
+        j += 1 + size
     return out
 
 
@@ -46,6 +60,37 @@ def test_draws_and_state_are_numpys(k):
         assert np.array_equal(interleaved(handle(a), ranges, k), numpy_interleaved(b, ranges, k))
         assert a.bit_generator.state == b.bit_generator.state
         assert a.random() == b.random() and a.integers(10**6) == b.integers(10**6)
+
+
+def pointer_handle(rng: np.random.Generator) -> np.ndarray:
+    """The handle without PCG64's inlining: every draw through the bit generator's own C functions."""
+    h = handle(rng).copy()
+    h[4] = 0
+    return h
+
+
+@pytest.mark.parametrize("make", [lambda s: np.random.default_rng(s),
+                                  lambda s: np.random.Generator(np.random.MT19937(s)),
+                                  lambda s: np.random.Generator(np.random.Philox(s)), "pointers"])
+def test_fills_between_bounded_integers_are_numpys_on_every_bit_generator(make):
+    ranges, sizes = np.tile(RANGES, 8), np.tile(np.array([0, 1, 2, 3, 7, 64, 5], dtype=np.int64), 18)[:8 * len(RANGES)]
+    for seed in range(5):
+        a, b = [np.random.default_rng(seed) if make == "pointers" else make(seed) for _ in range(2)]
+        h = pointer_handle(a) if make == "pointers" else handle(a)
+        assert (h[4] != 0) == (make != "pointers" and type(a.bit_generator) is np.random.PCG64)
+        want = np.concatenate([[b.integers(n)] + list(b.random(size)) for n, size in zip(ranges, sizes)])
+        assert np.array_equal(with_fills(h, ranges, sizes), want)
+        np.testing.assert_equal(a.bit_generator.state, b.bit_generator.state)   # MT19937's holds an array
+
+
+def test_the_pcg64_inlining_is_checked_against_numpy_and_on_here():
+    assert bitgen._pcg64_inline()   # this numpy's PCG64 state layout is the one the inlined draws assume
+    rng = np.random.default_rng(5)
+    h = handle(rng)
+    assert h[4] != 0 and h[4] != h[0]
+    a, b = np.random.default_rng(9), np.random.default_rng(9)
+    assert np.array_equal(interleaved(pointer_handle(a), RANGES, 3), numpy_interleaved(b, RANGES, 3))
+    assert a.bit_generator.state == b.bit_generator.state
 
 
 def test_a_range_of_one_draws_nothing_and_larger_ranges_are_refused():
