@@ -3,7 +3,11 @@
 (a) capacity: evaluations/s through the coordinator with trivial evaluations (activation pattern 1, 5 steps), and
     the CPU share of the coordinator's loop thread meanwhile;
 (b) scaling: a real thesis experiment with 1 and 2 workers, efficiency = t1 / (2 t2) (ideal 1.0 on 2 cores);
-(c) bus overhead: the same experiment on 1 worker over the bus vs in-process on one core.
+(c) bus overhead: the same experiment on 1 worker over the bus vs in-process on one core;
+(d) search: the coordinator's own work per evaluation of (a) without the bus (every run's RunDriver, request and
+    deliver, in one thread: the ALPS generations and the runs' accounting).
+In (a), the loop thread's wall time in its passes (feeding runs, delivering results) is split into CPU and the
+rest, the time it waits for the interpreter lock held by the other threads (the callbacks serving the workers).
 All measured in the same run; ``--repeat N`` runs every section N times (alternately) and reports the medians
 with every value. ``--json`` prints one JSON object.
 """
@@ -17,30 +21,53 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from coordinator.experiment import RunDriver  # noqa: E402
 from coordinator.local import run_experiment  # noqa: E402
 from coordinator.store import Store  # noqa: E402
 from grn.local_bus import LocalBus  # noqa: E402
 from protocol.spec import parse_spec  # noqa: E402
 
 
-def timed_bus(spec, workers: int, db: str) -> tuple[float, dict, float]:
+TRIVIAL = {"title": "dispatch capacity", "plant": {"name": "pattern", "pattern": 1}, "model": {"name": "imro"},
+           "runs": 40, "seed": 1, "budget": {"evaluations": 2500, "stop_at_success": False}}
+
+
+def timed(method, busy: list[float]):
+    """``method`` adding its wall and thread CPU seconds to ``busy`` [wall, cpu]."""
+    def wrapped(*args, **kwargs):
+        t0, c0 = time.perf_counter(), time.thread_time()
+        try:
+            return method(*args, **kwargs)
+        finally:
+            busy[0] += time.perf_counter() - t0
+            busy[1] += time.thread_time() - c0
+    return wrapped
+
+
+def timed_bus(spec, workers: int, db: str) -> tuple[float, dict, float, list[float]]:
     """Seconds from submit to summary, with the workers already up and warm (start-up is not dispatch), the
-    summary, and the coordinator loop thread's CPU seconds meanwhile."""
+    summary, the coordinator loop thread's CPU seconds meanwhile, and its passes' [wall, CPU] seconds."""
     with LocalBus(workers, db) as bus:
         bus.wait_for_workers()
-        loop = bus.coordinator._thread
-        clock = time.pthread_getcpuclockid(loop.ident)
+        coordinator, busy = bus.coordinator, [0.0, 0.0]
+        for name in ("_feed", "_deliver_finished"):   # the loop thread's passes (looked up on every pass)
+            setattr(coordinator, name, timed(getattr(coordinator, name), busy))
+        clock = time.pthread_getcpuclockid(coordinator._thread.ident)
         c0, t0 = time.clock_gettime(clock), time.perf_counter()
         summary = bus.run(spec)
-        return time.perf_counter() - t0, summary, time.clock_gettime(clock) - c0
+        return time.perf_counter() - t0, summary, time.clock_gettime(clock) - c0, busy
 
 
 def once(runs: int, tmp: str, k: int, sections: set[str]) -> dict:
     out: dict = {}
     if "capacity" in sections:
         out["capacity"] = capacity(tmp, k)
+    if "search" in sections:
+        out["search"] = search()
     if sections & {"scaling", "bus_overhead"}:
         out.update(scaling(runs, tmp, k))
     return out
@@ -48,13 +75,25 @@ def once(runs: int, tmp: str, k: int, sections: set[str]) -> dict:
 
 def capacity(tmp: str, k: int) -> dict:
     """Section (a): 100,000 trivial evaluations through the coordinator and two workers."""
-    trivial = parse_spec({"title": "dispatch capacity", "plant": {"name": "pattern", "pattern": 1},
-                          "model": {"name": "imro"}, "runs": 40, "seed": 1,
-                          "budget": {"evaluations": 2500, "stop_at_success": False}})
-    t, s, loop_cpu = timed_bus(trivial, 2, f"{tmp}/a{k}.sqlite")
+    t, s, loop_cpu, (wall, cpu) = timed_bus(parse_spec(TRIVIAL), 2, f"{tmp}/a{k}.sqlite")
     n = sum(r["evaluations"] for r in s["runs"])
     return {"evaluations": n, "seconds": round(t, 2), "evaluations_per_s": round(n / t),
-            "loop_thread_cpu_share": round(loop_cpu / t, 3)}
+            "loop_thread_cpu_share": round(loop_cpu / t, 3), "loop_busy_share": round(wall / t, 3),
+            "loop_lock_wait_share": round((wall - cpu) / t, 3)}
+
+
+def search() -> dict:
+    """Section (d): CPU microseconds per evaluation of (a)'s runs' searches and accounting, in this thread."""
+    spec, fitness, cpu, n = parse_spec(TRIVIAL), np.random.default_rng(0), 0.0, 0
+    RunDriver(spec, 0).request()   # kernels loaded
+    for run in range(spec.runs):
+        driver = RunDriver(spec, run)
+        c0 = time.thread_time()
+        while (req := driver.request()) is not None:
+            driver.deliver(fitness.random(len(req.indices)))
+            n += len(req.indices)
+        cpu += time.thread_time() - c0
+    return {"evaluations": n, "us_per_evaluation": round(cpu / n * 1e6, 2)}
 
 
 def scaling(runs: int, tmp: str, k: int) -> dict:
@@ -76,8 +115,9 @@ def scaling(runs: int, tmp: str, k: int) -> dict:
     return out
 
 
-MEDIANS = {"capacity": ("evaluations_per_s", "loop_thread_cpu_share"), "scaling": ("efficiency_2_workers",),
-           "bus_overhead": ("fraction_of_rollout_time",)}
+MEDIANS = {"capacity": ("evaluations_per_s", "loop_thread_cpu_share", "loop_busy_share", "loop_lock_wait_share"),
+           "scaling": ("efficiency_2_workers",), "bus_overhead": ("fraction_of_rollout_time",),
+           "search": ("us_per_evaluation",)}
 
 
 def main() -> int:
@@ -85,11 +125,13 @@ def main() -> int:
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--runs", type=int, default=8, help="runs of the scaling experiment")
     ap.add_argument("--repeat", type=int, default=1, help="measure every section this many times (medians)")
-    ap.add_argument("--only", default="capacity,scaling", help="sections: capacity (a), scaling ((b) and (c))")
+    ap.add_argument("--only", default="capacity,scaling,search",
+                    help="sections: capacity (a), scaling ((b) and (c)), search (d)")
     args = ap.parse_args()
     sections = set(args.only.split(","))
-    if args.runs < 1 or args.repeat < 1 or not sections <= {"capacity", "scaling"}:
-        print("dispatch.py: --runs and --repeat must be >= 1; --only takes capacity and scaling", file=sys.stderr)
+    if args.runs < 1 or args.repeat < 1 or not sections <= {"capacity", "scaling", "search"}:
+        print("dispatch.py: --runs and --repeat must be >= 1; --only takes capacity, scaling and search",
+              file=sys.stderr)
         return 2
     if "scaling" in sections:
         sections.add("bus_overhead")
