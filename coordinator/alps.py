@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from itertools import accumulate
 
 import numpy as np
 from numba import njit
@@ -83,18 +84,24 @@ class ALPS:
         self.elitism = spec.elitism if elitism else 0
         self.deterministic = deterministic
         self.limits = age_limits(spec)
+        self._limits = np.array(self.limits)
         self.layers: list[Layer] = []
         self.generation = 0
         # per layer of the coming generation: (layer index, new layer, elites' old indices,
         # parents used from this layer, parents used from the layer below)
         self._pending: list[tuple[int, Layer, np.ndarray, np.ndarray, np.ndarray]] | None = None
         self._retired: Layer | None = None
-        self._aged = False   # the pending generation's ages are final (the compiled generation)
+        # the compiled generation: its genomes and ages (final at ask), and the retired bottom layer or None
+        self._bred: tuple[np.ndarray, np.ndarray, Layer | None] | None = None
+        # the layers as told by the compiled generation, concatenated (genomes, fitness, age, layer starts), and the
+        # list of views of them it made (the concatenation stands for ``layers`` while that list is ``layers``)
+        self._flat: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._flat_layers: list[Layer] | None = None
 
     # ---- ask / tell -------------------------------------------------------------------------------------
     def ask(self) -> tuple[np.ndarray, np.ndarray]:
         """Next generation's genomes float64[B, G] in evaluation order, and their known fitness (NaN = evaluate)."""
-        if self._pending is not None:
+        if self._pending is not None or self._bred is not None:
             raise RuntimeError("ask() called twice without tell()")
         none = np.zeros(0, dtype=np.int64)
         pending: list[tuple[int, Layer, np.ndarray, np.ndarray, np.ndarray]] = []
@@ -122,9 +129,12 @@ class ALPS:
 
     def tell(self, fitness: np.ndarray) -> None:
         """Fitness of every genome returned by the last ``ask``, in the same order."""
+        fitness = np.asarray(fitness, dtype=np.float64)
+        if self._bred is not None:
+            self._tell_compiled(fitness)
+            return
         if self._pending is None:
             raise RuntimeError("tell() without ask()")
-        fitness = np.asarray(fitness, dtype=np.float64)
         total = sum(len(p[1]) for p in self._pending)
         if fitness.shape != (total,):
             raise ValueError(f"expected {total} fitness values, got shape {fitness.shape}")
@@ -132,8 +142,7 @@ class ALPS:
         new_layers = list(self.layers) if self.layers else [Layer.empty(self.model.layout.size)]
         # an individual ages by one in a generation in which it was a parent (for its own layer or the one
         # above); of an old layer only the elites live on, and the retired bottom layer on reset generations
-        aged, self._aged = self._aged, False   # the compiled generation aged them already
-        bred = [np.zeros(0 if aged else len(layer), dtype=bool) for layer in self.layers]   # per old layer
+        bred = [np.zeros(len(layer), dtype=bool) for layer in self.layers]   # per old layer
         for i, _, _, own, below in self._pending:
             if own.size:
                 bred[i][own] = True
@@ -148,8 +157,7 @@ class ALPS:
         self.layers = new_layers
         if self._retired is not None:
             retired = self._retired
-            if not aged:
-                retired.age = retired.age + bred[0]
+            retired.age = retired.age + bred[0]
             self._insert(1, retired)
             self._retired = None
         self._promote()
@@ -158,18 +166,20 @@ class ALPS:
     # ---- internals -------------------------------------------------------------------------------------
     def _ask_compiled(self, genomes: np.ndarray, reset: bool) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`ask` after the first generation in one compiled call (:func:`_breed_generation`). The new layers'
-        elites get their ages for this generation at once (nothing reads them before ``tell``), so the pending
-        layers carry no parent indices."""
+        elites get their ages for this generation at once (nothing reads them before ``tell``), so no parent
+        indices are kept for ``tell`` (:meth:`_tell_compiled`)."""
         spec, layout, layers = self.spec, self.model.layout, self.layers
-        n, size = spec.layer_size, layout.size
-        if len(layers) == 1:
+        n = spec.layer_size
+        if layers is self._flat_layers:   # as the last compiled generation told them
+            old_g, old_f, old_a, starts = self._flat
+        elif len(layers) == 1:
             old_g, old_f, old_a = layers[0].genomes, layers[0].fitness, layers[0].age
+            starts = np.array([0, len(old_f)], dtype=np.int64)
         else:
             old_g = np.concatenate([l.genomes for l in layers])
             old_f = np.concatenate([l.fitness for l in layers])
             old_a = np.concatenate([l.age for l in layers])
-        starts = np.zeros(len(layers) + 1, dtype=np.int64)
-        np.cumsum([len(l) for l in layers], out=starts[1:])
+            starts = np.array([0, *accumulate(map(len, layers))], dtype=np.int64)
         known = np.empty(genomes.shape[0])
         age = np.empty(genomes.shape[0], dtype=np.int64)
         retired_age = np.empty(len(layers[0]) if reset else 0, dtype=np.int64)
@@ -181,15 +191,24 @@ class ALPS:
                           layout.n_crossover_units, float(self.model.mutation_rate), int(self.model.mutation_scales),
                           layout.is_mask, layout.delta, layout.clip_low, layout.clip_high, positions, mask_starts,
                           genomes, known, age, retired_age)
-        if reset:
-            bottom = layers[0]
-            self._retired = Layer(bottom.genomes, bottom.fitness, retired_age)
-        none = np.zeros(0, dtype=np.int64)
-        self._pending = [(len(layers) - 1 - k, Layer(genomes[k * n:(k + 1) * n], known[k * n:(k + 1) * n],
-                                                    age[k * n:(k + 1) * n]), none, none, none)
-                         for k in range(len(layers))]
-        self._aged = True
-        return genomes, known.copy()
+        retired = Layer(layers[0].genomes, layers[0].fitness, retired_age) if reset else None
+        self._bred = (genomes, age, retired)
+        return genomes, known
+
+    def _tell_compiled(self, fitness: np.ndarray) -> None:
+        """:meth:`tell` after :meth:`_ask_compiled` in one compiled call (:func:`_settle_generation`): the new
+        layers, the retired bottom layer moved into layer 2, promotions; the layers are views of its arrays."""
+        genomes, age, retired = self._bred
+        if fitness.shape != (genomes.shape[0],):
+            raise ValueError(f"expected {genomes.shape[0]} fitness values, got shape {fitness.shape}")
+        self._bred = None
+        if retired is None:
+            retired = Layer.empty(genomes.shape[1])
+        g, f, a, starts = _settle_generation(genomes, fitness, age, np.ascontiguousarray(retired.genomes),
+                                             retired.fitness, retired.age, self.spec.layer_size, self._limits)
+        bounds = starts.tolist()
+        self.layers = [Layer(g[lo:hi], f[lo:hi], a[lo:hi]) for lo, hi in zip(bounds, bounds[1:])]
+        self._flat, self._flat_layers = (g, f, a, starts), self.layers
 
     def _random_layer(self, out: np.ndarray | None = None) -> Layer:
         """A layer of random genomes (written into ``out`` when given)."""
@@ -255,7 +274,7 @@ class ALPS:
     # ---- checkpoints ------------------------------------------------------------------------------------
     def state(self) -> dict:
         """Layers, generation and RNG state (between generations only)."""
-        if self._pending is not None:
+        if self._pending is not None or self._bred is not None:
             raise RuntimeError("ALPS is checkpointed between generations only")
         return {"generation": self.generation, "rng": self.rng.bit_generator.state,
                 "layers": [{"genomes": l.genomes, "fitness": l.fitness, "age": l.age} for l in self.layers]}
@@ -352,6 +371,79 @@ def _breed_generation(h: np.ndarray, genomes: np.ndarray, fitness: np.ndarray, a
         out_age[k * n + n_elite:(k + 1) * n] = child_age
     for j in range(retired_age.shape[0]):
         retired_age[j] = age[starts[0] + j] + bred[starts[0] + j]
+
+
+@njit(cache=True, nogil=True)
+def _settle_generation(genomes: np.ndarray, fitness: np.ndarray, age: np.ndarray, retired_genomes: np.ndarray,
+                       retired_fitness: np.ndarray, retired_age: np.ndarray, n: int, limits: np.ndarray):
+    """:meth:`ALPS.tell` of a compiled generation (rows of ``n`` per layer, top layer first, ages final): the new
+    layers, then the retired bottom layer (empty: none) moved into layer 2 (:meth:`ALPS._insert`), then the
+    promotions from the top layer down (:meth:`ALPS._promote`; ``limits[i]`` is layer i's age limit, one per
+    possible layer). Returns the layers bottom first, concatenated: genomes, fitness, age, and where each starts
+    (int64[layers + 1])."""
+    n_new = fitness.shape[0] // n
+    n_rows = fitness.shape[0]
+    max_layers = limits.shape[0]
+    # each layer as rows of the sources (the generation's rows, then the retired ones), with room for a merge
+    src_f = np.concatenate((fitness, retired_fitness))
+    src_a = np.concatenate((age, retired_age))
+    rows = np.empty((max_layers, 2 * n), dtype=np.int64)
+    count = np.zeros(max_layers, dtype=np.int64)
+    for i in range(n_new):
+        for r in range(n):
+            rows[i, r] = (n_new - 1 - i) * n + r
+        count[i] = n
+    n_layers = _merge_into(rows, count, n_new, 1, np.arange(n_rows, src_f.shape[0]), src_f, src_a, n)
+    movers = np.empty(n, dtype=np.int64)
+    for i in range(min(n_layers, max_layers - 1) - 1, -1, -1):
+        c = count[i]
+        if c == 0 or src_a[rows[i, :c]].max() < limits[i]:
+            continue
+        kept = moved = 0
+        for r in range(c):
+            s = rows[i, r]
+            if src_a[s] >= limits[i]:
+                movers[moved] = s
+                moved += 1
+            else:
+                rows[i, kept] = s
+                kept += 1
+        count[i] = kept
+        n_layers = _merge_into(rows, count, n_layers, i + 1, movers[:moved], src_f, src_a, n)
+    starts = np.zeros(n_layers + 1, dtype=np.int64)
+    for i in range(n_layers):
+        starts[i + 1] = starts[i] + count[i]
+    out_g = np.empty((starts[n_layers], genomes.shape[1]))
+    out_f = np.empty(starts[n_layers])
+    out_a = np.empty(starts[n_layers], dtype=np.int64)
+    for i in range(n_layers):
+        for r in range(count[i]):
+            s, j = rows[i, r], starts[i] + r
+            out_g[j] = genomes[s] if s < n_rows else retired_genomes[s - n_rows]
+            out_f[j] = src_f[s]
+            out_a[j] = src_a[s]
+    return out_g, out_f, out_a, starts
+
+
+@njit(cache=True, nogil=True)
+def _merge_into(rows: np.ndarray, count: np.ndarray, n_layers: int, i: int, movers: np.ndarray, fitness: np.ndarray,
+                age: np.ndarray, n: int) -> int:
+    """:meth:`ALPS._insert` on :func:`_settle_generation`'s layers: ``movers`` (source rows) join layer i (created
+    when it is the next one; none beyond the last possible layer), which keeps its best ``n`` by :func:`_rank` of
+    the layer's rows then the movers. Returns the number of layers."""
+    if movers.shape[0] == 0 or i >= rows.shape[0]:
+        return n_layers
+    while n_layers <= i:
+        count[n_layers] = 0
+        n_layers += 1
+    c = count[i]
+    merged = np.concatenate((rows[i, :c], movers))
+    order = _rank(fitness[merged], age[merged])
+    kept = min(n, merged.shape[0])
+    for r in range(kept):
+        rows[i, r] = merged[order[r]]
+    count[i] = kept
+    return n_layers
 
 
 @njit(cache=True, nogil=True)

@@ -9,6 +9,7 @@ or over the bus.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
+from functools import cached_property
 from typing import Callable, Protocol
 
 import numpy as np
@@ -68,13 +69,19 @@ def make_search(spec: ExperimentSpec, task: Task, model: Model, run: int) -> ALP
 @dataclass(frozen=True)
 class EvalRequest:
     """Rows of the current generation that need simulating: genomes float64[B, G], starts float64[B, S],
-    their 1-based-minus-one evaluation indices int64[B] (which seed each start state) and the evaluations'
-    random-stream seeds int64[B] (:func:`plants.registry.evaluation_seeds`)."""
+    their 1-based-minus-one evaluation indices int64[B] (which seed each start state) and, derived on first use
+    (workers derive their own from the indices), the evaluations' random-stream seeds int64[B]
+    (:func:`plants.registry.evaluation_seeds` of the experiment's ``seed`` and the ``run``)."""
 
     genomes: np.ndarray
     starts: np.ndarray
     indices: np.ndarray
-    seeds: np.ndarray
+    seed: int
+    run: int
+
+    @cached_property
+    def seeds(self) -> np.ndarray:
+        return evaluation_seeds(self.seed, self.run, self.indices)
 
 
 class RunDriver:
@@ -117,19 +124,20 @@ class RunDriver:
                 self._gen = (genomes, known.copy())
                 self._done = 0
             genomes, fitness = self._gen
-            n = min(len(genomes) - self._done, self.limit - self.used)
+            done = self._done
+            n = min(len(genomes) - done, self.limit - self.used)
             if self.chunk is not None:
                 n = min(n, self.chunk)
-            part = np.arange(self._done, self._done + n)
-            todo = part[np.isnan(fitness[part])]
+            todo = np.flatnonzero(np.isnan(fitness[done:done + n]))   # rows of the part, from its first
             if todo.size == 0:
                 self._account(n)
                 continue
+            indices = self.used + todo
+            todo += done
             self._asked = todo
             self._asked_n = n
-            indices = self.used + todo - self._done
-            return EvalRequest(genomes[todo], self.task.starts(self.spec.seed, self.run, indices), indices,
-                               evaluation_seeds(self.spec.seed, self.run, indices))
+            seed = self.spec.seed
+            return EvalRequest(genomes[todo], self.task.starts(seed, self.run, indices), indices, seed, self.run)
         return None
 
     def deliver(self, fitness: np.ndarray) -> None:
@@ -161,20 +169,20 @@ class RunDriver:
             over = min(over, max(h, min(self.limit, self.used + 1 + h + budget.after_success) - self.used - 1))
         stopped = n == 0 or over < n
         n = min(n, max(over, 0) + 1)              # rows processed: up to the one that reaches the budget
-        index = self.used + 1 + np.arange(n)      # 1-based evaluation indices
+        first = self.used + 1                     # the 1-based evaluation index of row 0
         f = f[:n]
         # a row improves on the best so far (NaN never does); the curve gets every improvement in row order
         improved = np.flatnonzero(f > np.fmax.accumulate(np.concatenate(([self.best], f)))[:-1])
         if improved.size:
-            steps = self.task.steps_of(f[improved])
-            self.curve.extend((int(index[k]), float(f[k])) for k in improved)
+            self.curve.extend((first + k, float(f[k])) for k in improved.tolist())
             last = int(improved[-1])
-            self.best, self.best_steps, self.best_genome = float(f[last]), int(steps[-1]), genomes[start + last]
+            self.best, self.best_genome = float(f[last]), genomes[start + last]
+            self.best_steps = int(self.task.steps_of(f[last:last + 1])[0])
         hits = hits[hits < n]
         if hits.size:
             self.final = genomes[start + int(hits[-1])]
             if self.solved_at is None:
-                self.solved_at = int(index[hits[0]])
+                self.solved_at = first + int(hits[0])
                 if budget.stop_at_success:
                     self.limit = min(self.limit, self.solved_at + budget.after_success)
         self.used += n
