@@ -97,6 +97,7 @@ class ALPS:
         # list of views of them it made (the concatenation stands for ``layers`` while that list is ``layers``)
         self._flat: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
         self._flat_layers: list[Layer] | None = None
+        self._no_retired = Layer.empty(model.layout.size) if self.compiled_generation else None
 
     # ---- ask / tell -------------------------------------------------------------------------------------
     def ask(self) -> tuple[np.ndarray, np.ndarray]:
@@ -203,7 +204,7 @@ class ALPS:
             raise ValueError(f"expected {genomes.shape[0]} fitness values, got shape {fitness.shape}")
         self._bred = None
         if retired is None:
-            retired = Layer.empty(genomes.shape[1])
+            retired = self._no_retired
         g, f, a, starts = _settle_generation(genomes, fitness, age, np.ascontiguousarray(retired.genomes),
                                              retired.fitness, retired.age, self.spec.layer_size, self._limits)
         bounds = starts.tolist()

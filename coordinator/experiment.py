@@ -13,6 +13,7 @@ from functools import cached_property
 from typing import Callable, Protocol
 
 import numpy as np
+from numba import njit
 
 from coordinator.alps import ALPS
 from coordinator.cmaes import CMAES
@@ -172,7 +173,7 @@ class RunDriver:
         first = self.used + 1                     # the 1-based evaluation index of row 0
         f = f[:n]
         # a row improves on the best so far (NaN never does); the curve gets every improvement in row order
-        improved = np.flatnonzero(f > np.fmax.accumulate(np.concatenate(([self.best], f)))[:-1])
+        improved = _improvements(self.best, f)
         if improved.size:
             self.curve.extend((first + k, float(f[k])) for k in improved.tolist())
             last = int(improved[-1])
@@ -241,6 +242,20 @@ class RunDriver:
         d.limit, d.finished, d.generations = int(state["limit"]), bool(state["finished"]), int(state["generations"])
         d.search.restore(state["search"])
         return d
+
+
+@njit(cache=True, nogil=True)
+def _improvements(best: float, fitness: np.ndarray) -> np.ndarray:
+    """Indices of the rows of ``fitness`` that beat the best so far (``best``, then the rows before them; a NaN
+    never does), in row order."""
+    out = np.empty(fitness.shape[0], dtype=np.int64)
+    k = 0
+    for i in range(fitness.shape[0]):
+        if fitness[i] > best:
+            best = fitness[i]
+            out[k] = i
+            k += 1
+    return out[:k]
 
 
 def run_one(spec: ExperimentSpec, run: int, evaluate: Evaluator, generalise: Callable | None = None,

@@ -70,6 +70,12 @@ class _Experiment:
     progress: object | None = None                                # its Progress publisher (on a bus)
     listened: bool = False            # some subscriber matches the progress key (kept by a matching listener)
     progress_listener: object | None = None
+    payload: dict = field(init=False)                             # what every work item carries besides its rows
+
+    def __post_init__(self) -> None:
+        spec = self.spec
+        self.payload = {"plant": spec.plant.model_dump(mode="json"), "model": spec.model.model_dump(mode="json"),
+                        "seed": spec.seed}
 
     @property
     def done(self) -> bool:
@@ -279,7 +285,7 @@ class Coordinator:
     def _park(self, query, msg: PullRequest) -> None:
         with self._parked_lock:
             self._parked.append((query, msg, time.monotonic() + self.park_s))
-        self._serve.set()   # work may have come in meanwhile: look at once
+        _notify(self._serve)   # work may have come in meanwhile: look at once
 
     def _answer_parked(self) -> None:
         """The thread answering parked pulls, woken when work is queued (and every 50 ms, to time pulls out):
@@ -361,7 +367,7 @@ class Coordinator:
                 self._row_cost = per_row if self._row_cost is None else 0.8 * self._row_cost + 0.2 * per_row
         if out.finished is not None:
             self._finished.put(out.finished)
-            self._wake.set()
+            _notify(self._wake)
         ack = Ack(batch=msg.batch, accepted=out.accepted, reason=out.reason)
         if msg.next_capacity == 0:
             return ack
@@ -420,7 +426,7 @@ class Coordinator:
                 self._deliver_finished(store)
                 self._expire_leases()
                 self._feed(store)
-                self._serve.set()   # rows may be queued again (expired leases, lost workers)
+                _notify(self._serve)   # rows may be queued again (expired leases, lost workers)
         except Exception:  # noqa: BLE001
             log.exception("coordinator loop crashed")
             raise
@@ -560,14 +566,14 @@ class Coordinator:
                     continue
                 if wave and rows + len(req.genomes) > pack:   # items of at most a batch: no small leftovers
                     self._submit(exp, wave)
-                    self._serve.set()   # idle workers start on it while the other runs are fed
+                    _notify(self._serve)   # idle workers start on it while the other runs are fed
                     wave, rows = [], 0
                 wave.append((run, req, driver.generations))
                 exp.waiting.add(run)
                 rows += len(req.genomes)
             if wave:
                 self._submit(exp, wave)
-                self._serve.set()
+                _notify(self._serve)
         self._write_runs(store)
 
     def _submit(self, exp: _Experiment, wave: list) -> None:
@@ -584,7 +590,7 @@ class Coordinator:
             starts=np.concatenate([r.starts for _, r, _ in wave]),
             indices=np.concatenate([r.indices for _, r, _ in wave]),
             runs=np.concatenate([np.full(len(r.genomes), run, dtype=np.int64) for run, r, _ in wave]),
-            payload=_payload(exp.spec, wave[0][2]), priority=exp.seq))
+            payload={**exp.payload, "generation": wave[0][2]}, priority=exp.seq))
 
     def _submit_grid(self, exp: _Experiment, run: int, driver: RunDriver) -> None:
         """The work item of a finished run's generalisation grid: its controller from every grid state, with the
@@ -592,7 +598,7 @@ class Coordinator:
         genomes, starts, seeds = grid_inputs(driver.task, driver.controller)
         key = (exp.eid, "grid", run)
         seeds.setflags(write=False)
-        payload = {**_payload(exp.spec, driver.generations), "kind": "grid", "max_steps": driver.task.grid_steps,
+        payload = {**exp.payload, "generation": driver.generations, "kind": "grid", "max_steps": driver.task.grid_steps,
                    "seeds": seeds}
         exp.pending[run] = driver
         exp.grids[key] = run
@@ -717,10 +723,11 @@ def warm_up_search() -> float:
     return time.perf_counter() - t0
 
 
-def _payload(spec: ExperimentSpec, generation: int) -> dict:
-    """What every batch of an experiment's work item carries besides its rows."""
-    return {"plant": spec.plant.model_dump(mode="json"), "model": spec.model.model_dump(mode="json"),
-            "generation": generation, "seed": spec.seed}
+def _notify(event: threading.Event) -> None:
+    """Set ``event`` unless it is set (setting takes its lock and notifies its waiters each time). Its waiter
+    clears it before it looks for work, so work put in before this call is seen either way."""
+    if not event.is_set():
+        event.set()
 
 
 def describe_endpoints(opts: BusOptions) -> str:
