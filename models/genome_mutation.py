@@ -35,22 +35,24 @@ def mutate_into(h: np.ndarray, g: np.ndarray, hit: np.ndarray, uniform: np.ndarr
     ``mask_positions[mask_starts[u]:mask_starts[u + 1]]``) flips one random bit with probability ``rate``, drawn
     from the bit generator ``h`` (:func:`models.bitgen.handle`)."""
     n, size = g.shape
+    scaled = decades.shape[0] != 0
+    mutable = np.empty(size, dtype=np.bool_)   # the positions a step can move
+    for j in range(size):
+        mutable[j] = not is_mask[j] and delta[j] > 0
     for i in range(n):
         for j in range(size):
-            u = uniform[i, j]
             step = 0.0
-            if hit[i, j] < rate and not is_mask[j] and delta[j] > 0:
-                d = delta[j] if decades.shape[0] == 0 else scaled_delta(delta[j], decades[i, j], integer[j])
+            if hit[i, j] < rate and mutable[j]:
+                u = uniform[i, j]
+                d = scaled_delta(delta[j], decades[i, j], integer[j]) if scaled else delta[j]
                 if integer[j]:
                     step = np.floor(u * (2.0 * d + 1.0)) - d
                 else:
                     step = (2.0 * u - 1.0) * d
             x = g[i, j] + step
-            if not np.isnan(x):
-                x = x if x > clip_low[j] else clip_low[j]
-            if not np.isnan(x):
-                x = x if x < clip_high[j] else clip_high[j]
-            g[i, j] = x
+            # np.clip's order (max, then min; NaN kept), as comparisons that a NaN fails
+            x = clip_low[j] if x <= clip_low[j] else x
+            g[i, j] = clip_high[j] if x >= clip_high[j] else x
     flip = np.empty(n)
     which = np.empty(n, dtype=np.int64)
     for unit in range(mask_starts.shape[0] - 1):
