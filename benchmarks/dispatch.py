@@ -27,6 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from coordinator.experiment import RunDriver  # noqa: E402
 from coordinator.local import run_experiment  # noqa: E402
+from coordinator.service import warm_up_search  # noqa: E402
 from coordinator.store import Store  # noqa: E402
 from grn.local_bus import LocalBus  # noqa: E402
 from protocol.spec import parse_spec  # noqa: E402
@@ -85,7 +86,7 @@ def capacity(tmp: str, k: int) -> dict:
 def search() -> dict:
     """Section (d): CPU microseconds per evaluation of (a)'s runs' searches and accounting, in this thread."""
     spec, fitness, cpu, n = parse_spec(TRIVIAL), np.random.default_rng(0), 0.0, 0
-    RunDriver(spec, 0).request()   # kernels loaded
+    warm_up_search()   # kernels loaded
     for run in range(spec.runs):
         driver = RunDriver(spec, run)
         c0 = time.thread_time()

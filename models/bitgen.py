@@ -26,7 +26,7 @@ from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
 
-__all__ = ["handle", "random", "integers", "fill"]
+__all__ = ["handle", "random", "integers", "fill", "fill_at"]
 
 _CACHE: OrderedDict[int, tuple[object, np.ndarray]] = OrderedDict()
 _CACHE_SIZE = 256
@@ -209,6 +209,62 @@ def fill(h: np.ndarray, out: np.ndarray) -> None:
     for k in range(n):
         hi, lo, x = _pcg64_step(hi, lo, inc_hi, inc_lo)
         out[k] = np.float64(x >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+    _store_u64(a, lo)
+    _store_u64(a + np.uint64(8), hi)
+
+
+@intrinsic
+def _mul_add128(typingctx, a_high, a_low, b_high, b_low, c_high, c_low):
+    """a * b + c (mod 2**128) of 128-bit values given as 64-bit halves: returns the high and low halves."""
+    def codegen(context, builder, signature, args):
+        i128, i64 = ir.IntType(128), ir.IntType(64)
+        c64 = ir.Constant(i128, 64)
+        wide = [builder.zext(x, i128) for x in args]
+        a, b, c = (builder.or_(builder.shl(wide[k], c64), wide[k + 1]) for k in (0, 2, 4))
+        r = builder.add(builder.mul(a, b), c)
+        return context.make_tuple(builder, signature.return_type,
+                                  [builder.trunc(builder.lshr(r, c64), i64), builder.trunc(r, i64)])
+    return types.UniTuple(types.uint64, 2)(*([types.uint64] * 6)), codegen
+
+
+_JUMPS = 64   # fill_at's table of LCG jumps: 1 to _JUMPS steps in one multiply-add
+_MULTIPLIER_HIGH, _MULTIPLIER_LOW = _PCG64_MULTIPLIER >> 64, _PCG64_MULTIPLIER & 0xFFFFFFFFFFFFFFFF
+
+
+@njit(cache=True, nogil=True)
+def fill_at(h: np.ndarray, count: int, positions: np.ndarray, out: np.ndarray) -> None:
+    """``out[k] = Generator.random(count)[positions[k]]`` (``positions`` ascending, below ``count``), and the
+    generator ``count`` draws on, as :func:`fill` would leave it. PCG64 (inlined) computes only the draws asked
+    for: its LCG jumps over the others, k steps being one multiply-add, x -> M_k x + A_k (mod 2**128) with
+    M_k = multiplier**k and A_k = increment (multiplier**(k-1) + ... + 1), tabulated for k <= 64."""
+    if h[4] == 0:
+        every = np.empty(count)
+        fill(h, every)
+        for k in range(positions.shape[0]):
+            out[k] = every[positions[k]]
+        return
+    a = h[4]
+    lo, hi = _load_u64(a), _load_u64(a + np.uint64(8))
+    inc_lo, inc_hi = _load_u64(a + np.uint64(16)), _load_u64(a + np.uint64(24))
+    m_hi, m_lo = np.uint64(_MULTIPLIER_HIGH), np.uint64(_MULTIPLIER_LOW)
+    jumps = np.empty((_JUMPS + 1, 4), dtype=np.uint64)   # row k: M_k high, low, A_k high, low
+    jumps[1, 0], jumps[1, 1], jumps[1, 2], jumps[1, 3] = m_hi, m_lo, inc_hi, inc_lo
+    zero = np.uint64(0)
+    for k in range(2, _JUMPS + 1):
+        jumps[k, 0], jumps[k, 1] = _mul_add128(jumps[k - 1, 0], jumps[k - 1, 1], m_hi, m_lo, zero, zero)
+        jumps[k, 2], jumps[k, 3] = _mul_add128(jumps[k - 1, 2], jumps[k - 1, 3], m_hi, m_lo, inc_hi, inc_lo)
+    done = 0   # steps taken
+    for k in range(positions.shape[0] + 1):
+        target = positions[k] + 1 if k < positions.shape[0] else count
+        while target > done:
+            step = min(target - done, _JUMPS)
+            hi, lo = _mul_add128(jumps[step, 0], jumps[step, 1], hi, lo, jumps[step, 2], jumps[step, 3])
+            done += step
+        if k < positions.shape[0]:
+            x = hi ^ lo
+            rot = hi >> np.uint64(58)
+            x = (x >> rot) | (x << ((np.uint64(64) - rot) & np.uint64(63)))
+            out[k] = np.float64(x >> np.uint64(11)) * (1.0 / 9007199254740992.0)
     _store_u64(a, lo)
     _store_u64(a + np.uint64(8), hi)
 

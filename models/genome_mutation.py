@@ -84,7 +84,7 @@ def breed(h: np.ndarray, pool: np.ndarray, p1: np.ndarray, p2: np.ndarray, cross
     if not mutate:
         return
     hit = _uniform(h, n, size)
-    uniform = _uniform(h, n, size)
+    uniform = _steps_uniform(h, hit, rate, is_mask, delta)
     decades = np.zeros((n if scales > 1 else 0, size), dtype=np.int64)
     if scales > 1:
         for i in range(n):
@@ -108,6 +108,28 @@ def random_into(h: np.ndarray, init_low: np.ndarray, init_high: np.ndarray, inte
                 out[i, j] = min(np.floor(init_low[j] + u * (init_high[j] - init_low[j] + 1.0)), init_high[j])
             else:
                 out[i, j] = init_low[j] + u * (init_high[j] - init_low[j])
+
+
+@njit(cache=True, nogil=True)
+def _steps_uniform(h: np.ndarray, hit: np.ndarray, rate: float, is_mask: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    """The mutation steps' ``Generator.random(hit.shape)`` drawn after ``hit``: only the entries that
+    :func:`mutate_into` reads (where a position that can move is hit) are computed (:func:`models.bitgen.fill_at`);
+    the others are left undefined, and the generator moves on by all of them."""
+    n, size = hit.shape
+    positions = np.empty(n * size, dtype=np.int64)
+    k = 0
+    for i in range(n):
+        for j in range(size):
+            if hit[i, j] < rate and not is_mask[j] and delta[j] > 0:
+                positions[k] = i * size + j
+                k += 1
+    values = np.empty(k)
+    bitgen.fill_at(h, n * size, positions[:k], values)
+    out = np.empty((n, size))
+    flat = out.reshape(n * size)
+    for m in range(k):
+        flat[positions[m]] = values[m]
+    return out
 
 
 @njit(cache=True, nogil=True)

@@ -83,6 +83,25 @@ def test_fills_between_bounded_integers_are_numpys_on_every_bit_generator(make):
         np.testing.assert_equal(a.bit_generator.state, b.bit_generator.state)   # MT19937's holds an array
 
 
+@pytest.mark.parametrize("pointers", [False, True])
+def test_draws_at_positions_are_numpys_and_leave_its_state(pointers):
+    """fill_at: the doubles at the positions asked for (none, the first, the last, neighbours, gaps above the
+    jump table's 64 steps, every one) out of ``count`` draws, and the Generator ``count`` draws on, 32-bit
+    buffer included."""
+    cases = [(1, []), (1, [0]), (5000, [0, 1, 2, 64, 65, 129, 200, 4999]), (300, list(range(300))), (7, [6]),
+             (4136, sorted(np.random.default_rng(4).choice(4136, 400, replace=False)))]
+    for seed, (count, positions) in enumerate(cases):
+        a, b = np.random.default_rng(seed), np.random.default_rng(seed)
+        one_integer(handle(a), 1000)   # a 64-bit draw whose upper half stays buffered
+        b.integers(1000)
+        h = pointer_handle(a) if pointers else handle(a)
+        out = np.full(len(positions), np.nan)
+        bitgen.fill_at(h, count, np.array(positions, dtype=np.int64), out)
+        assert np.array_equal(out, b.random(count)[positions])
+        assert a.bit_generator.state == b.bit_generator.state
+        assert a.integers(1000) == b.integers(1000) and a.random() == b.random()
+
+
 def test_the_pcg64_inlining_is_checked_against_numpy_and_on_here():
     assert bitgen._pcg64_inline()   # this numpy's PCG64 state layout is the one the inlined draws assume
     rng = np.random.default_rng(5)
