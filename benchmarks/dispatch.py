@@ -106,8 +106,8 @@ def scaling(runs: int, tmp: str, k: int) -> dict:
     t0 = time.perf_counter()
     _, local = run_experiment(real, Store(f"{tmp}/local{k}.sqlite"), jobs=1)
     t_local = time.perf_counter() - t0
-    t1, s1, _ = timed_bus(real, 1, f"{tmp}/b1-{k}.sqlite")
-    t2, s2, _ = timed_bus(real, 2, f"{tmp}/b2-{k}.sqlite")
+    t1, s1, *_ = timed_bus(real, 1, f"{tmp}/b1-{k}.sqlite")
+    t2, s2, *_ = timed_bus(real, 2, f"{tmp}/b2-{k}.sqlite")
     same = s1["runs"] == s2["runs"] == [r.summary() for r in local]
     out["scaling"] = {"experiment": real.title, "in_process_1_core_s": round(t_local, 2),
                       "bus_1_worker_s": round(t1, 2), "bus_2_workers_s": round(t2, 2),
