@@ -26,7 +26,8 @@ from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
 
-__all__ = ["handle", "random", "integers", "fill", "fill_at"]
+__all__ = ["handle", "random", "integers", "fill", "fill_at", "jump_table", "jump", "double_of", "lcg_state",
+           "set_lcg_state"]
 
 _CACHE: OrderedDict[int, tuple[object, np.ndarray]] = OrderedDict()
 _CACHE_SIZE = 256
@@ -227,46 +228,79 @@ def _mul_add128(typingctx, a_high, a_low, b_high, b_low, c_high, c_low):
     return types.UniTuple(types.uint64, 2)(*([types.uint64] * 6)), codegen
 
 
-_JUMPS = 64   # fill_at's table of LCG jumps: 1 to _JUMPS steps in one multiply-add
+_JUMPS = 64   # a jump table's longest jump: 1 to _JUMPS steps in one multiply-add
 _MULTIPLIER_HIGH, _MULTIPLIER_LOW = _PCG64_MULTIPLIER >> 64, _PCG64_MULTIPLIER & 0xFFFFFFFFFFFFFFFF
+
+
+# ---- PCG64 draws at positions: the LCG jumps over the draws not needed ----------------------------------------
+@njit(cache=True, nogil=True)
+def jump_table(h: np.ndarray) -> np.ndarray:
+    """uint64[65, 4] for an inlined PCG64 handle: row k holds M_k and A_k (high, low halves) such that k steps of
+    its LCG are one multiply-add, x -> M_k x + A_k (mod 2**128): M_k = multiplier**k and A_k = increment
+    (multiplier**(k-1) + ... + 1)."""
+    a = h[4]
+    inc_lo, inc_hi = _load_u64(a + np.uint64(16)), _load_u64(a + np.uint64(24))
+    m_hi, m_lo = np.uint64(_MULTIPLIER_HIGH), np.uint64(_MULTIPLIER_LOW)
+    table = np.zeros((_JUMPS + 1, 4), dtype=np.uint64)
+    table[1, 0], table[1, 1], table[1, 2], table[1, 3] = m_hi, m_lo, inc_hi, inc_lo
+    zero = np.uint64(0)
+    for k in range(2, _JUMPS + 1):
+        table[k, 0], table[k, 1] = _mul_add128(table[k - 1, 0], table[k - 1, 1], m_hi, m_lo, zero, zero)
+        table[k, 2], table[k, 3] = _mul_add128(table[k - 1, 2], table[k - 1, 3], m_hi, m_lo, inc_hi, inc_lo)
+    return table
+
+
+@njit(cache=True, nogil=True, inline="always")
+def jump(table: np.ndarray, high: np.uint64, low: np.uint64, steps: int) -> tuple[np.uint64, np.uint64]:
+    """The LCG state ``steps`` steps after (high, low), by :func:`jump_table`'s multiply-adds."""
+    while steps > 0:
+        k = min(steps, _JUMPS)
+        high, low = _mul_add128(table[k, 0], table[k, 1], high, low, table[k, 2], table[k, 3])
+        steps -= k
+    return high, low
+
+
+@njit(cache=True, nogil=True, inline="always")
+def double_of(high: np.uint64, low: np.uint64) -> float:
+    """The double that PCG64 draws on reaching the LCG state (high, low): XSL-RR output, its top 53 bits."""
+    x = high ^ low
+    rot = high >> np.uint64(58)
+    x = (x >> rot) | (x << ((np.uint64(64) - rot) & np.uint64(63)))
+    return np.float64(x >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def lcg_state(h: np.ndarray) -> tuple[np.uint64, np.uint64]:
+    """An inlined PCG64 handle's LCG state, high and low halves."""
+    return _load_u64(h[4] + np.uint64(8)), _load_u64(h[4])
+
+
+@njit(cache=True, nogil=True, inline="always")
+def set_lcg_state(h: np.ndarray, high: np.uint64, low: np.uint64) -> None:
+    _store_u64(h[4], low)
+    _store_u64(h[4] + np.uint64(8), high)
 
 
 @njit(cache=True, nogil=True)
 def fill_at(h: np.ndarray, count: int, positions: np.ndarray, out: np.ndarray) -> None:
     """``out[k] = Generator.random(count)[positions[k]]`` (``positions`` ascending, below ``count``), and the
     generator ``count`` draws on, as :func:`fill` would leave it. PCG64 (inlined) computes only the draws asked
-    for: its LCG jumps over the others, k steps being one multiply-add, x -> M_k x + A_k (mod 2**128) with
-    M_k = multiplier**k and A_k = increment (multiplier**(k-1) + ... + 1), tabulated for k <= 64."""
+    for, jumping over the others (:func:`jump_table`); other bit generators draw them all."""
     if h[4] == 0:
         every = np.empty(count)
         fill(h, every)
         for k in range(positions.shape[0]):
             out[k] = every[positions[k]]
         return
-    a = h[4]
-    lo, hi = _load_u64(a), _load_u64(a + np.uint64(8))
-    inc_lo, inc_hi = _load_u64(a + np.uint64(16)), _load_u64(a + np.uint64(24))
-    m_hi, m_lo = np.uint64(_MULTIPLIER_HIGH), np.uint64(_MULTIPLIER_LOW)
-    jumps = np.empty((_JUMPS + 1, 4), dtype=np.uint64)   # row k: M_k high, low, A_k high, low
-    jumps[1, 0], jumps[1, 1], jumps[1, 2], jumps[1, 3] = m_hi, m_lo, inc_hi, inc_lo
-    zero = np.uint64(0)
-    for k in range(2, _JUMPS + 1):
-        jumps[k, 0], jumps[k, 1] = _mul_add128(jumps[k - 1, 0], jumps[k - 1, 1], m_hi, m_lo, zero, zero)
-        jumps[k, 2], jumps[k, 3] = _mul_add128(jumps[k - 1, 2], jumps[k - 1, 3], m_hi, m_lo, inc_hi, inc_lo)
+    table = jump_table(h)
+    hi, lo = lcg_state(h)
     done = 0   # steps taken
-    for k in range(positions.shape[0] + 1):
-        target = positions[k] + 1 if k < positions.shape[0] else count
-        while target > done:
-            step = min(target - done, _JUMPS)
-            hi, lo = _mul_add128(jumps[step, 0], jumps[step, 1], hi, lo, jumps[step, 2], jumps[step, 3])
-            done += step
-        if k < positions.shape[0]:
-            x = hi ^ lo
-            rot = hi >> np.uint64(58)
-            x = (x >> rot) | (x << ((np.uint64(64) - rot) & np.uint64(63)))
-            out[k] = np.float64(x >> np.uint64(11)) * (1.0 / 9007199254740992.0)
-    _store_u64(a, lo)
-    _store_u64(a + np.uint64(8), hi)
+    for k in range(positions.shape[0]):
+        hi, lo = jump(table, hi, lo, positions[k] + 1 - done)
+        done = positions[k] + 1
+        out[k] = double_of(hi, lo)
+    hi, lo = jump(table, hi, lo, count - done)
+    set_lcg_state(h, hi, lo)
 
 
 @njit(cache=True, nogil=True, inline="always")

@@ -15,6 +15,9 @@ from models import bitgen
 __all__ = ["breed", "mutate_into", "random_into", "scaled_delta"]
 
 
+_NO_JUMPS = np.zeros((0, 4), dtype=np.uint64)   # mutate_into without lazy uniforms
+
+
 @njit(cache=True, nogil=True)
 def scaled_delta(delta: float, decade: int, integer: bool) -> float:
     """A mutation's half-range at scale 10^-decade (Hornby 2009, thesis §8.2's third point: the scale is drawn
@@ -26,15 +29,21 @@ def scaled_delta(delta: float, decade: int, integer: bool) -> float:
 @njit(cache=True, nogil=True)
 def mutate_into(h: np.ndarray, g: np.ndarray, hit: np.ndarray, uniform: np.ndarray, decades: np.ndarray,
                 rate: float, is_mask: np.ndarray, delta: np.ndarray, integer: np.ndarray, clip_low: np.ndarray,
-                clip_high: np.ndarray, mask_positions: np.ndarray, mask_starts: np.ndarray) -> None:
+                clip_high: np.ndarray, mask_positions: np.ndarray, mask_starts: np.ndarray,
+                jumps: np.ndarray = _NO_JUMPS, u_high: np.uint64 = np.uint64(0),
+                u_low: np.uint64 = np.uint64(0)) -> None:
     """Mutate ``g`` float64[n, size] in place: each non-mask position with delta > 0 by a step when its ``hit``
     draw is below ``rate`` (reals +U(-delta, delta), integers an integer in [-delta, delta], from ``uniform``),
     every position then clipped (NaN kept, as ``np.clip``). With ``decades`` int64[n, size] (empty: none), the
     step's range is first scaled by 10^-d (integers: max(1, floor(delta 10^-d))): :func:`scaled_delta`. Then
     each mask unit (positions
     ``mask_positions[mask_starts[u]:mask_starts[u + 1]]``) flips one random bit with probability ``rate``, drawn
-    from the bit generator ``h`` (:func:`models.bitgen.handle`)."""
+    from the bit generator ``h`` (:func:`models.bitgen.handle`). With a PCG64 ``jumps`` table
+    (:func:`models.bitgen.jump_table`; ``uniform`` then unused), the steps' uniforms are the draws after the LCG
+    state (``u_high``, ``u_low``), row by row: only those of the positions that move are computed."""
     n, size = g.shape
+    lazy = jumps.shape[0] > 0
+    done = 0   # the lazy uniforms' draws passed
     scaled = decades.shape[0] != 0
     mutable = np.empty(size, dtype=np.bool_)   # the positions a step can move
     for j in range(size):
@@ -43,7 +52,12 @@ def mutate_into(h: np.ndarray, g: np.ndarray, hit: np.ndarray, uniform: np.ndarr
         for j in range(size):
             step = 0.0
             if hit[i, j] < rate and mutable[j]:
-                u = uniform[i, j]
+                if lazy:
+                    u_high, u_low = bitgen.jump(jumps, u_high, u_low, i * size + j + 1 - done)
+                    done = i * size + j + 1
+                    u = bitgen.double_of(u_high, u_low)
+                else:
+                    u = uniform[i, j]
                 d = scaled_delta(delta[j], decades[i, j], integer[j]) if scaled else delta[j]
                 if integer[j]:
                     step = np.floor(u * (2.0 * d + 1.0)) - d
@@ -84,14 +98,22 @@ def breed(h: np.ndarray, pool: np.ndarray, p1: np.ndarray, p2: np.ndarray, cross
     if not mutate:
         return
     hit = _uniform(h, n, size)
-    uniform = _steps_uniform(h, hit, rate, is_mask, delta)
+    if h[4] != 0:   # PCG64 inlined: the steps' uniforms are computed where mutate_into reads them
+        jumps = bitgen.jump_table(h)
+        u_high, u_low = bitgen.lcg_state(h)
+        end_high, end_low = bitgen.jump(jumps, u_high, u_low, n * size)
+        bitgen.set_lcg_state(h, end_high, end_low)
+        uniform = np.empty((0, size))
+    else:
+        jumps, u_high, u_low = _NO_JUMPS, np.uint64(0), np.uint64(0)
+        uniform = _uniform(h, n, size)
     decades = np.zeros((n if scales > 1 else 0, size), dtype=np.int64)
     if scales > 1:
         for i in range(n):
             for j in range(size):
                 decades[i, j] = bitgen.integers(h, scales)
     mutate_into(h, out, hit, uniform, decades, rate, is_mask, delta, integer, clip_low, clip_high, mask_positions,
-                mask_starts)
+                mask_starts, jumps, u_high, u_low)
 
 
 @njit(cache=True, nogil=True)
@@ -108,28 +130,6 @@ def random_into(h: np.ndarray, init_low: np.ndarray, init_high: np.ndarray, inte
                 out[i, j] = min(np.floor(init_low[j] + u * (init_high[j] - init_low[j] + 1.0)), init_high[j])
             else:
                 out[i, j] = init_low[j] + u * (init_high[j] - init_low[j])
-
-
-@njit(cache=True, nogil=True)
-def _steps_uniform(h: np.ndarray, hit: np.ndarray, rate: float, is_mask: np.ndarray, delta: np.ndarray) -> np.ndarray:
-    """The mutation steps' ``Generator.random(hit.shape)`` drawn after ``hit``: only the entries that
-    :func:`mutate_into` reads (where a position that can move is hit) are computed (:func:`models.bitgen.fill_at`);
-    the others are left undefined, and the generator moves on by all of them."""
-    n, size = hit.shape
-    positions = np.empty(n * size, dtype=np.int64)
-    k = 0
-    for i in range(n):
-        for j in range(size):
-            if hit[i, j] < rate and not is_mask[j] and delta[j] > 0:
-                positions[k] = i * size + j
-                k += 1
-    values = np.empty(k)
-    bitgen.fill_at(h, n * size, positions[:k], values)
-    out = np.empty((n, size))
-    flat = out.reshape(n * size)
-    for m in range(k):
-        flat[positions[m]] = values[m]
-    return out
 
 
 @njit(cache=True, nogil=True)

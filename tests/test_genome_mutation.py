@@ -51,16 +51,21 @@ LAYOUTS = {"imro": lambda: IMROConfig(n_inputs=4, n_outputs=1).layout(),
            "rnn": lambda: RNNConfig(n_inputs=6, n_outputs=1).layout(), "toy": toy_layout}
 
 
+# PCG64 computes only the steps' uniforms that are read (jumping over the rest); MT19937 draws every one
+GENERATORS = {"pcg64": np.random.default_rng, "mt19937": lambda seed: np.random.Generator(np.random.MT19937(seed))}
+
+
 @pytest.mark.parametrize("name", sorted(LAYOUTS))
 @pytest.mark.parametrize("rate", [0.0, 0.1, 0.5, 1.0])
-def test_mutate_is_bit_identical_to_the_numpy_formulation(name, rate):
+@pytest.mark.parametrize("generator", sorted(GENERATORS))
+def test_mutate_is_bit_identical_to_the_numpy_formulation(name, rate, generator):
     layout = LAYOUTS[name]()
     for seed in range(6):
         pop = layout.random(np.random.default_rng(100 + seed), 1 + 7 * seed)
-        a, b = np.random.default_rng(seed), np.random.default_rng(seed)
+        a, b = GENERATORS[generator](seed), GENERATORS[generator](seed)
         got, want = layout.mutate(a, pop, rate), reference_mutate(layout, b, pop, rate)
         assert got.tobytes() == want.tobytes()
-        assert a.bit_generator.state == b.bit_generator.state
+        np.testing.assert_equal(a.bit_generator.state, b.bit_generator.state)   # MT19937's holds an array
 
 
 def test_mutate_keeps_nan_signed_zeros_and_infinities_as_numpy_clips_them():
@@ -96,18 +101,19 @@ def reference_crossover(layout: GenomeLayout, rng: np.random.Generator, a: np.nd
 
 @pytest.mark.parametrize("name", sorted(LAYOUTS))
 @pytest.mark.parametrize("scales", [1, 3])
-def test_offspring_is_bit_identical_to_numpy_crossover_then_mutation(name, scales):
+@pytest.mark.parametrize("generator", sorted(GENERATORS))
+def test_offspring_is_bit_identical_to_numpy_crossover_then_mutation(name, scales, generator):
     layout = LAYOUTS[name]()
     for seed in range(5):
         pool = layout.random(np.random.default_rng(200 + seed), 3 + 5 * seed)
         pick = np.random.default_rng(300 + seed)
         p1, p2 = pick.integers(0, len(pool), size=(2, 2 + 4 * seed))
-        a, b = np.random.default_rng(seed), np.random.default_rng(seed)
+        a, b = GENERATORS[generator](seed), GENERATORS[generator](seed)
         got = layout.offspring(a, pool, p1, p2, 0.3, scales)
         child = reference_crossover(layout, b, pool[p1], pool[p2])
         want = reference_mutate(layout, b, child, 0.3, scales)
         assert got.tobytes() == want.tobytes()
-        assert a.bit_generator.state == b.bit_generator.state
+        np.testing.assert_equal(a.bit_generator.state, b.bit_generator.state)   # MT19937's holds an array
 
 
 @pytest.mark.parametrize("name", sorted(LAYOUTS))
