@@ -104,17 +104,17 @@ class ALPS:
         """Next generation's genomes float64[B, G] in evaluation order, and their known fitness (NaN = evaluate)."""
         if self._pending is not None or self._bred is not None:
             raise RuntimeError("ask() called twice without tell()")
-        none = np.zeros(0, dtype=np.int64)
-        pending: list[tuple[int, Layer, np.ndarray, np.ndarray, np.ndarray]] = []
         # every new layer has layer_size rows (elites + children), written straight into the generation's array
         n = self.spec.layer_size
         genomes = np.empty((n * max(1, len(self.layers)), self.model.layout.size))
+        if self.layers and self.compiled_generation:
+            self.generation += 1
+            return self._ask_compiled(genomes, self.generation % self.spec.age_gap == 0)
+        none = np.zeros(0, dtype=np.int64)
+        pending: list[tuple[int, Layer, np.ndarray, np.ndarray, np.ndarray]] = []
         rows = iter(range(0, genomes.shape[0], n))
         if not self.layers:
             pending.append((0, self._random_layer(genomes[:n]), none, none, none))
-        elif self.compiled_generation:
-            self.generation += 1
-            return self._ask_compiled(genomes, self.generation % self.spec.age_gap == 0)
         else:
             self.generation += 1
             reset = self.generation % self.spec.age_gap == 0

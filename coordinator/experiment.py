@@ -129,7 +129,7 @@ class RunDriver:
             n = min(len(genomes) - done, self.limit - self.used)
             if self.chunk is not None:
                 n = min(n, self.chunk)
-            todo = np.flatnonzero(np.isnan(fitness[done:done + n]))   # rows of the part, from its first
+            todo = np.isnan(fitness[done:done + n]).nonzero()[0]   # rows of the part, from its first
             if todo.size == 0:
                 self._account(n)
                 continue
@@ -161,7 +161,7 @@ class RunDriver:
         # a deterministic elite keeps its known fitness: re-running it would give the same outcome
         f = fitness[start:start + n]
         budget = self.spec.budget
-        hits = np.flatnonzero(self.task.solved(f))
+        hits = self.task.solved(f).nonzero()[0]
         # the row that reaches the budget: the budget in force is lowered by a first success (with
         # stop_at_success) from that success's row on; rows are 1-based evaluations used + 1 + k
         over = self.limit - self.used - 1

@@ -15,9 +15,6 @@ from models import bitgen
 __all__ = ["breed", "mutate_into", "random_into", "scaled_delta"]
 
 
-_NO_JUMPS = np.zeros((0, 4), dtype=np.uint64)   # mutate_into without lazy uniforms
-
-
 @njit(cache=True, nogil=True)
 def scaled_delta(delta: float, decade: int, integer: bool) -> float:
     """A mutation's half-range at scale 10^-decade (Hornby 2009, thesis §8.2's third point: the scale is drawn
@@ -29,9 +26,8 @@ def scaled_delta(delta: float, decade: int, integer: bool) -> float:
 @njit(cache=True, nogil=True)
 def mutate_into(h: np.ndarray, g: np.ndarray, hit: np.ndarray, uniform: np.ndarray, decades: np.ndarray,
                 rate: float, is_mask: np.ndarray, delta: np.ndarray, integer: np.ndarray, clip_low: np.ndarray,
-                clip_high: np.ndarray, mask_positions: np.ndarray, mask_starts: np.ndarray,
-                jumps: np.ndarray = _NO_JUMPS, u_high: np.uint64 = np.uint64(0),
-                u_low: np.uint64 = np.uint64(0)) -> None:
+                clip_high: np.ndarray, mask_positions: np.ndarray, mask_starts: np.ndarray, jumps: np.ndarray,
+                u_high: np.uint64, u_low: np.uint64) -> None:
     """Mutate ``g`` float64[n, size] in place: each non-mask position with delta > 0 by a step when its ``hit``
     draw is below ``rate`` (reals +U(-delta, delta), integers an integer in [-delta, delta], from ``uniform``),
     every position then clipped (NaN kept, as ``np.clip``). With ``decades`` int64[n, size] (empty: none), the
@@ -39,7 +35,7 @@ def mutate_into(h: np.ndarray, g: np.ndarray, hit: np.ndarray, uniform: np.ndarr
     each mask unit (positions
     ``mask_positions[mask_starts[u]:mask_starts[u + 1]]``) flips one random bit with probability ``rate``, drawn
     from the bit generator ``h`` (:func:`models.bitgen.handle`). With a PCG64 ``jumps`` table
-    (:func:`models.bitgen.jump_table`; ``uniform`` then unused), the steps' uniforms are the draws after the LCG
+    (:func:`models.bitgen.jump_table`, empty: none; ``uniform`` then unused), the steps' uniforms are the draws after the LCG
     state (``u_high``, ``u_low``), row by row: only those of the positions that move are computed."""
     n, size = g.shape
     lazy = jumps.shape[0] > 0
@@ -105,7 +101,7 @@ def breed(h: np.ndarray, pool: np.ndarray, p1: np.ndarray, p2: np.ndarray, cross
         bitgen.set_lcg_state(h, end_high, end_low)
         uniform = np.empty((0, size))
     else:
-        jumps, u_high, u_low = _NO_JUMPS, np.uint64(0), np.uint64(0)
+        jumps, u_high, u_low = np.zeros((0, 4), dtype=np.uint64), np.uint64(0), np.uint64(0)
         uniform = _uniform(h, n, size)
     decades = np.zeros((n if scales > 1 else 0, size), dtype=np.int64)
     if scales > 1:

@@ -51,7 +51,7 @@ class Task:
     def starts(self, seed: int, run: int, indices: np.ndarray) -> np.ndarray:
         """Start states float64[len(indices), S] for the given evaluation indices: a pure function of (seed,
         run, evaluation index), each random one drawn from ``SeedSequence([seed, run, index])``."""
-        out = np.repeat(self.fixed_start[None, :], len(indices), axis=0)
+        out = self.fixed_start[None, :].repeat(len(indices), axis=0)
         if self.random_start:
             for row, idx in enumerate(indices):
                 rng = np.random.default_rng(np.random.SeedSequence([seed, run, int(idx)]))
