@@ -142,34 +142,28 @@ def _pcg64_step(typingctx, high, low, inc_high, inc_low):
     return types.UniTuple(types.uint64, 3)(types.uint64, types.uint64, types.uint64, types.uint64), codegen
 
 
-@intrinsic
-def _load_u64(typingctx, address):
-    def codegen(context, builder, signature, args):
-        return builder.load(builder.inttoptr(args[0], ir.IntType(64).as_pointer()), align=8)
-    return types.uint64(types.uint64), codegen
+def _memory_access(bits: int):
+    """Intrinsics that load and store an unsigned ``bits``-wide integer at an address (bit generator state)."""
+    int_type, value_type, align = ir.IntType(bits), getattr(types, f"uint{bits}"), bits // 8
+
+    @intrinsic
+    def load(typingctx, address):
+        def codegen(context, builder, signature, args):
+            return builder.load(builder.inttoptr(args[0], int_type.as_pointer()), align=align)
+        return value_type(types.uint64), codegen
+
+    @intrinsic
+    def store(typingctx, address, value):
+        def codegen(context, builder, signature, args):
+            builder.store(args[1], builder.inttoptr(args[0], int_type.as_pointer()), align=align)
+            return context.get_dummy_value()
+        return types.none(types.uint64, value_type), codegen
+
+    return load, store
 
 
-@intrinsic
-def _store_u64(typingctx, address, value):
-    def codegen(context, builder, signature, args):
-        builder.store(args[1], builder.inttoptr(args[0], ir.IntType(64).as_pointer()), align=8)
-        return context.get_dummy_value()
-    return types.none(types.uint64, types.uint64), codegen
-
-
-@intrinsic
-def _load_u32(typingctx, address):
-    def codegen(context, builder, signature, args):
-        return builder.load(builder.inttoptr(args[0], ir.IntType(32).as_pointer()), align=4)
-    return types.uint32(types.uint64), codegen
-
-
-@intrinsic
-def _store_u32(typingctx, address, value):
-    def codegen(context, builder, signature, args):
-        builder.store(args[1], builder.inttoptr(args[0], ir.IntType(32).as_pointer()), align=4)
-        return context.get_dummy_value()
-    return types.none(types.uint64, types.uint32), codegen
+_load_u64, _store_u64 = _memory_access(64)
+_load_u32, _store_u32 = _memory_access(32)
 
 
 @njit(cache=True, nogil=True, inline="always")
