@@ -8,7 +8,7 @@ import numpy as np
 from scipy import stats
 
 from coordinator.experiment import RunResult
-from coordinator.results_version import RESULTS_VERSION
+from protocol.results_version import RESULTS_VERSION
 from protocol.spec import ExperimentSpec
 
 

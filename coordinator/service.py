@@ -43,6 +43,7 @@ from protocol.bus import BusOptions
 from protocol.keys import Keys
 from protocol.messages import (Ack, Batch, ErrorReply, Event, ExperimentStatus, NoWork, Progress, PullRequest,
                                Result, StatusReply, StatusRequest, SubmitReply, SubmitRequest)
+from protocol.results_version import RESULTS_VERSION, other_code
 from protocol.session import open_session
 from protocol.spec import ExperimentSpec, parse_spec
 from workers.evaluate import grid_inputs, grid_summary
@@ -135,6 +136,7 @@ class Coordinator:
         self._answerer: threading.Thread | None = None
         self.session = None
         self.bad_messages = 0
+        self.refused_workers: set[str] = set()    # workers of another results version (said once each)
 
     @property
     def workers(self) -> set[str]:
@@ -273,7 +275,10 @@ class Coordinator:
         return self._pull_reply(codec.decode(payload, PullRequest), park)
 
     def _pull_reply(self, msg: PullRequest, park=None):
-        """A pull's reply: a Batch, or NoWork, or (with ``park``) _PARKED."""
+        """A pull's reply: a Batch, or NoWork, or (with ``park``) _PARKED; an ErrorReply to a worker of another
+        results version, which gets no work."""
+        if msg.results_version != RESULTS_VERSION:
+            return self._refuse(msg.worker, msg.results_version)
         batch = self._lease_batch(msg)
         if batch is not None:
             return batch
@@ -359,6 +364,9 @@ class Coordinator:
         """The Ack of a worker's result; for a result that is also the worker's next pull (``next_capacity``),
         the Ack and then the pull's reply (:meth:`_pull_reply`)."""
         msg = codec.decode(payload, Result)
+        if msg.results_version != RESULTS_VERSION:   # its rows stay leased until the lease expires
+            refusal = self._refuse(msg.worker, msg.results_version)
+            return [Ack(batch=msg.batch, accepted=False, reason=refusal.message), refusal]
         out = self.dispatcher.complete(msg.batch, msg.worker, msg.fitness, msg.steps, msg.status, msg.reasons)
         if out.accepted and msg.compute_s > 0:
             # the worker's own compute time, not the round trip: queueing and latency must not shrink batches
@@ -371,7 +379,16 @@ class Coordinator:
         ack = Ack(batch=msg.batch, accepted=out.accepted, reason=out.reason)
         if msg.next_capacity == 0:
             return ack
-        return [ack, self._pull_reply(PullRequest(worker=msg.worker, capacity=msg.next_capacity), park)]
+        pull = PullRequest(worker=msg.worker, capacity=msg.next_capacity, results_version=msg.results_version)
+        return [ack, self._pull_reply(pull, park)]
+
+    def _refuse(self, worker: str, version: int) -> ErrorReply:
+        """The ErrorReply to a worker whose code is of another results version (logged once per worker)."""
+        text = other_code(f"worker {worker}", version)
+        if worker not in self.refused_workers:
+            self.refused_workers.add(worker)
+            log.warning("%s", text)
+        return ErrorReply(code="results_version", message=text, field="results_version")
 
     def _on_summary(self, payload: bytes, key: str):
         """A finished experiment's summary (for watchers that arrive after the end), read from the store."""

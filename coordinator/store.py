@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from coordinator.experiment import RunResult
-from coordinator.results_version import RESULTS_VERSION, RESUME_HINT, UNRECORDED, mix_message
+from protocol.results_version import RESULTS_VERSION, RESUME_HINT, UNRECORDED, mix_message
 from protocol.spec import ExperimentSpec, parse_spec
 
 SCHEMA = """
@@ -38,7 +38,7 @@ CREATE TRIGGER IF NOT EXISTS run_stored_unversioned AFTER INSERT ON runs BEGIN
 CREATE TRIGGER IF NOT EXISTS run_deleted AFTER DELETE ON runs BEGIN
     DELETE FROM run_versions WHERE experiment = OLD.experiment AND run = OLD.run; END;
 """
-# The results version of each stored run (coordinator.results_version) is a row of run_versions, written with the
+# The results version of each stored run (protocol.results_version) is a row of run_versions, written with the
 # run; a run without one is version 0 (unrecorded). A separate table, not a column of runs, so that opening an
 # older database adds a table and alters none, and code that predates versions still writes its runs (its
 # positional inserts keep their column count): the trigger then drops any version row left for the run it
@@ -244,7 +244,7 @@ class Store:
             state.pop(VERSION_KEY, None)
         return out
 
-    # ---- results versions (coordinator.results_version) ----------------------------------------------------
+    # ---- results versions (protocol.results_version) ----------------------------------------------------
     def run_versions(self, eid: str) -> dict[int, int]:
         """Run index -> the results version that stored it (0: unrecorded), for every stored run of ``eid``."""
         if not self._versioned:

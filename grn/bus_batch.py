@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 import time
 
-from coordinator.results_version import RESULTS_VERSION, RESUME_HINT, UNRECORDED, label
+from protocol.results_version import RESULTS_VERSION, RESUME_HINT, UNRECORDED, label
 from coordinator.store import experiment_id
 from grn.bus_commands import client_for
 from grn.client import ClientError

@@ -69,7 +69,7 @@ def cmd_compare(args) -> int:
     """Two experiments side by side. Experiments of different results versions (different code) are compared
     all the same, since measuring a change of code is a use of it, after one warning line on stderr."""
     from coordinator.report import compare, format_comparison
-    from coordinator.results_version import versions_warning
+    from protocol.results_version import versions_warning
     from coordinator.store import Store
     store = Store(args.db, create=False)
     try:
@@ -87,7 +87,7 @@ def cmd_compare(args) -> int:
 
 
 def cmd_list(args) -> int:
-    from coordinator.results_version import versions_cell
+    from protocol.results_version import versions_cell
     from coordinator.store import Store
     rows = Store(args.db, create=False).overview()
     if args.json:

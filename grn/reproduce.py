@@ -10,7 +10,7 @@ from pathlib import Path
 
 from coordinator.local import run_experiments
 from coordinator.report import Stat, describe, fisher_p, format_p, pooled, summarise, welch_p
-from coordinator.results_version import mix_message
+from protocol.results_version import mix_message
 from coordinator.store import ResultsVersionError, Store, StoreError, experiment_id
 from grn.bus_batch import run_specs_on_bus
 from grn.thesis_tables import ROWS, Row, pole_length_siblings

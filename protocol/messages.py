@@ -163,6 +163,9 @@ class PullRequest(_Message):
     type: Literal["pull_request"] = "pull_request"
     worker: Id
     capacity: int = Field(ge=1, le=MAX_CAPACITY)
+    # the results version of the worker's code (protocol.results_version): a coordinator leases only to workers of
+    # its own, so that no experiment mixes results of two versions of the code
+    results_version: Count
 
 
 class Batch(_ArrayMessage):
@@ -293,6 +296,7 @@ class Result(_ArrayMessage):
     type: Literal["result"] = "result"
     batch: Id
     worker: Id
+    results_version: Count   # of the worker's code: a coordinator accepts results of its own version only
     fitness: F64Vector
     steps: I64Vector
     status: I64Vector

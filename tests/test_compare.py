@@ -135,7 +135,7 @@ def test_grn_sweep_on_local_workers_over_zenoh_gives_the_pool_numbers(tmp_path):
 
 def test_grn_list_counts_stored_and_solved_runs(tmp_path, capsys):
     from coordinator.local import run_experiment
-    from coordinator.results_version import RESULTS_VERSION
+    from protocol.results_version import RESULTS_VERSION
     from coordinator.store import Store
     from grn.cli import main
     db = str(tmp_path / "l.sqlite")

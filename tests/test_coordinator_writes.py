@@ -12,10 +12,10 @@ from coordinator.service import Coordinator
 from coordinator.store import Store, experiment_id
 from protocol import codec
 from protocol.bus import BusOptions
-from protocol.messages import Batch, PullRequest
+from protocol.messages import Batch
 from protocol.spec import parse_spec
 from workers.evaluate import evaluate
-from workers.service import _Setups, evaluate_batch
+from workers.service import _Setups, evaluate_batch, pull_request
 
 SPEC = parse_spec({"title": "writes", "plant": {"name": "pattern", "pattern": 1}, "model": {"name": "imro"},
                    "runs": 6, "seed": 2, "budget": {"evaluations": 300, "stop_at_success": False}})
@@ -39,7 +39,7 @@ class Harness:
     def serve_all(self) -> None:
         """Answer every queued batch (one worker), then one tick."""
         while True:
-            reply = self.coord._on_work(codec.encode(PullRequest(worker="w", capacity=4096)), "grn/t/work")
+            reply = self.coord._on_work(codec.encode(pull_request("w", 4096)), "grn/t/work")
             batch = codec.decode(codec.encode(reply))
             if not isinstance(batch, Batch):
                 break

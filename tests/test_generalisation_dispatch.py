@@ -22,10 +22,10 @@ from grn.thesis_tables import ROWS
 from plants.kinds import STATUS_REFUSED
 from protocol import codec
 from protocol.bus import BusOptions
-from protocol.messages import Ack, Batch, PullRequest, Result
+from protocol.messages import Ack, Batch, Result
 from protocol.spec import parse_spec
 from workers.evaluate import evaluate, generalisation, grid_inputs, grid_rows, grid_summary
-from workers.service import _Setups, evaluate_batch
+from workers.service import _Setups, evaluate_batch, pull_request
 
 
 def thesis_spec(slug: str, runs: int = 2, evaluations: int = 200):
@@ -75,7 +75,7 @@ class Harness:
 
     def pull(self, worker: str = "w", capacity: int = 256) -> Batch | None:
         """A worker's pull, through the codec as on the wire."""
-        reply = self.coord._on_work(codec.encode(PullRequest(worker=worker, capacity=capacity)), "grn/t/work")
+        reply = self.coord._on_work(codec.encode(pull_request(worker, capacity)), "grn/t/work")
         msg = codec.decode(codec.encode(reply))
         return msg if isinstance(msg, Batch) else None
 

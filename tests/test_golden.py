@@ -16,7 +16,7 @@ output written into GOLDEN; the tests below compute the same four parts separate
 Specs are added (with their digest updated) only when the values they pin are already this version's: the
 double-pole, mountain-car and pi entries were derived identically by the code before and after the plants moved
 into one module each (plants/interface.py), and the pendulum is a plant of this version. A change to any value
-is a change of results: bump ``RESULTS_VERSION`` (coordinator/results_version.py) in the
+is a change of results: bump ``RESULTS_VERSION`` (protocol/results_version.py) in the
 same commit, re-derive the values and add their digest to DIGESTS under the new version. Stored runs of the
 old version are then never mixed with the new ones (``--resume`` and ``grn reproduce --stored`` refuse them).
 
@@ -35,7 +35,7 @@ import numpy as np
 import pytest
 
 from coordinator.experiment import RunDriver, run_one
-from coordinator.results_version import RESULTS_VERSION
+from protocol.results_version import RESULTS_VERSION
 from plants.registry import evaluation_seeds
 from protocol.spec import ExperimentSpec, parse_spec
 from workers.evaluate import evaluate
@@ -234,6 +234,6 @@ def test_the_golden_values_belong_to_this_results_version():
     assert set(GOLDEN) == set(SPECS)
     assert RESULTS_VERSION in DIGESTS, f"add DIGESTS[{RESULTS_VERSION}] = {digest(GOLDEN)!r}"
     assert digest(GOLDEN) == DIGESTS[RESULTS_VERSION], (
-        f"GOLDEN changed: bump RESULTS_VERSION (coordinator/results_version.py) and add its digest "
+        f"GOLDEN changed: bump RESULTS_VERSION (protocol/results_version.py) and add its digest "
         f"{digest(GOLDEN)!r} to DIGESTS")
     assert len(set(DIGESTS.values())) == len(DIGESTS), "two results versions with the same golden values"

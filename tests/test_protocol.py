@@ -24,6 +24,7 @@ from protocol.codec import CodecError, decode, encode
 from protocol.keys import Keys, check_id
 from protocol.messages import (MESSAGE_TYPES, Ack, Batch, ErrorReply, Event, ExperimentStatus, NoWork, Progress,
                                PullRequest, Result, StatusReply, StatusRequest, SubmitReply, SubmitRequest)
+from protocol.results_version import RESULTS_VERSION
 from protocol.spec import IMROSpec, PoleSpec, parse_spec
 
 FAST = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -40,7 +41,7 @@ def batch(**over) -> Batch:
 
 
 def result(**over) -> Result:
-    d = dict(batch="b-1", worker="w-1", fitness=np.array([1.0, -np.inf, 0.5]),
+    d = dict(batch="b-1", worker="w-1", results_version=RESULTS_VERSION, fitness=np.array([1.0, -np.inf, 0.5]),
              steps=np.array([100, 0, 7], dtype=np.int64), status=np.array([0, 2, 0], dtype=np.int64),
              reasons=[None, "genome holds NaN", None])
     d.update(over)
@@ -54,7 +55,7 @@ SAMPLES = [
     StatusRequest(experiment="exp-1"),
     StatusReply(experiments=[ExperimentStatus(experiment="exp-1", title="IMRO", state="running", runs=50,
                                               runs_done=3, solved=2, evaluations=12345, workers=4)]),
-    PullRequest(worker="w-1", capacity=64),
+    PullRequest(worker="w-1", capacity=64, results_version=RESULTS_VERSION),
     batch(),
     NoWork(retry_after_s=0.5),
     result(),
@@ -349,7 +350,7 @@ def test_batch_and_result_content_rules():
     with pytest.raises(ValidationError, match="finite or -inf"):
         Progress(experiment="e", run=0, generation=0, evaluations=0, best_fitness=math.inf, solved=False)
     with pytest.raises(ValidationError):
-        PullRequest(worker="w", capacity=4097)
+        PullRequest(worker="w", capacity=4097, results_version=RESULTS_VERSION)
     with pytest.raises(ValidationError):
         ExperimentStatus(experiment="e", state="done", runs=2, runs_done=3)
 
@@ -402,7 +403,7 @@ def test_ids_in_messages_are_key_safe():
         with pytest.raises(ValidationError):
             SubmitReply(experiment=bad)
     with pytest.raises(ValidationError):
-        PullRequest(worker="w/**", capacity=1)
+        PullRequest(worker="w/**", capacity=1, results_version=RESULTS_VERSION)
 
 
 def test_error_reply_from_validation_error():

@@ -18,10 +18,11 @@ from coordinator.service import _PARKED, Coordinator
 from coordinator.store import Store, experiment_id
 from protocol import codec
 from protocol.bus import BusOptions
-from protocol.messages import Ack, Batch, NoWork, PullRequest, Result, SubmitRequest
+from protocol.messages import Ack, Batch, ErrorReply, NoWork, PullRequest, Result, SubmitRequest
+from protocol.results_version import RESULTS_VERSION
 from protocol.spec import ExperimentSpec
 from workers.evaluate import evaluate
-from workers.service import _Setups, evaluate_batch
+from workers.service import Worker, _Setups, evaluate_batch, pull_request
 
 SPEC = ExperimentSpec.model_validate({"plant": {"name": "single-pole"}, "model": {"name": "imro"},
                                       "budget": {"evaluations": 120}, "runs": 2})
@@ -68,7 +69,7 @@ class Harness:
         self.coord._feed(self.store)
 
     def pull(self, worker: str, capacity: int = 256) -> Batch | None:
-        reply = self.coord._on_work(codec.encode(PullRequest(worker=worker, capacity=capacity)), "grn/t/work")
+        reply = self.coord._on_work(codec.encode(pull_request(worker, capacity)), "grn/t/work")
         msg = codec.decode(codec.encode(reply))
         return msg if isinstance(msg, Batch) else None
 
@@ -222,8 +223,45 @@ def test_a_result_that_is_also_the_next_pull_is_acked_then_answered_like_a_pull(
 
 
 def test_a_result_asking_for_more_than_a_pull_may_is_refused():
-    bad = Result.model_construct(type="result", batch="b", worker="w", fitness=np.zeros(1),
+    bad = Result.model_construct(type="result", batch="b", worker="w", results_version=RESULTS_VERSION,
+                                 fitness=np.zeros(1),
                                  steps=np.zeros(1, np.int64), status=np.zeros(1, np.int64), reasons=[None],
                                  compute_s=0.0, next_capacity=10 ** 6)
     with pytest.raises(codec.CodecError, match="next_capacity"):
         codec.decode(codec.encode(bad), Result)
+
+
+def test_a_worker_of_another_results_version_gets_no_work_and_its_results_are_refused(tmp_path):
+    """Code that computes other results must not join an experiment: its pull is refused naming both versions,
+    its result (even for a live lease) is not accepted, and the same rows from this code's workers are."""
+    h = Harness(tmp_path / "c.sqlite")
+    eid = h.admit()
+    h.tick()
+    other = RESULTS_VERSION + 1
+    queued = h.coord.dispatcher.queued_rows
+    pull = PullRequest(worker="newer", capacity=256, results_version=other)
+    reply = codec.decode(codec.encode(h.coord._on_work(codec.encode(pull), "grn/t/work")))
+    assert isinstance(reply, ErrorReply) and reply.code == "results_version"
+    assert f"results version {other}" in reply.message and f"results version {RESULTS_VERSION}" in reply.message
+    assert h.coord.dispatcher.queued_rows == queued > 0 and h.coord.refused_workers == {"newer"}
+    batch = h.pull("w")
+    foreign = evaluate_batch(batch, h.setups, "w").model_copy(update={"results_version": other, "next_capacity": 16})
+    ack, refusal = (codec.decode(codec.encode(m)) for m in h.coord._on_result(codec.encode(foreign), "grn/t/result"))
+    assert not ack.accepted and f"results version {other}" in ack.reason and refusal.code == "results_version"
+    assert h.answer(batch, "w").accepted
+    h.work(lambda: h.coord.experiments[eid].done)
+    assert h.store.runs(eid) == references()
+
+
+def test_a_refused_worker_says_why_once_and_asks_again_later(capsys):
+    """The worker's side of a refusal: one line on stderr naming the coordinator's reason, however often it is
+    refused, and a wait of ``refused_s`` (not the 0.5 s poll) before it asks again."""
+    worker = Worker(BusOptions(namespace="t"), "w", announce=True)
+    waits: list[float] = []
+    worker.stopping = type("Stop", (), {"wait": lambda self, s: waits.append(s), "is_set": lambda self: False})()
+    refusal = ErrorReply(code="results_version", message="worker w runs code of results version 2 ...")
+    worker._ask = lambda *args, **kwargs: refusal
+    assert worker._pull(None) is None and worker._pull(None) is None
+    lines = capsys.readouterr().err.splitlines()
+    assert lines == ["worker w: refused by the coordinator (results_version): " + refusal.message]
+    assert waits == [worker.refused_s, worker.refused_s] and worker.refused_s > worker.poll_s

@@ -12,7 +12,7 @@ import pytest
 
 from coordinator.experiment import RunDriver
 from coordinator.local import run_experiment, run_experiments
-from coordinator.results_version import RESULTS_VERSION, UNRECORDED
+from protocol.results_version import RESULTS_VERSION, UNRECORDED
 from coordinator.service import Coordinator
 from coordinator.store import ResultsVersionError, Store, dumps_state, experiment_id
 from grn.bus_batch import run_specs_on_bus, stored_elsewhere

@@ -27,7 +27,8 @@ from protocol import codec
 from protocol.bus import BusOptions
 from protocol.keys import Keys
 from protocol.session import open_session
-from protocol.messages import MAX_CAPACITY, Ack, Batch, NoWork, PullRequest, Result
+from protocol.messages import MAX_CAPACITY, Ack, Batch, ErrorReply, NoWork, PullRequest, Result
+from protocol.results_version import RESULTS_VERSION
 from protocol.spec import ExperimentSpec
 from workers.evaluate import evaluate, grid_rows
 from workers.gym_rollout import warm_up_gym
@@ -70,14 +71,25 @@ def evaluate_batch(batch: Batch, setups: _Setups, worker: str) -> Result:
                 rows = runs == run
                 seeds[rows] = evaluation_seeds(batch.seed, int(run), batch.indices[rows])
             ev = evaluate(task, model, batch.genomes, batch.starts, seeds)
-        return Result(batch=batch.batch, worker=worker, fitness=ev.fitness, steps=ev.steps.astype(np.int64),
-                      status=ev.status.astype(np.int64), reasons=ev.reasons(),
+        return Result(batch=batch.batch, worker=worker, results_version=RESULTS_VERSION, fitness=ev.fitness,
+                      steps=ev.steps.astype(np.int64), status=ev.status.astype(np.int64), reasons=ev.reasons(),
                       compute_s=time.perf_counter() - t0)
     except Exception as exc:  # noqa: BLE001 - any failure of one batch is reported, the worker keeps serving
         reason = f"batch refused: {type(exc).__name__}: {exc}"
         log.warning("%s %s", batch.batch, reason)
-        return Result(batch=batch.batch, worker=worker, fitness=np.full(n, -np.inf), steps=np.zeros(n, np.int64),
-                      status=np.full(n, STATUS_REFUSED, np.int64), reasons=[reason] * n)
+        return refused_result(batch, worker, reason)
+
+
+def pull_request(worker: str, capacity: int) -> PullRequest:
+    """A pull for up to ``capacity`` rows from a worker of this code's results version."""
+    return PullRequest(worker=worker, capacity=capacity, results_version=RESULTS_VERSION)
+
+
+def refused_result(batch: Batch, worker: str, reason: str) -> Result:
+    """The Result of a batch that cannot be evaluated: every row -inf, refused, with ``reason``."""
+    n = batch.genomes.shape[0]
+    return Result(batch=batch.batch, worker=worker, results_version=RESULTS_VERSION, fitness=np.full(n, -np.inf),
+                  steps=np.zeros(n, np.int64), status=np.full(n, STATUS_REFUSED, np.int64), reasons=[reason] * n)
 
 
 def warm_up() -> float:
@@ -108,6 +120,8 @@ class Worker:
         self.serving = False  # warmed up: a stop request now finishes the batch in hand instead of exiting
         self.announce = announce
         self._waiting_said = False
+        self._refusal_said = ""
+        self.refused_s = 5.0
 
     def run(self) -> None:
         seconds = warm_up()
@@ -206,14 +220,28 @@ class Worker:
         return out
 
     def _pull(self, session) -> Batch | None:
-        msg = self._ask(session, self.keys.work, PullRequest(worker=self.id, capacity=MAX_CAPACITY), timeout_s=2.0)
+        msg = self._ask(session, self.keys.work, pull_request(self.id, MAX_CAPACITY), timeout_s=2.0)
         if isinstance(msg, Batch):
             return msg
         if isinstance(msg, NoWork):
             self.stopping.wait(min(msg.retry_after_s, 1.0))
+        elif isinstance(msg, ErrorReply):
+            self._refused(msg)
         else:  # no coordinator (yet): do not spin
             self.stopping.wait(self.poll_s)
         return None
+
+    def _refused(self, reply: ErrorReply) -> None:
+        """A coordinator's refusal of this worker's pull, said once (on stderr too for an announced worker); a worker
+        of another results version asks again after ``refused_s`` (the coordinator may be replaced), else after
+        ``poll_s``."""
+        text = f"worker {self.id}: refused by the coordinator ({reply.code}): {reply.message}"
+        if text != self._refusal_said:
+            log.error("%s", text)
+            if self.announce:
+                print(text, file=sys.stderr, flush=True)
+            self._refusal_said = text
+        self.stopping.wait(self.refused_s if reply.code == "results_version" else self.poll_s)
 
     def _deliver(self, session, result: Result) -> Batch | None:
         """Deliver ``result`` as the next pull too (unless stopping); returns the next batch if its reply has one.
@@ -222,6 +250,8 @@ class Worker:
             capacity = 0 if self.stopping.is_set() else MAX_CAPACITY
             replies = self._ask_all(session, self.keys.result, result.model_copy(update={"next_capacity": capacity}))
             ack = next((m for m in replies if isinstance(m, Ack)), None)
+            for refusal in (m for m in replies if isinstance(m, ErrorReply)):
+                self._refused(refusal)
             if ack is not None:
                 if not ack.accepted:
                     log.info("result %s not accepted: %s", result.batch, ack.reason)

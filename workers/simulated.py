@@ -21,11 +21,12 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from plants.kinds import STATUS_REFUSED, STATUS_TIMEOUT
+from plants.kinds import STATUS_TIMEOUT
 from protocol.bus import BusOptions
 from protocol.messages import Batch, Result
+from protocol.results_version import RESULTS_VERSION
 from workers.evaluation import Evaluation
-from workers.service import Worker
+from workers.service import Worker, refused_result
 
 __all__ = ["modelled_fitness", "modelled_evaluate", "SimulatedWorker", "WorkerStats", "main"]
 
@@ -70,16 +71,15 @@ class SimulatedWorker(Worker):
         n = batch.size
         if batch.kind == "grid":
             reason = "batch refused: a simulated worker evaluates no generalisation grid"
-            return Result(batch=batch.batch, worker=self.id, fitness=np.full(n, -np.inf), steps=np.zeros(n, np.int64),
-                          status=np.full(n, STATUS_REFUSED, np.int64), reasons=[reason] * n)
+            return refused_result(batch, self.id, reason)
         seconds = n * self.row_cost_s
         self.stopping.wait(seconds)
         self.stats.busy_s += seconds
         self.stats.batches += 1
         self.stats.rows += n
-        return Result(batch=batch.batch, worker=self.id, fitness=modelled_fitness(batch.genomes),
-                      steps=np.zeros(n, np.int64), status=np.full(n, STATUS_TIMEOUT, np.int64), reasons=[None] * n,
-                      compute_s=seconds)
+        return Result(batch=batch.batch, worker=self.id, results_version=RESULTS_VERSION,
+                      fitness=modelled_fitness(batch.genomes), steps=np.zeros(n, np.int64),
+                      status=np.full(n, STATUS_TIMEOUT, np.int64), reasons=[None] * n, compute_s=seconds)
 
     def run(self) -> None:
         self._run_session()   # no warm-up: there are no rollout kernels to load

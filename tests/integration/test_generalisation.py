@@ -17,11 +17,11 @@ from coordinator.experiment import run_one
 from coordinator.store import Store
 from protocol import codec
 from protocol.keys import Keys
-from protocol.messages import Ack, Batch, PullRequest
+from protocol.messages import Ack, Batch
 from protocol.spec import load_spec
 from tests.integration.conftest import REPO, free_ports, wait_for
 from workers.evaluate import evaluate, generalisation
-from workers.service import _Setups, evaluate_batch
+from workers.service import _Setups, evaluate_batch, pull_request
 
 pytestmark = pytest.mark.integration
 
@@ -70,7 +70,7 @@ def pull_until_grid(session, keys: Keys, worker: str) -> Batch:
     setups = _Setups()
 
     def next_grid():
-        replies = list(session.get(keys.work, payload=codec.encode(PullRequest(worker=worker, capacity=256)),
+        replies = list(session.get(keys.work, payload=codec.encode(pull_request(worker, 256)),
                                    timeout=10))
         msg = codec.decode(replies[0].ok.payload.to_bytes()) if replies and replies[0].ok is not None else None
         if not isinstance(msg, Batch):

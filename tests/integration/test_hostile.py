@@ -19,8 +19,10 @@ from protocol import codec
 from protocol.keys import Keys
 from protocol.messages import (Ack, Batch, ErrorReply, NoWork, PullRequest, Result, StatusReply, StatusRequest,
                                SubmitRequest)
+from protocol.results_version import RESULTS_VERSION
 from protocol.spec import load_spec, parse_spec
 from tests.integration.conftest import SPEC_TOML, endpoint, free_ports, store_evaluations, store_status, wait_for
+from workers.service import pull_request
 
 pytestmark = pytest.mark.integration
 
@@ -49,8 +51,8 @@ def i64(values) -> msgpack.ExtType:
 
 def result_fields(**over) -> dict:
     d = {"schema_version": 1, "type": "result", "batch": "0123abcd", "worker": "intruder",
-         "fitness": f64([1.0, 2.0, 3.0]), "steps": i64([1, 2, 3]), "status": i64([0, 0, 0]),
-         "reasons": [None, None, None]}
+         "results_version": RESULTS_VERSION, "fitness": f64([1.0, 2.0, 3.0]), "steps": i64([1, 2, 3]),
+         "status": i64([0, 0, 0]), "reasons": [None, None, None]}
     d.update(over)
     return d
 
@@ -67,7 +69,7 @@ def batch_fields(**over) -> dict:
 def hostile_payloads() -> list[tuple[str, bytes]]:
     """(name, bytes) of messages no coordinator key may accept."""
     rng = np.random.default_rng(20240607)
-    pull = codec.encode(PullRequest(worker="intruder", capacity=8))
+    pull = codec.encode(pull_request("intruder", 8))
     submit = codec.encode(SubmitRequest(spec=SMALL_SPEC))
     result = pack(result_fields())
     pull_fields = msgpack.unpackb(pull)
@@ -209,8 +211,8 @@ def test_hostile_payloads_get_refusals_and_the_coordinator_keeps_serving(bus, re
         if why := refusal(first_reply(s, f"{keys.prefix}/exp/{eid}/summary", None)):
             failures.append(f"summary of unknown experiment {eid[:20]!r}: {why}")
     kind, reply = first_reply(s, keys.result, codec.encode(Result(
-        batch="feedfacefeedface", worker="intruder", fitness=np.array([1.0]), steps=np.array([1]),
-        status=np.array([0]), reasons=[None])))
+        batch="feedfacefeedface", worker="intruder", results_version=RESULTS_VERSION, fitness=np.array([1.0]),
+        steps=np.array([1]), status=np.array([0]), reasons=[None])))
     if not (isinstance(reply, Ack) and not reply.accepted and "unknown batch" in (reply.reason or "")):
         failures.append(f"result for an unknown batch id: {reply!r}")
     kind, reply = first_reply(s, keys.status, None)
@@ -219,13 +221,19 @@ def test_hostile_payloads_get_refusals_and_the_coordinator_keeps_serving(bus, re
 
     # a real batch, leased to the intruder, answered wrongly in every way: refused, and then abandoned
     eid = bus.client(port).submit(load_spec(reference.spec))
-    pull = codec.encode(PullRequest(worker="intruder", capacity=3))
+    pull = codec.encode(pull_request("intruder", 3))
     lease = wait_for(lambda: isinstance(r := first_reply(s, keys.work, pull)[1], Batch) and r, 30,
                      "a batch for the intruder")
     n = lease.size
-    good = dict(batch=lease.batch, worker="intruder", fitness=np.zeros(n), steps=np.zeros(n, np.int64),
-                status=np.zeros(n, np.int64), reasons=[None] * n)
+    good = dict(batch=lease.batch, worker="intruder", results_version=RESULTS_VERSION, fitness=np.zeros(n),
+                steps=np.zeros(n, np.int64), status=np.zeros(n, np.int64), reasons=[None] * n)
+    other_code = {"results_version": RESULTS_VERSION + 1}
+    kind, reply = first_reply(s, keys.work, codec.encode(PullRequest(worker="newer", capacity=3, **other_code)))
+    if not (isinstance(reply, ErrorReply) and reply.code == "results_version"
+            and f"results version {RESULTS_VERSION + 1}" in reply.message):
+        failures.append(f"a pull from code of another results version: {reply!r}")
     wrong = {
+        "from code of another results version": {**good, **other_code},
         "one row too many": {**good, "fitness": np.zeros(n + 1), "steps": np.zeros(n + 1, np.int64),
                              "status": np.zeros(n + 1, np.int64), "reasons": [None] * (n + 1)},
         "from another worker": {**good, "worker": "someone-else"},
@@ -384,7 +392,7 @@ def test_a_puller_without_a_token_is_not_counted_as_a_worker_forever(bus, refere
     s = bus.session(connect=port)
     keys = Keys(bus.namespace)
     for i in range(5):
-        ask(s, keys.work, codec.encode(PullRequest(worker=f"ghost-{i}", capacity=1)))
+        ask(s, keys.work, codec.encode(pull_request(f"ghost-{i}", 1)))
     s.close()
     bus.sessions.remove(s)
     # the ghosts hold leases that expire (default lease 30 s): not waited for; they never had a token

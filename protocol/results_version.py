@@ -40,6 +40,12 @@ def mix_message(eid: str, runs: Counter[int] | dict[int, int], checkpoints: Coun
     return f"{eid}: {', '.join(parts)}, this code is version {RESULTS_VERSION}; {hint}"
 
 
+def other_code(who: str, version: int) -> str:
+    """Why a coordinator and a worker of different results versions do not work together."""
+    return (f"{who} runs code of {label(version)} and this coordinator code of {label(RESULTS_VERSION)}: an "
+            "experiment must not mix their results; install the same grn-control release on every host")
+
+
 RESUME_HINT = "re-run without --resume (or with another --db)"
 
 
