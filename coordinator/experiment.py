@@ -8,7 +8,7 @@ or over the bus.
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields
 from functools import cached_property
 from typing import Callable, Protocol
 
@@ -46,9 +46,9 @@ class RunResult:
     void_evaluations: int = 0
 
     def summary(self) -> dict:
-        d = asdict(self)
-        d.pop("curve")
-        d.pop("final_genome")
+        """The record without its curve and final genome (and a grid's per-state lists): the fields as they are,
+        not deep copies (``asdict`` would copy the curve and the genome only to drop them)."""
+        d = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("curve", "final_genome")}
         if d["generalisation"]:
             d["generalisation"] = {k: v for k, v in d["generalisation"].items() if k not in ("solved", "steps")}
         return d
