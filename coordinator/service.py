@@ -13,10 +13,12 @@ rows) and is stored when the grid's rows come back, summarised by :func:`workers
 in-process run's are.
 
 Each run is checkpointed in SQLite between generations, at most once a ``checkpoint_interval_s``, and the
-checkpoints taken are written together in one transaction at most as often; a restarted coordinator resumes the
-experiments it finds running from their last checkpoints and, runs being pure functions of (spec, run), reaches
-the same results. A run whose grid was out when the coordinator stopped is not stored yet: it is resumed from its last
-checkpoint like any unfinished run, evolves again to the same final controller, and hands out its grid again.
+checkpoints taken are written together in one transaction at most as often, and so are the finished runs (at
+once when the last run of an experiment ends); a restarted coordinator resumes the experiments it finds running
+from their last checkpoints and, runs being pure functions of (spec, run), reaches the same results. A run whose
+grid was out when the coordinator stopped, or which had finished but was not written when it died, is not stored:
+it is resumed from its last checkpoint like any unfinished run, evolves again to the same final controller (and
+hands out its grid again).
 """
 from __future__ import annotations
 
@@ -109,7 +111,8 @@ class Coordinator:
         self._checkpoints: dict[tuple[str, int], str] = {}   # (experiment, run) -> state taken, not yet written
         self._written = -math.inf                             # monotonic time of the last checkpoint write
         self._checkpoint_s = 0.0                              # seconds per checkpoint (taken and written), EWMA
-        self._stored: list[tuple[_Experiment, RunResult]] = []  # finished runs of this pass, stored together
+        self._stored: list[tuple[_Experiment, RunResult]] = []  # finished runs not yet written, stored together
+        self._runs_written = -math.inf                        # monotonic time of the last write of runs
         self.keys = Keys(opts.namespace)
         self.db_path = db_path
         self.dispatcher = Dispatcher(lease_s=lease_s, max_batch=max_batch)
@@ -452,7 +455,7 @@ class Coordinator:
                 if self._answerer is not None and self._stop.is_set():
                     self._answerer.join(timeout=30)
                 self._serve_parked(stopping=True)
-                self._write_runs(store)
+                self._write_runs(store, force=True)
                 self._write_checkpoints(store, force=True)
             finally:
                 store.close()
@@ -680,10 +683,18 @@ class Coordinator:
         exp.results[res.run] = res
         self._stored.append((exp, res))
 
-    def _write_runs(self, store: Store) -> None:
-        """Store the runs finished in this pass in one transaction, announce them, close finished experiments."""
+    def _write_runs(self, store: Store, force: bool = False) -> None:
+        """Store the runs finished since the last write in one transaction, announce them and close finished
+        experiments: at once when one of them ends its experiment, else at most once a ``checkpoint_interval_s``
+        (a commit waits for the disk, 10-20 ms, in which no run is fed). A finished run not yet written resumes
+        from its last checkpoint after a crash, and evolves to the same result."""
         if not self._stored:
             return
+        now = time.monotonic()
+        if not (force or now - self._runs_written >= self.checkpoint_interval_s
+                or any(exp.done for exp, _ in self._stored)):
+            return
+        self._runs_written = now
         stored, self._stored = self._stored, []
         store.add_runs([(exp.eid, res) for exp, res in stored])
         for exp, res in stored:

@@ -1,7 +1,8 @@
-"""What the coordinator writes to its store, and how often: the runs finished in one pass of its loop in one
-transaction, checkpoints taken at most once an interval per run (longer when checkpointing would take more than
-its share of the loop) and written together, pending ones written when the loop stops, none left for a finished
-experiment. Driven without a bus; the workers are played through the real wire path."""
+"""What the coordinator writes to its store, and how often: the runs finished since the last write in one
+transaction (at most once an interval, and at once when an experiment ends), checkpoints taken at most once an
+interval per run (longer when checkpointing would take more than its share of the loop) and written together,
+pending runs and checkpoints written when the loop stops, none left for a finished experiment. Driven without a
+bus; the workers are played through the real wire path."""
 from __future__ import annotations
 
 import math
@@ -21,15 +22,20 @@ SPEC = parse_spec({"title": "writes", "plant": {"name": "pattern", "pattern": 1}
                    "runs": 6, "seed": 2, "budget": {"evaluations": 300, "stop_at_success": False}})
 
 
+# runs that end at different generations: solved after 183, 463, 369, 150 and 1,098 evaluations, one unsolved
+STAGGERED = parse_spec({"title": "staggered", "plant": {"name": "pattern", "pattern": 3}, "model": {"name": "imro"},
+                        "runs": 6, "seed": 2, "budget": {"evaluations": 2000}})
+
+
 class Harness:
-    def __init__(self, db, **kw) -> None:
+    def __init__(self, db, spec=SPEC, **kw) -> None:
         self.coord = Coordinator(BusOptions(namespace="t"), str(db), **kw)
         self.store = Store(db)
         self.setups = _Setups()
         self.commits = 0
         self.store.db.set_trace_callback(lambda sql: setattr(self, "commits", self.commits + (sql == "COMMIT")))
-        self.eid = experiment_id(SPEC)
-        self.coord._admit(self.store, self.eid, SPEC, resume=False)
+        self.eid = experiment_id(spec)
+        self.coord._admit(self.store, self.eid, spec, resume=False)
         self.exp = self.coord.experiments[self.eid]
 
     def tick(self) -> None:
@@ -59,6 +65,38 @@ def test_runs_finishing_in_one_pass_are_stored_in_one_transaction_and_equal_the_
     assert sum(sizes) == SPEC.runs and max(sizes) > 1       # the equal-budget runs end together
     assert h.store.runs(h.eid) == [run_one(SPEC, r, evaluate) for r in range(SPEC.runs)]
     assert h.store.status_of(h.eid) == "done" and h.store.checkpoints(h.eid) == {}
+
+
+def test_runs_finishing_apart_are_written_together_once_an_interval_and_at_once_when_the_experiment_ends(tmp_path):
+    """A commit waits for the disk (10-20 ms, no run fed meanwhile): runs that finish in different passes are
+    written together, at most once a ``checkpoint_interval_s``, and the last run of an experiment at once."""
+    references = [run_one(STAGGERED, r, evaluate) for r in range(STAGGERED.runs)]
+    writes = {}
+    for interval in (0.0, 3600.0):
+        h = Harness(tmp_path / f"s{interval}.sqlite", spec=STAGGERED, checkpoint_interval_s=interval)
+        sizes = writes[interval] = []
+        add_runs = h.store.add_runs
+        h.store.add_runs = lambda runs, add=add_runs, sizes=sizes: (sizes.append(len(runs)), add(runs))[1]
+        h.tick()
+        while not h.exp.done:
+            h.serve_all()
+            if interval and not h.exp.done:   # the first run to finish is written, the others wait
+                written = len(h.store.runs(h.eid))
+                assert written == min(1, len(h.exp.results)) and len(h.coord._stored) == len(h.exp.results) - written
+        assert h.store.runs(h.eid) == references and h.store.status_of(h.eid) == "done"
+    assert len(writes[0.0]) > 3 and writes[3600.0] == [1, STAGGERED.runs - 1]
+
+
+def test_a_stop_writes_the_finished_runs_not_yet_written(tmp_path):
+    h = Harness(tmp_path / "c.sqlite", spec=STAGGERED, checkpoint_interval_s=3600.0)
+    h.tick()
+    while len(h.exp.results) < 3:
+        h.serve_all()
+    assert len(h.store.runs(h.eid)) == 1 and not h.exp.done
+    h.coord._write_runs(h.store, force=True)               # what the loop does when it stops
+    stored = h.store.runs(h.eid)
+    assert [r.run for r in stored] == sorted(h.exp.results) and not h.coord._stored
+    assert stored == [run_one(STAGGERED, r.run, evaluate) for r in stored]
 
 
 def test_with_a_long_interval_each_run_is_checkpointed_once_and_a_stop_writes_what_was_taken(tmp_path):
