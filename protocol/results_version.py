@@ -5,7 +5,9 @@ spec, not the code. So a change that alters any result (a start state, an evalua
 of the search) must bump :data:`RESULTS_VERSION`; tests/test_golden.py pins such values and fails until the
 version is bumped with them. Every stored run and checkpoint records the version of the code that wrote it:
 ``--resume``, ``grn reproduce --stored`` and a coordinator's resume refuse to mix versions, ``grn compare``
-warns. A run stored without a version (by code that predates it) is version 0, "unrecorded".
+warns. A run stored without a version (by code that predates it) is version 0, "unrecorded". A worker's pulls
+and results carry its code's version too: a coordinator gives no work to, and takes no results from, a worker of
+another version.
 """
 from __future__ import annotations
 
