@@ -26,7 +26,7 @@ from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
 
-__all__ = ["handle", "random", "integers", "fill", "fill_at", "jump_table", "jump", "double_of", "lcg_state",
+__all__ = ["handle", "random", "integers", "fill", "jump_table", "jump", "double_of", "lcg_state",
            "set_lcg_state"]
 
 _CACHE: OrderedDict[int, tuple[object, np.ndarray]] = OrderedDict()
@@ -102,44 +102,7 @@ _next_uint32 = _caller(ir.IntType(32), types.uint32)
 _next_double = _caller(ir.DoubleType(), types.float64)
 
 _PCG64_MULTIPLIER = 0x2360ED051FC65DA44385DF649FCCF645
-
-
-@intrinsic
-def _pcg64_next64(typingctx, lcg):
-    """One PCG64 step at the LCG state address ``lcg``: state = state * multiplier + increment (mod 2**128), then
-    the XSL-RR output of the new state, rotr64(high ^ low, state >> 122)."""
-    def codegen(context, builder, signature, args):
-        i128, i64 = ir.IntType(128), ir.IntType(64)
-        ptr = builder.inttoptr(args[0], i128.as_pointer())
-        state = builder.load(ptr, align=8)
-        inc = builder.load(builder.gep(ptr, [ir.Constant(ir.IntType(32), 1)]), align=8)
-        state = builder.add(builder.mul(state, ir.Constant(i128, _PCG64_MULTIPLIER)), inc)
-        builder.store(state, ptr, align=8)
-        x = builder.xor(builder.trunc(builder.lshr(state, ir.Constant(i128, 64)), i64), builder.trunc(state, i64))
-        rot = builder.trunc(builder.lshr(state, ir.Constant(i128, 122)), i64)
-        left = builder.and_(builder.neg(rot), ir.Constant(i64, 63))
-        return builder.or_(builder.lshr(x, rot), builder.shl(x, left))
-    return types.uint64(types.uint64), codegen
-
-
-@intrinsic
-def _pcg64_step(typingctx, high, low, inc_high, inc_low):
-    """:func:`_pcg64_next64` on a state held in values (so a loop keeps it in registers): returns the new state's
-    high and low halves and its output."""
-    def codegen(context, builder, signature, args):
-        i128, i64 = ir.IntType(128), ir.IntType(64)
-        wide = [builder.zext(a, i128) for a in args]
-        c64 = ir.Constant(i128, 64)
-        state = builder.or_(builder.shl(wide[0], c64), wide[1])
-        inc = builder.or_(builder.shl(wide[2], c64), wide[3])
-        state = builder.add(builder.mul(state, ir.Constant(i128, _PCG64_MULTIPLIER)), inc)
-        hi, lo = builder.trunc(builder.lshr(state, c64), i64), builder.trunc(state, i64)
-        x = builder.xor(hi, lo)
-        rot = builder.trunc(builder.lshr(state, ir.Constant(i128, 122)), i64)
-        left = builder.and_(builder.neg(rot), ir.Constant(i64, 63))
-        out = builder.or_(builder.lshr(x, rot), builder.shl(x, left))
-        return context.make_tuple(builder, signature.return_type, [hi, lo, out])
-    return types.UniTuple(types.uint64, 3)(types.uint64, types.uint64, types.uint64, types.uint64), codegen
+_MULTIPLIER_HIGH, _MULTIPLIER_LOW = _PCG64_MULTIPLIER >> 64, _PCG64_MULTIPLIER & 0xFFFFFFFFFFFFFFFF
 
 
 def _memory_access(bits: int):
@@ -166,6 +129,54 @@ _load_u64, _store_u64 = _memory_access(64)
 _load_u32, _store_u32 = _memory_access(32)
 
 
+@intrinsic
+def _mul_add128(typingctx, a_high, a_low, b_high, b_low, c_high, c_low):
+    """a * b + c (mod 2**128) of 128-bit values given as 64-bit halves: returns the high and low halves."""
+    def codegen(context, builder, signature, args):
+        i128, i64 = ir.IntType(128), ir.IntType(64)
+        c64 = ir.Constant(i128, 64)
+        wide = [builder.zext(x, i128) for x in args]
+        a, b, c = (builder.or_(builder.shl(wide[k], c64), wide[k + 1]) for k in (0, 2, 4))
+        r = builder.add(builder.mul(a, b), c)
+        return context.make_tuple(builder, signature.return_type,
+                                  [builder.trunc(builder.lshr(r, c64), i64), builder.trunc(r, i64)])
+    return types.UniTuple(types.uint64, 2)(*([types.uint64] * 6)), codegen
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _output(high: np.uint64, low: np.uint64) -> np.uint64:
+    """PCG64's XSL-RR output of the LCG state (high, low): rotr64(high ^ low, state >> 122)."""
+    x = high ^ low
+    rot = high >> np.uint64(58)
+    return (x >> rot) | (x << ((np.uint64(64) - rot) & np.uint64(63)))
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _to_double(x: np.uint64) -> float:
+    """A 64-bit draw as numpy's double in [0, 1): its top 53 bits."""
+    return np.float64(x >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _pcg64_step(high: np.uint64, low: np.uint64, inc_high: np.uint64,
+                inc_low: np.uint64) -> tuple[np.uint64, np.uint64, np.uint64]:
+    """One PCG64 step of a state held in values (so a loop keeps it in registers): state = state * multiplier +
+    increment (mod 2**128); returns the new state's high and low halves and its output."""
+    high, low = _mul_add128(np.uint64(_MULTIPLIER_HIGH), np.uint64(_MULTIPLIER_LOW), high, low, inc_high, inc_low)
+    return high, low, _output(high, low)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _pcg64_next64(a: np.uint64) -> np.uint64:
+    """One PCG64 step at the LCG state address ``a`` (little-endian 128-bit halves, low first; then the
+    increment): the state is updated in place, its output returned."""
+    high, low, x = _pcg64_step(_load_u64(a + np.uint64(8)), _load_u64(a), _load_u64(a + np.uint64(24)),
+                               _load_u64(a + np.uint64(16)))
+    _store_u64(a, low)
+    _store_u64(a + np.uint64(8), high)
+    return x
+
+
 @njit(cache=True, nogil=True, inline="always")
 def _uint32(h: np.ndarray) -> np.uint32:
     """``next_uint32``: PCG64's buffered upper half (pcg64_state's has_uint32 at +8, uinteger at +12), else a
@@ -185,7 +196,7 @@ def _uint32(h: np.ndarray) -> np.uint32:
 def random(h: np.ndarray) -> float:
     """``Generator.random()``: the bit generator's next double in [0, 1) (PCG64: the top 53 bits of a draw)."""
     if h[4] != 0:
-        return np.float64(_pcg64_next64(h[4]) >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+        return _to_double(_pcg64_next64(h[4]))
     return _next_double(h[3], h[0])
 
 
@@ -203,27 +214,12 @@ def fill(h: np.ndarray, out: np.ndarray) -> None:
     inc_lo, inc_hi = _load_u64(a + np.uint64(16)), _load_u64(a + np.uint64(24))
     for k in range(n):
         hi, lo, x = _pcg64_step(hi, lo, inc_hi, inc_lo)
-        out[k] = np.float64(x >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+        out[k] = _to_double(x)
     _store_u64(a, lo)
     _store_u64(a + np.uint64(8), hi)
 
 
-@intrinsic
-def _mul_add128(typingctx, a_high, a_low, b_high, b_low, c_high, c_low):
-    """a * b + c (mod 2**128) of 128-bit values given as 64-bit halves: returns the high and low halves."""
-    def codegen(context, builder, signature, args):
-        i128, i64 = ir.IntType(128), ir.IntType(64)
-        c64 = ir.Constant(i128, 64)
-        wide = [builder.zext(x, i128) for x in args]
-        a, b, c = (builder.or_(builder.shl(wide[k], c64), wide[k + 1]) for k in (0, 2, 4))
-        r = builder.add(builder.mul(a, b), c)
-        return context.make_tuple(builder, signature.return_type,
-                                  [builder.trunc(builder.lshr(r, c64), i64), builder.trunc(r, i64)])
-    return types.UniTuple(types.uint64, 2)(*([types.uint64] * 6)), codegen
-
-
 _JUMPS = 64   # a jump table's longest jump: 1 to _JUMPS steps in one multiply-add
-_MULTIPLIER_HIGH, _MULTIPLIER_LOW = _PCG64_MULTIPLIER >> 64, _PCG64_MULTIPLIER & 0xFFFFFFFFFFFFFFFF
 
 
 # ---- PCG64 draws at positions: the LCG jumps over the draws not needed ----------------------------------------
@@ -257,10 +253,7 @@ def jump(table: np.ndarray, high: np.uint64, low: np.uint64, steps: int) -> tupl
 @njit(cache=True, nogil=True, inline="always")
 def double_of(high: np.uint64, low: np.uint64) -> float:
     """The double that PCG64 draws on reaching the LCG state (high, low): XSL-RR output, its top 53 bits."""
-    x = high ^ low
-    rot = high >> np.uint64(58)
-    x = (x >> rot) | (x << ((np.uint64(64) - rot) & np.uint64(63)))
-    return np.float64(x >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+    return _to_double(_output(high, low))
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -273,28 +266,6 @@ def lcg_state(h: np.ndarray) -> tuple[np.uint64, np.uint64]:
 def set_lcg_state(h: np.ndarray, high: np.uint64, low: np.uint64) -> None:
     _store_u64(h[4], low)
     _store_u64(h[4] + np.uint64(8), high)
-
-
-@njit(cache=True, nogil=True)
-def fill_at(h: np.ndarray, count: int, positions: np.ndarray, out: np.ndarray) -> None:
-    """``out[k] = Generator.random(count)[positions[k]]`` (``positions`` ascending, below ``count``), and the
-    generator ``count`` draws on, as :func:`fill` would leave it. PCG64 (inlined) computes only the draws asked
-    for, jumping over the others (:func:`jump_table`); other bit generators draw them all."""
-    if h[4] == 0:
-        every = np.empty(count)
-        fill(h, every)
-        for k in range(positions.shape[0]):
-            out[k] = every[positions[k]]
-        return
-    table = jump_table(h)
-    hi, lo = lcg_state(h)
-    done = 0   # steps taken
-    for k in range(positions.shape[0]):
-        hi, lo = jump(table, hi, lo, positions[k] + 1 - done)
-        done = positions[k] + 1
-        out[k] = double_of(hi, lo)
-    hi, lo = jump(table, hi, lo, count - done)
-    set_lcg_state(h, hi, lo)
 
 
 @njit(cache=True, nogil=True, inline="always")

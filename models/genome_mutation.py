@@ -35,8 +35,8 @@ def mutate_into(h: np.ndarray, g: np.ndarray, hit: np.ndarray, uniform: np.ndarr
     each mask unit (positions
     ``mask_positions[mask_starts[u]:mask_starts[u + 1]]``) flips one random bit with probability ``rate``, drawn
     from the bit generator ``h`` (:func:`models.bitgen.handle`). With a PCG64 ``jumps`` table
-    (:func:`models.bitgen.jump_table`, empty: none; ``uniform`` then unused), the steps' uniforms are the draws after the LCG
-    state (``u_high``, ``u_low``), row by row: only those of the positions that move are computed."""
+    (:func:`models.bitgen.jump_table`, empty: none; ``uniform`` then unused), the steps' uniforms are the draws
+    after the LCG state (``u_high``, ``u_low``), row by row: only those of the positions that move are computed."""
     n, size = g.shape
     lazy = jumps.shape[0] > 0
     done = 0   # the lazy uniforms' draws passed

@@ -62,6 +62,28 @@ def test_draws_and_state_are_numpys(k):
         assert a.random() == b.random() and a.integers(10**6) == b.integers(10**6)
 
 
+@njit
+def draws_at(h, count, positions, out):
+    """``out[k] = Generator.random(count)[positions[k]]`` (ascending positions) and the Generator ``count`` draws
+    on, as genome mutation reads its steps' uniforms: an inlined PCG64 jumps its LCG over the draws not read
+    (:func:`models.bitgen.jump_table`); other bit generators draw them all."""
+    if h[4] == 0:
+        every = np.empty(count)
+        fill(h, every)
+        for k in range(positions.shape[0]):
+            out[k] = every[positions[k]]
+        return
+    table = bitgen.jump_table(h)
+    hi, lo = bitgen.lcg_state(h)
+    done = 0
+    for k in range(positions.shape[0]):
+        hi, lo = bitgen.jump(table, hi, lo, positions[k] + 1 - done)
+        done = positions[k] + 1
+        out[k] = bitgen.double_of(hi, lo)
+    hi, lo = bitgen.jump(table, hi, lo, count - done)
+    bitgen.set_lcg_state(h, hi, lo)
+
+
 def pointer_handle(rng: np.random.Generator) -> np.ndarray:
     """The handle without PCG64's inlining: every draw through the bit generator's own C functions."""
     h = handle(rng).copy()
@@ -85,7 +107,7 @@ def test_fills_between_bounded_integers_are_numpys_on_every_bit_generator(make):
 
 @pytest.mark.parametrize("pointers", [False, True])
 def test_draws_at_positions_are_numpys_and_leave_its_state(pointers):
-    """fill_at: the doubles at the positions asked for (none, the first, the last, neighbours, gaps above the
+    """The LCG's jumps: the doubles at the positions asked for (none, the first, the last, neighbours, gaps above the
     jump table's 64 steps, every one) out of ``count`` draws, and the Generator ``count`` draws on, 32-bit
     buffer included."""
     cases = [(1, []), (1, [0]), (5000, [0, 1, 2, 64, 65, 129, 200, 4999]), (300, list(range(300))), (7, [6]),
@@ -96,7 +118,7 @@ def test_draws_at_positions_are_numpys_and_leave_its_state(pointers):
         b.integers(1000)
         h = pointer_handle(a) if pointers else handle(a)
         out = np.full(len(positions), np.nan)
-        bitgen.fill_at(h, count, np.array(positions, dtype=np.int64), out)
+        draws_at(h, count, np.array(positions, dtype=np.int64), out)
         assert np.array_equal(out, b.random(count)[positions])
         assert a.bit_generator.state == b.bit_generator.state
         assert a.integers(1000) == b.integers(1000) and a.random() == b.random()
