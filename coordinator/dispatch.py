@@ -151,6 +151,7 @@ class Outcome:
     key: Hashable | None = None          # the batch's item key, when known
     reason: str | None = None            # why it was rejected
     finished: FinishedItem | None = None
+    foreign: bool = False                # rejected as not the lease holder's (another worker, an unknown id)
 
 
 @dataclass(eq=False)
@@ -248,7 +249,8 @@ class Dispatcher:
         self.finished_items = 0       # items whose every row has its result
         self.cancelled_items = 0
         self.rejected_duplicates = 0  # the rows already had results (late duplicate, superseded copy)
-        self.rejected_stale = 0       # wrong worker for a live lease, or the work was cancelled
+        self.rejected_stale = 0       # the work was cancelled or superseded
+        self.rejected_foreign = 0     # not from the batch's lease holder
         self.rejected_invalid = 0     # unknown batch id, or arrays of the wrong length / shape
 
     # ------------------------------------------------------------------ queue
@@ -331,7 +333,7 @@ class Dispatcher:
                 dead = self._dead.get(batch_id)
                 if dead is None:
                     self.rejected_invalid += 1
-                    return Outcome(False, batch_id, reason=f"unknown batch id {batch_id!r}")
+                    return Outcome(False, batch_id, reason=f"unknown batch id {batch_id!r}", foreign=True)
                 kind, why, key = dead
                 if kind == _DUPLICATE:
                     self.rejected_duplicates += 1
@@ -339,10 +341,12 @@ class Dispatcher:
                     self.rejected_stale += 1
                 return Outcome(False, batch_id, key, why)
             state, key = batch.state, batch.state.item.key
-            if batch.live and batch.worker != worker:
-                self.rejected_stale += 1
-                return Outcome(False, batch_id, key, f"batch {batch_id} is leased to {batch.worker!r}, "
-                                                     f"not to {worker!r}")
+            if batch.worker != worker:
+                # only the lease holder's result counts, live or expired: the batch id (random, sent to the holder
+                # alone) and the holder's worker id must both match
+                self.rejected_foreign += 1
+                return Outcome(False, batch_id, key, f"batch {batch_id} is leased to another worker, not to "
+                                                     f"{worker!r}", foreign=True)
             arrays = _check_result(batch, fitness, steps, status, reasons)
             if isinstance(arrays, str):
                 self.rejected_invalid += 1
@@ -463,7 +467,7 @@ class Dispatcher:
         with self._lock:
             return {name: getattr(self, name) for name in (
                 "issued", "reissued", "requeued", "completed", "finished_items", "cancelled_items",
-                "rejected_duplicates", "rejected_stale", "rejected_invalid")}
+                "rejected_duplicates", "rejected_stale", "rejected_invalid", "rejected_foreign")}
 
     # ---------------------------------------------------------------- helpers
     def _level(self, priority: int) -> _Level:

@@ -29,7 +29,7 @@ import signal
 import sys
 import threading
 import time
-from collections import deque
+from collections import OrderedDict, deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -37,6 +37,7 @@ import zenoh
 
 from coordinator.dispatch import Dispatcher, WorkItem
 from coordinator.experiment import RunDriver, RunResult, setup
+from coordinator.limits import MAX_EXPERIMENTS, MAX_WORK, REFUSED_WORKERS_KEPT
 from coordinator.report import summary_object
 from coordinator.store import Store, checkpoint_text, experiment_id
 from plants.kinds import STATUS_REFUSED
@@ -47,7 +48,7 @@ from protocol.messages import (Ack, Batch, ErrorReply, Event, ExperimentStatus, 
                                Result, StatusReply, StatusRequest, SubmitReply, SubmitRequest)
 from protocol.results_version import RESULTS_VERSION, other_code
 from protocol.session import open_session
-from protocol.spec import ExperimentSpec, parse_spec
+from protocol.spec import ExperimentSpec, needs_environment, parse_spec
 from workers.evaluate import grid_inputs, grid_summary
 
 log = logging.getLogger("grn.coordinator")
@@ -90,8 +91,12 @@ class Coordinator:
 
     def __init__(self, opts: BusOptions, db_path: str, *, lease_s: float = 30.0, max_batch: int = 1024,
                  generalise: bool = True, checkpoint_interval_s: float = 1.0, checkpoint_share: float = 0.02,
-                 batch_target_s: float = 0.05, park_s: float = 0.5, resume_unfinished: bool = True) -> None:
+                 batch_target_s: float = 0.05, park_s: float = 0.5, resume_unfinished: bool = True,
+                 max_experiments: int = MAX_EXPERIMENTS, max_work: int = MAX_WORK) -> None:
         self.opts = opts
+        # what one client can make this coordinator hold: experiments queued or running, and one spec's work
+        self.max_experiments = max_experiments
+        self.max_work = max_work
         # a site's coordinator resumes what its database left running; a private one (``grn run``) only what
         # it is given
         self.resume_unfinished = resume_unfinished
@@ -140,6 +145,8 @@ class Coordinator:
         self.session = None
         self.bad_messages = 0
         self.refused_workers: set[str] = set()    # workers of another results version (said once each)
+        self.refused_results = 0                  # results not from their batch's lease holder, dropped
+        self._refused_said: OrderedDict[str, None] = OrderedDict()   # their worker ids, said once each
 
     @property
     def workers(self) -> set[str]:
@@ -226,6 +233,12 @@ class Coordinator:
         except codec.CodecError as exc:
             field_name = getattr(exc, "field", None)
             return ErrorReply(code="invalid_spec", message=str(exc), field=field_name)
+        missing = needs_environment(msg.spec)
+        if missing is not None:
+            return ErrorReply(code="invalid_spec", message=missing, field="plant.environment")
+        refusal = self._over_bounds(msg.spec)
+        if refusal is not None:
+            return refusal
         try:
             setup(msg.spec)  # a spec can validate yet not build (e.g. more inputs than IMRO state positions)
         except (ValueError, TypeError) as exc:
@@ -245,6 +258,22 @@ class Coordinator:
         self._wake.set()
         return SubmitReply(experiment=eid)
 
+    def _over_bounds(self, spec: ExperimentSpec) -> ErrorReply | None:
+        """The refusal of a spec beyond what this coordinator takes (``max_work``, ``max_experiments``), or None."""
+        work = spec.runs * spec.budget.evaluations
+        if work > self.max_work:
+            return ErrorReply(code="too_much_work", field="budget.evaluations",
+                              message=f"runs x budget.evaluations = {work:,} evaluations; this coordinator takes at "
+                                      f"most {self.max_work:,} per spec (grn coordinator --max-work)")
+        eid = experiment_id(spec)
+        with self._lock:
+            held = {e.eid for e in self.experiments.values() if not e.done} | set(self._accepted)
+        if eid not in held and len(held) >= self.max_experiments:
+            return ErrorReply(code="busy", field=None,
+                              message=f"this coordinator holds {len(held)} experiments queued or running, its limit "
+                                      "(grn coordinator --max-experiments); submit again when some are done")
+        return None
+
     def _on_status(self, payload: bytes, key: str):
         msg = codec.decode(payload, StatusRequest) if payload else StatusRequest()
         with self._lock:
@@ -257,7 +286,7 @@ class Coordinator:
         if msg.experiment is not None and not rows:
             return ErrorReply(code="unknown_experiment", message=f"no experiment {msg.experiment!r}",
                               field="experiment")
-        return StatusReply(experiments=rows)
+        return StatusReply(experiments=rows, refused_results=self.refused_results, bad_messages=self.bad_messages)
 
     def _status_row(self, e: _Experiment) -> ExperimentStatus:
         """Counters from the runs themselves (stored and in progress), so they survive a restart and agree with
@@ -371,6 +400,8 @@ class Coordinator:
             refusal = self._refuse(msg.worker, msg.results_version)
             return [Ack(batch=msg.batch, accepted=False, reason=refusal.message), refusal]
         out = self.dispatcher.complete(msg.batch, msg.worker, msg.fitness, msg.steps, msg.status, msg.reasons)
+        if out.foreign:
+            self._refused_result(msg.worker, out.reason)
         if out.accepted and msg.compute_s > 0:
             # the worker's own compute time, not the round trip: queueing and latency must not shrink batches
             per_row = msg.compute_s / msg.fitness.shape[0]
@@ -384,6 +415,18 @@ class Coordinator:
             return ack
         pull = PullRequest(worker=msg.worker, capacity=msg.next_capacity, results_version=msg.results_version)
         return [ack, self._pull_reply(pull, park)]
+
+    def _refused_result(self, worker: str, reason: str | None) -> None:
+        """Count a result that is not its lease holder's (dropped); log it once per worker id, remembering at most
+        ``REFUSED_WORKERS_KEPT`` ids (invented ids cannot grow the set without limit)."""
+        self.refused_results += 1
+        if worker in self._refused_said:
+            self._refused_said.move_to_end(worker)
+            return
+        self._refused_said[worker] = None
+        if len(self._refused_said) > REFUSED_WORKERS_KEPT:
+            self._refused_said.popitem(last=False)
+        log.warning("result from worker %s dropped: %s (said once per worker)", worker, reason)
 
     def _refuse(self, worker: str, version: int) -> ErrorReply:
         """The ErrorReply to a worker whose code is of another results version (logged once per worker)."""
@@ -407,9 +450,11 @@ class Coordinator:
             if state is None:
                 return ErrorReply(code="unknown_experiment", message=f"no experiment {eid!r}", field="experiment")
             if state == "failed":
-                mixed = store.mixing(eid, NOT_RESUMED)   # the reason, when it was another results version's
-                return ErrorReply(code="experiment_failed", message=mixed or f"experiment {eid!r} failed to start "
-                                  "(see the coordinator's log)", field="experiment")
+                reason = store.failure(eid)
+                mixed = None if reason else store.mixing(eid, NOT_RESUMED)   # another results version's rows
+                return ErrorReply(code="experiment_failed", message=f"experiment {eid} failed: {reason}" if reason
+                                  else mixed or f"experiment {eid!r} failed to start (see the coordinator's log)",
+                                  field="experiment")
             if state != "done":
                 return ErrorReply(code="not_ready", message=f"experiment {eid!r} is not finished", field=None)
             return Event(experiment=eid, kind="experiment_done", run=None,
@@ -529,7 +574,7 @@ class Coordinator:
             resume = False
         elif mixed is not None:
             log.error("experiment %s cannot resume: %s", eid, mixed)
-            store.set_status(eid, "failed")
+            store.set_status(eid, "failed")   # its rows kept: the reason is read from them (store.mixing)
             self._publish(self.keys.events(eid), Event(experiment=eid, kind="experiment_failed", run=None,
                                                        data={"reason": mixed}))
             return
@@ -548,7 +593,7 @@ class Coordinator:
                 exp.drivers[run] = RunDriver.restore(spec, ckpt[run]) if run in ckpt else RunDriver(spec, run)
         except Exception as exc:  # noqa: BLE001 - one broken experiment must not stop the coordinator
             log.error("experiment %s cannot start: %s", eid, exc)
-            store.finish(eid, status="failed")
+            store.finish(eid, status="failed", reason=f"cannot start: {exc}")
             self._publish(self.keys.events(eid), Event(experiment=eid, kind="experiment_failed", run=None,
                                                        data={"reason": str(exc)}))
             return
@@ -633,6 +678,12 @@ class Coordinator:
     def _deliver(self, store: Store, fin) -> None:
         eid = fin.key[0]
         exp = self.experiments.get(eid)
+        refused = np.flatnonzero(np.asarray(fin.status) == STATUS_REFUSED)
+        if exp is not None and refused.size:
+            # a worker that cannot evaluate the spec at all (its module not allowed there, its environment other than
+            # the submitter's, a setup error): every worker would refuse it again, so the experiment ends
+            self._fail(store, exp, fin.reasons[refused[0]] or "a worker refused the batch")
+            return
         if exp is not None and fin.key in exp.grids:
             self._deliver_grid(store, exp, exp.grids.pop(fin.key), fin)
             return
@@ -670,10 +721,6 @@ class Coordinator:
         if driver is None:
             return
         exp.simulated += len(fin.steps)
-        refused = [r for r, s in zip(fin.reasons, fin.status) if s == STATUS_REFUSED]
-        if refused:
-            log.warning("run %d of %s: %d grid states were refused by a worker and count as not solved (%s)", run,
-                        exp.eid, len(refused), refused[0])
         res = driver.result()
         res.generalisation = grid_summary(driver.task, fin.steps, fin.status)
         self._store_run(store, exp, res)
@@ -704,12 +751,30 @@ class Coordinator:
             if exp.done:
                 self._close(store, exp)
 
-    def _close(self, store: Store, exp: _Experiment) -> None:
+    def _fail(self, store: Store, exp: _Experiment, reason: str) -> None:
+        """End ``exp`` as failed with ``reason`` (one line, kept in the store for ``grn list``, ``report`` and
+        ``watch``): its queued and leased work is dropped, the runs it finished stay stored."""
+        reason = (reason.splitlines() or [""])[0][:500]
+        log.error("experiment %s failed: %s", exp.eid, reason)
+        self.dispatcher.cancel(lambda key: key[0] == exp.eid)
+        self._write_runs(store, force=True)
+        with self._lock:
+            self.experiments.pop(exp.eid, None)
+        self._release(exp)
+        store.finish(exp.eid, status="failed", reason=reason)
+        self._publish(self.keys.events(exp.eid), Event(experiment=exp.eid, kind="experiment_failed", run=None,
+                                                       data={"reason": reason}))
+
+    def _release(self, exp: _Experiment) -> None:
+        """Drop an ended experiment's checkpoints not yet written and its progress publisher."""
         self._checkpoints = {k: v for k, v in self._checkpoints.items() if k[0] != exp.eid}
         if exp.progress is not None:
             exp.progress_listener.undeclare()
             exp.progress.undeclare()
             exp.progress, exp.progress_listener = None, None
+
+    def _close(self, store: Store, exp: _Experiment) -> None:
+        self._release(exp)
         store.finish(exp.eid)
         runs = [exp.results[r] for r in sorted(exp.results)]
         self._publish(self.keys.events(exp.eid), Event(experiment=exp.eid, kind="experiment_done", run=None,
@@ -768,13 +833,14 @@ def describe_endpoints(opts: BusOptions) -> str:
     return ", ".join(parts)
 
 
-def serve(opts: BusOptions, db_path: str, lease_s: float = 30.0) -> None:
+def serve(opts: BusOptions, db_path: str, lease_s: float = 30.0, max_experiments: int = MAX_EXPERIMENTS,
+          max_work: int = MAX_WORK) -> None:
     """Run a coordinator until SIGTERM/SIGINT. In client mode, while nothing answers at its ``--connect``
     endpoints (a router started later), it says so once and retries."""
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
-    coord = Coordinator(opts, db_path, lease_s=lease_s)
+    coord = Coordinator(opts, db_path, lease_s=lease_s, max_experiments=max_experiments, max_work=max_work)
     delay = 0.5
     while True:
         try:
@@ -788,7 +854,8 @@ def serve(opts: BusOptions, db_path: str, lease_s: float = 30.0) -> None:
                 return
             delay = min(2 * delay, 5.0)
     print(f"coordinator: {describe_endpoints(opts)}; namespace {opts.namespace}; database {db_path}; "
-          f"lease {lease_s:g} s", file=sys.stderr, flush=True)
+          f"lease {lease_s:g} s; at most {max_experiments} experiments and {max_work:,} evaluations per spec",
+          file=sys.stderr, flush=True)
     try:
         while not stop.wait(0.5):   # a timed wait: the signal handlers run promptly
             pass

@@ -33,6 +33,7 @@ CREATE TABLE IF NOT EXISTS checkpoints (
     experiment TEXT NOT NULL, run INTEGER NOT NULL, state TEXT NOT NULL, PRIMARY KEY (experiment, run));
 CREATE TABLE IF NOT EXISTS run_versions (
     experiment TEXT NOT NULL, run INTEGER NOT NULL, version INTEGER NOT NULL, PRIMARY KEY (experiment, run));
+CREATE TABLE IF NOT EXISTS failures (experiment TEXT PRIMARY KEY, reason TEXT NOT NULL);
 CREATE TRIGGER IF NOT EXISTS run_stored_unversioned AFTER INSERT ON runs BEGIN
     DELETE FROM run_versions WHERE experiment = NEW.experiment AND run = NEW.run; END;
 CREATE TRIGGER IF NOT EXISTS run_deleted AFTER DELETE ON runs BEGIN
@@ -114,6 +115,7 @@ def experiment_id(spec: ExperimentSpec) -> str:
     plant, model and search names, so that a spec option added later (with a default) keeps the ids of the
     experiments already stored; options in :data:`CHANGED_DEFAULTS` always count."""
     identity = spec.model_dump(mode="json", exclude_defaults=True)
+    identity.get("plant", {}).pop("environment", None)   # what the submitter's environment was, not what was asked
     for part in ("plant", "model", "search"):
         identity.setdefault(part, {})["name"] = getattr(spec, part).name
     for part, key, _ in CHANGED_DEFAULTS:
@@ -189,6 +191,7 @@ class Store:
             if not keep_runs:
                 self.db.execute("DELETE FROM runs WHERE experiment = ?", (eid,))
             self.db.execute("DELETE FROM checkpoints WHERE experiment = ?", (eid,))
+            self.db.execute("DELETE FROM failures WHERE experiment = ?", (eid,))
             self.db.execute("INSERT OR REPLACE INTO experiments VALUES (?, ?, ?, 'running', NULL)",
                             (eid, spec.model_dump_json(), time.time()))
         return eid
@@ -213,10 +216,25 @@ class Store:
             self.db.executemany("INSERT OR REPLACE INTO run_versions VALUES (?, ?, ?)",
                                 [(eid, r.run, RESULTS_VERSION) for eid, r in runs])
 
-    def finish(self, eid: str, status: str = "done") -> None:
+    def finish(self, eid: str, status: str = "done", reason: str | None = None) -> None:
+        """Mark the experiment ended (``done``, or ``failed`` with its one-line ``reason``); drop its checkpoints."""
         with self.db:
             self.db.execute("UPDATE experiments SET status = ?, finished = ? WHERE id = ?", (status, time.time(), eid))
             self.db.execute("DELETE FROM checkpoints WHERE experiment = ?", (eid,))
+            self.db.execute("DELETE FROM failures WHERE experiment = ?", (eid,))
+            if reason is not None:
+                self.db.execute("INSERT INTO failures VALUES (?, ?)", (eid, reason))
+
+    def failure(self, eid: str) -> str | None:
+        """Why a failed experiment failed (its one-line reason), if it was recorded."""
+        if not self._has_table("failures"):
+            return None
+        row = self.db.execute("SELECT reason FROM failures WHERE experiment = ?", (eid,)).fetchone()
+        return row[0] if row else None
+
+    def _has_table(self, name: str) -> bool:
+        return self.db.execute("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = ?",
+                               (name,)).fetchone() is not None
 
     def set_status(self, eid: str, status: str) -> None:
         """Change the experiment's status only (``interrupted`` keeps its runs and checkpoints for a resume)."""
@@ -336,7 +354,8 @@ class Store:
             spec = json.loads(text)
             out.append({"experiment": eid, "status": status, "title": spec.get("title", ""),
                         "runs": int(spec["runs"]), "stored": stored, "solved": solved,
-                        "results_versions": self.versions(eid)})
+                        "results_versions": self.versions(eid),
+                        "reason": self.failure(eid) if status == "failed" else None})
         return out
 
     def latest(self) -> str:

@@ -21,6 +21,8 @@ __all__ = [
     "BusOptions", "DEFAULT_ENDPOINT",
     # specs
     "ExperimentSpec", "SpecSource", "as_spec", "load_spec", "parse_spec", "with_assignments",
+    # this host's policy: modules a spec's plant.id may import (the operator's --allow-import)
+    "allow_imports", "allowed_imports",
     # what the coordinator sends back
     "Progress", "Event", "StatusReply", "ExperimentStatus",
 ]
@@ -32,6 +34,7 @@ _HOME = {
     "ExperimentSpec": "protocol.spec", "load_spec": "protocol.spec", "parse_spec": "protocol.spec",
     "with_assignments": "protocol.spec",
     "SpecSource": "grn.spec_input", "as_spec": "grn.spec_input",
+    "allow_imports": "plants.gymnasium_env", "allowed_imports": "plants.gymnasium_env",
     "Progress": "protocol.messages", "Event": "protocol.messages", "StatusReply": "protocol.messages",
     "ExperimentStatus": "protocol.messages",
 }
@@ -40,6 +43,7 @@ if TYPE_CHECKING:
     from grn.client import DEFAULT_OPTIONS, Client
     from grn.errors import ClientError, SpecError
     from grn.spec_input import SpecSource, as_spec
+    from plants.gymnasium_env import allow_imports, allowed_imports
     from protocol.bus import DEFAULT_ENDPOINT, BusOptions
     from protocol.messages import Event, ExperimentStatus, Progress, StatusReply
     from protocol.spec import ExperimentSpec, load_spec, parse_spec, with_assignments

@@ -16,20 +16,32 @@ import threading
 
 from rich.console import Console
 
+from grn import site
 from grn.client import Client, ClientError
 from grn.live_view import follow
 from grn.specfile import spec_from_file
 from protocol.bus import DEFAULT_ENDPOINT, BusOptions
 from protocol.keys import NAMESPACE_MAX_LENGTH, check_id
-from protocol.session import open_session
+from protocol.session import ExposureError, check_exposure, open_session, zenoh_config
 
 DEFAULT_TIMEOUT_S = 30.0
 
 
-def add_bus_flags(p: argparse.ArgumentParser, *, serves: bool, waits: bool = True) -> None:
+def add_bus_flags(p: argparse.ArgumentParser, *, serves: bool, waits: bool = True, role: str = "client") -> None:
     """The shared bus flags. ``serves``: the command listens by default (router, coordinator); ``waits``: it
-    waits ``--timeout`` seconds for a coordinator."""
+    waits ``--timeout`` seconds for a coordinator; ``role``: its files in a ``--site`` directory."""
     g = p.add_argument_group("bus (every process listens only where told: loopback unless --listen)")
+    g.add_argument("--site", metavar="DIR", type=_site_dir,
+                   help=f"a site from `grn site init`: mutual TLS and access control with the {role} role's "
+                        "certificate and Zenoh config (default connect: the site's router)")
+    g.add_argument("--role", choices=site.ROLES, default=role,
+                   help="with --site: whose certificate and rights to use (default: %(default)s)")
+    g.add_argument("--site-name", metavar="NAME", default=None,
+                   help="with --site: a certificate issued by `grn site issue DIR ROLE NAME` (default: the role's "
+                        "first one)")
+    g.add_argument("--insecure", action="store_true",
+                   help="accept listening beyond loopback without TLS and authentication (anyone who reaches the "
+                        "port joins the bus)")
     g.add_argument("--connect", action="append", default=[], metavar="ENDPOINT", type=_endpoint,
                    help=f"Zenoh endpoint to connect to, repeatable (default: {DEFAULT_ENDPOINT}"
                         f"{', unless this command listens' if serves else ''})")
@@ -59,6 +71,15 @@ def _endpoint(text: str) -> str:
     if not _ENDPOINT.match(text):
         raise argparse.ArgumentTypeError(f"{text!r} is not a Zenoh endpoint (expected PROTOCOL/ADDRESS, "
                                          f"e.g. {DEFAULT_ENDPOINT})")
+    return text
+
+
+def _site_dir(text: str) -> str:
+    """``--site``'s type: a directory made by ``grn site init``."""
+    try:
+        site.load_site(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
     return text
 
 
@@ -95,12 +116,30 @@ def bus_options(args: argparse.Namespace, *, serves: bool, mode: str = "peer") -
         listen = (DEFAULT_ENDPOINT,)   # a router always serves; a coordinator that connects listens on loopback only
     if not serves and not connect and not listen:
         connect = (DEFAULT_ENDPOINT,)
-    if args.mode is None and not serves:
+    site_dir, role = getattr(args, "site", None), getattr(args, "role", "client")
+    if args.mode is None and (not serves or (site_dir and role != "router")):
         # zenoh peers exchange data only over links they open to each other, never through a router: a worker
-        # or client that reaches the bus through a router must be a client of it
+        # or client that reaches the bus through a router must be a client of it (on a site, so does the
+        # coordinator: the router enforces every role's rights)
         mode = "client"
-    return BusOptions(mode=args.mode or mode, connect=connect, listen=listen, namespace=args.namespace,
-                      config_file=args.zenoh_config)
+    config_file = args.zenoh_config
+    if site_dir:
+        if args.zenoh_config:
+            raise ExposureError("--site and --zenoh-config both give the Zenoh config: pass one")
+        try:
+            config_file = str(site.role_config(site_dir, role, getattr(args, "site_name", None)))
+        except ValueError as exc:   # a role or name this site has no files for: one line
+            print(f"--site: {exc}", file=sys.stderr)
+            raise SystemExit(2) from None
+        where = site.load_site(site_dir)
+        if not args.connect and role != "router":
+            connect = (where.endpoint,)
+        if role == "router" and not args.listen:
+            listen = (f"tls/0.0.0.0:{where.port}",)
+    opts = BusOptions(mode=args.mode or mode, connect=connect, listen=listen, namespace=args.namespace,
+                      config_file=config_file, insecure=getattr(args, "insecure", False))
+    check_exposure(zenoh_config(opts), opts.insecure)   # refused here, in one line, before any process starts
+    return opts
 
 
 def _logging(verbose: bool) -> None:
@@ -129,7 +168,8 @@ def cmd_router(args: argparse.Namespace) -> int:
 def cmd_coordinator(args: argparse.Namespace) -> int:
     _logging(True)
     from coordinator.service import serve
-    serve(bus_options(args, serves=True), args.db, lease_s=args.lease)
+    serve(bus_options(args, serves=True), args.db, lease_s=args.lease, max_experiments=args.max_experiments,
+          max_work=args.max_work)
     return 0
 
 
@@ -171,6 +211,9 @@ def cmd_status(args: argparse.Namespace) -> int:
     for e in reply.experiments:
         print(f"{e.experiment}\t{e.state}\truns {e.runs_done}/{e.runs}\tsolved {e.solved}\t"
               f"evaluations {e.evaluations}\tworkers {e.workers}\t{e.title}")
+    if reply.refused_results or reply.bad_messages:
+        print(f"dropped: {reply.refused_results} results not from their lease holder, {reply.bad_messages} bad "
+              "messages (the coordinator's log names the workers)")
     return 0
 
 

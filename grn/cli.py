@@ -15,6 +15,7 @@ import sys
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
+from coordinator.limits import MAX_EXPERIMENTS, MAX_WORK
 from grn import bus_commands as bus
 from grn.defaults import DEFAULT_DB
 from grn.specfile import fail, spec_from_file
@@ -53,10 +54,14 @@ def cmd_report(args) -> int:
         spec, runs = store.spec(eid), store.runs(eid)
     except KeyError as exc:
         return fail(str(exc.args[0]))
+    reason = store.failure(eid) if store.status_of(eid) == "failed" else None
     if args.json:
-        print(json.dumps(summary_object(eid, spec, runs, store.results_version(eid))))
+        print(json.dumps({**summary_object(eid, spec, runs, store.results_version(eid)),
+                          **({"failed": reason} if reason else {})}))
     else:
         print(format_table(f"{eid}  ({spec.title})", summarise(runs)))
+        if reason:
+            print(f"experiment {eid} failed: {reason}")
     return 0
 
 
@@ -96,7 +101,8 @@ def cmd_list(args) -> int:
     for r in rows:
         rate = f"{100 * r['solved'] / r['stored']:.0f}% solved" if r["stored"] else "-"
         print(f"{r['experiment']}\t{r['status']}\t{r['stored']}/{r['runs']} runs\t{rate}\t"
-              f"{versions_cell(r['results_versions'])}\t{r['title']}")
+              f"{versions_cell(r['results_versions'])}\t{r['title']}"
+              + (f"\t({r['reason']})" if r.get("reason") else ""))
     return 0
 
 
@@ -307,6 +313,12 @@ def _finish(parser: argparse.ArgumentParser) -> None:
                 _finish(child)
 
 
+def _add_allow_import_flag(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--allow-import", action="append", default=[], metavar="MOD[,MOD...]",
+                        help="modules a spec's plant.id (module:Env-v0, module:Class) may import on this host, "
+                             "repeatable (default: only grn.envs; env GRN_ALLOW_IMPORT adds more)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="grn", description=__doc__ + f"\n\nResults are stored in {DEFAULT_DB} unless --db PATH or "
                 "GRN_DB says otherwise.")
@@ -332,6 +344,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     r.add_argument("--resume", action="store_true",
                    help="continue an interrupted run of this spec from its stored runs and checkpoints")
+    _add_allow_import_flag(r)
     r.set_defaults(func=cmd_run)
 
     wu = sub.add_parser("warmup", help="compile the rollout kernels into the cache (once per install; for images)")
@@ -415,21 +428,27 @@ def build_parser() -> argparse.ArgumentParser:
     proteins_cli.add_commands(sub)
 
     ro = sub.add_parser("router", help="a Zenoh router (no zenohd is packaged; this is one)")
-    bus.add_bus_flags(ro, serves=True)
+    bus.add_bus_flags(ro, serves=True, role="router")
     ro.set_defaults(func=bus.cmd_router)
 
     co = sub.add_parser("coordinator", help="serve experiments to workers over Zenoh")
-    bus.add_bus_flags(co, serves=True)
+    bus.add_bus_flags(co, serves=True, role="coordinator")
     co.add_argument("--lease", type=_positive_float, default=30.0, metavar="SECONDS",
                     help="how long a worker may hold a batch before it goes to another worker")
+    co.add_argument("--max-experiments", type=COUNT, default=MAX_EXPERIMENTS, metavar="N",
+                    help="experiments queued or running at once; a submit beyond is refused")
+    co.add_argument("--max-work", type=COUNT, default=MAX_WORK, metavar="EVALUATIONS",
+                    help="largest runs x budget.evaluations of one spec; a larger spec is refused")
+    _add_allow_import_flag(co)
     co.set_defaults(func=bus.cmd_coordinator)
 
     wo = sub.add_parser("worker", help="evaluate batches pulled from a coordinator")
-    bus.add_bus_flags(wo, serves=False, waits=False)
+    bus.add_bus_flags(wo, serves=False, waits=False, role="worker")
     wo.add_argument("--jobs", type=COUNT, default=None, metavar="N",
                     help="N processes on this worker host, each pulling batches (default: one per core)")
     wo.add_argument("--verbose", action="store_true", help="log at INFO level on stderr")
     wo.add_argument("--quiet", action="store_true", help="no start-up or waiting lines (a worker of `grn run`)")
+    _add_allow_import_flag(wo)
     wo.set_defaults(func=bus.cmd_worker)
 
     su = sub.add_parser("submit", help="submit a spec to a running coordinator; prints the experiment id")
@@ -438,6 +457,7 @@ def build_parser() -> argparse.ArgumentParser:
     su.add_argument("--seed", type=NATURAL, help="seed of the experiment (default: the spec's seed)")
     _add_set_flag(su)
     bus.add_bus_flags(su, serves=False)
+    _add_allow_import_flag(su)
     su.set_defaults(func=bus.cmd_submit)
 
     wa = sub.add_parser("watch", help="follow an experiment live; ends with its table")
@@ -482,6 +502,12 @@ def main(argv: list[str] | None = None) -> int:
     args.argv = argv    # as typed: `grn run` repeats it with --resume after an interruption
     if getattr(args, "db_here", None):
         args.db = args.db_here
+    if getattr(args, "allow_import", None):
+        from plants.gymnasium_env import allow_imports
+        try:
+            allow_imports(m for text in args.allow_import for m in text.split(","))
+        except ValueError as exc:
+            return fail(str(exc))
     try:
         return args.func(args)
     except BrokenPipeError:     # `grn list | head`: the reader left; say nothing more
@@ -494,7 +520,8 @@ def main(argv: list[str] | None = None) -> int:
         return fail(line)
 
 
-_REFUSALS = (("coordinator.store", "StoreError"), ("grn.errors", "ClientError"))
+_REFUSALS = (("coordinator.store", "StoreError"), ("grn.errors", "ClientError"),
+             ("protocol.session", "ExposureError"))
 
 
 def _refusal(exc: BaseException) -> str | None:

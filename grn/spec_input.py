@@ -10,7 +10,7 @@ from typing import Any, Union
 from pydantic import ValidationError
 
 from grn.errors import SpecError
-from protocol.spec import ExperimentSpec, parse_spec, with_assignments
+from protocol.spec import ExperimentSpec, parse_spec, with_assignments, with_environment
 from protocol.spec_errors import field_path, format_errors
 
 __all__ = ["SpecSource", "as_spec"]
@@ -29,7 +29,7 @@ def as_spec(source: SpecSource, assignments: Iterable[str] = ()) -> ExperimentSp
     """
     assignments = list(assignments)
     if isinstance(source, ExperimentSpec) and not assignments:
-        return source
+        return _described(source, origin="spec")
     origin = "spec"
     if isinstance(source, ExperimentSpec):
         data = source.model_dump(mode="json")
@@ -43,7 +43,7 @@ def as_spec(source: SpecSource, assignments: Iterable[str] = ()) -> ExperimentSp
     else:
         raise SpecError(f"a spec is an ExperimentSpec, a dict, TOML text or a .toml path, not {type(source).__name__}")
     try:
-        return parse_spec(with_assignments(data, assignments))
+        spec = parse_spec(with_assignments(data, assignments))
     except ValidationError as exc:
         first, error = format_errors(exc, f"invalid {origin}", assignments)[0], exc.errors()[0]
         field = field_path(error["loc"]) + (".name" if error["type"] == "union_tag_invalid" else "")
@@ -51,6 +51,17 @@ def as_spec(source: SpecSource, assignments: Iterable[str] = ()) -> ExperimentSp
         raise SpecError(first + (f" (and {more} more)" if more else ""), field) from None
     except ValueError as exc:  # a malformed assignment
         raise SpecError(f"invalid {origin}: {exc}") from None
+    return _described(spec, origin)
+
+
+def _described(spec: ExperimentSpec, origin: str) -> ExperimentSpec:
+    """The spec with its environment made and described here, the client side (:func:`with_environment`)."""
+    try:
+        return with_environment(spec)
+    except ValueError as exc:
+        text = str(exc)
+        field = text.split(":", 1)[0] if text.startswith("plant") else "plant"
+        raise SpecError(f"invalid {origin}: {text}", field) from None
 
 
 def _is_path(text: str) -> bool:

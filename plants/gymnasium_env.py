@@ -1,28 +1,89 @@
-"""The Gymnasium side of a ``[plant] name = "gymnasium"`` spec: resolve the id, make (and keep) the environment,
-check that its spaces can be mapped onto a controller's inputs and outputs.
+"""The Gymnasium side of a ``[plant] name = "gymnasium"`` spec: the id's form and the host's import policy,
+resolving the id, making (and keeping) the environment, checking that its spaces map onto a controller.
 
-The spec's validators call :func:`check`, so an unknown id, a missing gymnasium or third-party package, bad
-``kwargs``, a missing step limit or an unmappable space is refused when the spec is loaded, in one line. The
-environment made then is kept (one instance per process and (id, kwargs, step limit)): the plant
-(plants/gymnasium_plant.py) steps that same instance. gymnasium is optional and ~0.1 s to import: it is
-imported when a gymnasium spec is first validated.
+A spec is data: validating one (:func:`check_id_form`) imports nothing and makes nothing. An id is a registered
+id (``CartPole-v1``) or ``module:Env-v0`` / ``module:Class``, where ``module`` must be one this host's operator
+allows (:func:`allow_imports`, ``--allow-import``, ``GRN_ALLOW_IMPORT``; by default only ``grn.envs``): nothing
+in a spec or message reaches importlib otherwise, and ``module:Class`` must name a ``gymnasium.Env`` subclass, never
+any other callable. The environment is made only where it lives (the submitting client, the worker), by
+:func:`environment`; one instance per process and (id, kwargs, step limit) is kept for the plant to step.
+gymnasium is optional and ~0.1 s to import: it is imported when an environment is first made.
 """
 from __future__ import annotations
 
 import difflib
 import importlib
 import json
+import os
+import re
+from collections.abc import Iterable
 from typing import Any, NamedTuple
 
 import numpy as np
 
-__all__ = ["INFINITE", "ActionSpace", "action_space", "check", "discard_environment", "environment",
+__all__ = ["ALLOW_IMPORT_ENV", "DEFAULT_ALLOWED_IMPORTS", "INFINITE", "ActionSpace", "action_space",
+           "allow_imports", "allowed_imports", "check_id_form", "discard_environment", "environment",
            "observation_range", "resolve"]
 
 INFINITE = 1e30        # a bound at or beyond this magnitude counts as infinite (float32 max is used so)
 _CACHE_SIZE = 8
+DEFAULT_ALLOWED_IMPORTS = frozenset({"grn.envs"})   # the project's own envs (grn/SinglePole-v0, ...)
+ALLOW_IMPORT_ENV = "GRN_ALLOW_IMPORT"               # comma-separated modules, read at import and by child processes
+
+_MODULE = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*")
+_REGISTERED = re.compile(r"([A-Za-z0-9_.-]+/)?[A-Za-z0-9_.-]+")   # Gymnasium's [namespace/]name[-vN]
+_ID_MAX = 200
+# keywords gymnasium.make takes for itself: a spec's kwargs go to the environment's entry point only
+_MAKE_KEYWORDS = frozenset({"max_episode_steps", "disable_env_checker", "autoreset", "apply_api_compatibility"})
 
 _ENVS: dict[str, Any] = {}
+
+
+def _from_environ() -> frozenset[str]:
+    text = os.environ.get(ALLOW_IMPORT_ENV, "")
+    return frozenset(m.strip() for m in text.split(",") if m.strip())
+
+
+_allowed: frozenset[str] = DEFAULT_ALLOWED_IMPORTS | _from_environ()
+
+
+def allowed_imports() -> frozenset[str]:
+    """The modules a spec's ``plant.id`` may make this process import."""
+    return _allowed
+
+
+def allow_imports(modules: Iterable[str]) -> frozenset[str]:
+    """Let specs' ``module:Env-v0`` / ``module:Class`` ids import ``modules`` in this process (and, through
+    ``GRN_ALLOW_IMPORT``, in the processes it starts). The operator's setting, never a spec's. Returns the set."""
+    global _allowed
+    names = [m.strip() for m in modules if m.strip()]
+    for name in names:
+        if not _MODULE.fullmatch(name):
+            raise ValueError(f"--allow-import: {name!r} is not a module name (dotted Python identifiers)")
+    _allowed = _allowed | frozenset(names)
+    extra = sorted(_allowed - DEFAULT_ALLOWED_IMPORTS)
+    if extra:
+        os.environ[ALLOW_IMPORT_ENV] = ",".join(extra)
+    return _allowed
+
+
+def check_id_form(env_id: str) -> str:
+    """``env_id`` if it is a registered id's form, or ``module:NAME`` of an allowed module; imports nothing.
+    ValueError in one line naming the module and the flag that would allow it."""
+    if len(env_id) > _ID_MAX:
+        raise ValueError(f"at most {_ID_MAX} characters, got {len(env_id)}")
+    if ":" not in env_id:
+        if not _REGISTERED.fullmatch(env_id):
+            raise ValueError(f"{env_id!r} is not a Gymnasium id (letters, digits, '_', '.', '-', one "
+                             "'namespace/'), nor module:Env-v0 or module:Class")
+        return env_id
+    module, _, name = env_id.partition(":")
+    if not _MODULE.fullmatch(module) or not _REGISTERED.fullmatch(name):
+        raise ValueError(f"{env_id!r} is not module:Env-v0 or module:Class (a dotted module name, a colon, an id)")
+    if module not in _allowed:
+        raise ValueError(f"importing module {module!r} is not allowed on this host (its operator allows it with "
+                         f"--allow-import {module}, or GRN_ALLOW_IMPORT={module})")
+    return env_id
 
 
 def _gymnasium():
@@ -34,9 +95,10 @@ def _gymnasium():
 
 
 def resolve(env_id: str):
-    """The EnvSpec of ``env_id``: a registered id (``CartPole-v1``), ``module:Env-v0`` (the module is imported
-    first, to register it) or ``module:Class`` (an Env subclass or factory, made unregistered). ValueError in
-    one line when it names nothing."""
+    """The EnvSpec of ``env_id``: a registered id (``CartPole-v1``), ``module:Env-v0`` (the allowed module is
+    imported first, to register it) or ``module:Class`` (a gymnasium.Env subclass, made unregistered). ValueError
+    in one line when it names nothing or its module is not allowed (:func:`check_id_form`)."""
+    check_id_form(env_id)
     gym = _gymnasium()
     registry = gym.envs.registry
     if ":" in env_id:
@@ -48,9 +110,9 @@ def resolve(env_id: str):
         if attr in registry:
             return registry[attr]
         target = getattr(module, attr, None)
-        if target is None or not callable(target):
-            raise ValueError(f"{env_id}: module {module_name!r} neither registers {attr!r} nor defines it "
-                             "(expected module:Env-v0 or module:Class)")
+        if not (isinstance(target, type) and issubclass(target, gym.Env)):
+            raise ValueError(f"{env_id}: module {module_name!r} neither registers {attr!r} nor defines it as a "
+                             "gymnasium.Env subclass (expected module:Env-v0 or module:Class)")
         return gym.envs.registration.EnvSpec(id=attr, entry_point=target)
     if env_id in registry:
         return registry[env_id]
@@ -75,6 +137,10 @@ def environment(spec):
         if not steps:
             raise ValueError(f"{spec.id} has no episode step limit: give max_episode_steps")
         gym = _gymnasium()
+        taken = sorted(_MAKE_KEYWORDS & set(spec.kwargs))
+        if taken:
+            raise ValueError(f"{spec.id}: kwargs {', '.join(taken)}: gymnasium.make's own keyword, not the "
+                             "environment's (give max_episode_steps as the plant's field)")
         try:
             env = gym.make(env_spec, max_episode_steps=steps, **spec.kwargs)
         except Exception as exc:  # noqa: BLE001 - whatever the constructor raises, one line naming it
@@ -167,10 +233,3 @@ def action_space(space, action: str, what: str = "") -> ActionSpace:
                              "low and high)")
         return ActionSpace(False, low.size, 0, low, high, tuple(space.shape), space.dtype)
     raise ValueError(f"{what}action space {type(space).__name__} is not supported (Discrete or Box are)")
-
-
-def check(spec) -> None:
-    """Raise ValueError in one line unless the spec's environment can be made and its spaces mapped."""
-    env = environment(spec)
-    observation_range(env.observation_space, spec.obs_scale, f"{spec.id}: ")
-    action_space(env.action_space, spec.action, f"{spec.id}: ")

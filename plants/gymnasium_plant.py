@@ -12,8 +12,11 @@ as the thesis's pole and acrobot inputs, or [0, 1]); the range is ``[-s, s]`` fo
 -> n real output genes, the highest wins (ties to the first, as §6.3.4), or for n = 2 the thesis's single
 bang-bang gene (output > 0.5 -> action 1); Box -> one real output per dimension, [0, 1] onto [low, high].
 
-The environment is the one the spec's validation made and kept (:mod:`plants.gymnasium_env`: one instance
-per process and (id, kwargs, step limit)).
+A spec is data: validating one checks its form and imports nothing. The environment is made where it lives:
+the submitting client makes it, checks its spaces and writes what it found into the spec's ``environment``
+(:func:`described`), which is all the coordinator needs (it builds its task from that, with no Gymnasium
+installed); each worker makes its own instance (:mod:`plants.gymnasium_env`: one per process and (id, kwargs,
+step limit)) and refuses the batch when it differs from the submitter's (:meth:`GymTask.verify`).
 """
 from __future__ import annotations
 
@@ -27,10 +30,10 @@ from pydantic import Field, field_validator, model_validator
 from plants.kinds import STATUS_ENV_ERROR
 from plants.task import Task
 from plants import gymnasium_env
-from plants.gymnasium_env import action_space, environment, observation_range
+from plants.gymnasium_env import ActionSpace, action_space, check_id_form, environment, observation_range
 from plants.spec_base import FrozenSpec
 
-__all__ = ["PLANT_GYMNASIUM", "GymnasiumSpec",
+__all__ = ["PLANT_GYMNASIUM", "GymnasiumSpec", "GymEnvironment", "described", "describe",
            "GYM_ARGMAX", "GYM_BANG_BANG", "GYM_BOX", "STATUS_ENV_ERROR", "ActionLayout",
            "GymTask", "build_gym_task", "observation_rows", "action_layout"]
 
@@ -45,10 +48,42 @@ CODE = PLANT_GYMNASIUM
 NAME = "gymnasium"
 
 
+_MAX_DIMS = 4096   # observation or action dimensions a described environment may have
+Bound = Annotated[float, Field(allow_inf_nan=False)]
+
+
+class GymEnvironment(FrozenSpec):
+    """What the submitting client found when it made the environment: the observation range per flattened
+    dimension (after ``obs_scale``), the action space, the step limit and the success threshold. The coordinator
+    builds its task from this alone; a worker checks its own environment against it."""
+
+    observation_low: list[Bound] = Field(min_length=1, max_length=_MAX_DIMS)
+    observation_high: list[Bound] = Field(min_length=1, max_length=_MAX_DIMS)
+    discrete: bool
+    action_n: int = Field(ge=1, le=_MAX_DIMS, description="Discrete: n actions; Box: flattened dimensions")
+    action_start: int = 0
+    action_low: list[Bound] = Field(default_factory=list, max_length=_MAX_DIMS)
+    action_high: list[Bound] = Field(default_factory=list, max_length=_MAX_DIMS)
+    action_shape: list[Annotated[int, Field(ge=1, le=_MAX_DIMS)]] = Field(default_factory=list, max_length=8)
+    action_dtype: Literal["float16", "float32", "float64"] = "float32"
+    max_episode_steps: int = Field(gt=0, le=10**8)
+    reward_threshold: Bound | None = None
+    nondeterministic: bool = False
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "GymEnvironment":
+        if len(self.observation_low) != len(self.observation_high):
+            raise ValueError("observation_low and observation_high differ in length")
+        if not self.discrete and not (len(self.action_low) == len(self.action_high) == self.action_n
+                                      == int(np.prod(self.action_shape or [0]))):
+            raise ValueError("a Box action needs action_low, action_high and action_shape of action_n values")
+        return self
+
+
 class GymnasiumSpec(FrozenSpec):
     """Any Gymnasium environment (plants/gymnasium_plant.py): fitness = the mean return of ``episodes`` episodes.
-    Validating makes the environment once per process (plants/gymnasium_env.py): an unknown id, a missing
-    package or an unmappable space is refused here."""
+    Validating checks the id's form and the host's import policy only (plants/gymnasium_env.py); an unknown
+    id, a missing package or an unmappable space is refused where the environment is made (:func:`described`)."""
 
     name: Literal["gymnasium"]
     id: str = Field(min_length=1, description="registered id (CartPole-v1), module:Env-v0 or module:Class")
@@ -68,22 +103,58 @@ class GymnasiumSpec(FrozenSpec):
     action: Literal["argmax", "bang-bang"] = Field(
         "argmax", description="Discrete(n): argmax of n output genes, or (n = 2) one bang-bang gene")
 
+    environment: GymEnvironment | None = Field(
+        None, description="filled in by the submitting client from the environment it made (not part of the "
+                          "experiment's identity)")
+
     @field_validator("id")
     @classmethod
-    def _known(cls, value: str) -> str:
-        gymnasium_env.resolve(value)
-        return value
+    def _known_form(cls, value: str) -> str:
+        return check_id_form(value)
 
-    @model_validator(mode="after")
-    def _mappable(self) -> "GymnasiumSpec":
-        gymnasium_env.check(self)
-        return self
+
+def describe(spec: GymnasiumSpec) -> GymEnvironment:
+    """Make (or re-use) this process's environment of ``spec`` and describe it; ValueError in one line when it
+    cannot be made or its spaces cannot be mapped."""
+    env = environment(spec)
+    what = f"{spec.id}: "
+    lo, hi = observation_range(env.observation_space, spec.obs_scale, what)
+    a = action_space(env.action_space, spec.action, what)
+    env_spec = env.spec
+    threshold = getattr(env_spec, "reward_threshold", None)
+    box = {} if a.discrete else {"action_low": a.low.tolist(), "action_high": a.high.tolist(),
+                                 "action_shape": list(a.shape), "action_dtype": np.dtype(a.dtype).name}
+    return GymEnvironment(observation_low=lo.tolist(), observation_high=hi.tolist(), discrete=a.discrete,
+                          action_n=a.n, action_start=a.start, **box,
+                          max_episode_steps=int(spec.max_episode_steps or env_spec.max_episode_steps),
+                          reward_threshold=None if threshold is None else float(threshold),
+                          nondeterministic=bool(getattr(env_spec, "nondeterministic", False)))
+
+
+def described(spec: GymnasiumSpec) -> GymnasiumSpec:
+    """``spec`` with its ``environment`` made here and described (the submitting client's step). ValueError in
+    one line, starting with the field (``plant.id: ...``, ``plant: ...``), when it cannot be."""
+    try:
+        check_id_form(spec.id)
+        gymnasium_env.resolve(spec.id)
+    except ValueError as exc:
+        raise ValueError(f"plant.id: {exc}") from None
+    try:
+        return spec.model_copy(update={"environment": describe(spec)})
+    except ValueError as exc:
+        raise ValueError(f"plant: {exc}") from None
 
 
 def observation_rows(space, obs_scale: list[float] | None, input_range: str, what: str = "") -> np.ndarray:
     """obs_spec rows (0, i, scale, offset) mapping each flattened observation dimension i affinely from its
     range (:func:`plants.gymnasium_env.observation_range`) onto [-1, 1] (``symmetric``) or [0, 1] (``unit``)."""
     lo, hi = observation_range(space, obs_scale, what)
+    return range_rows(lo, hi, input_range)
+
+
+def range_rows(lo: np.ndarray, hi: np.ndarray, input_range: str) -> np.ndarray:
+    """obs_spec rows (0, i, scale, offset) mapping [lo_i, hi_i] affinely onto the input range."""
+    lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
     n = lo.size
     span = hi - lo
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -111,7 +182,17 @@ class ActionLayout:
 
 def action_layout(space, action: str, what: str = "") -> ActionLayout:
     """The mapping of a Discrete or Box action space (``action``: argmax or bang-bang, Discrete(2) only)."""
-    a = action_space(space, action, what)
+    return _layout(action_space(space, action, what), action)
+
+
+def _described_action(d: GymEnvironment) -> ActionSpace:
+    if d.discrete:
+        return ActionSpace(True, d.action_n, d.action_start)
+    return ActionSpace(False, d.action_n, 0, np.asarray(d.action_low, np.float64),
+                       np.asarray(d.action_high, np.float64), tuple(d.action_shape), np.dtype(d.action_dtype))
+
+
+def _layout(a: ActionSpace, action: str) -> ActionLayout:
     if a.discrete:
         if action == "bang-bang":
             return ActionLayout(GYM_BANG_BANG, 1, False, a.start)
@@ -138,6 +219,18 @@ class GymTask(Task):
         """The process's instance of this task's environment."""
         return environment(self.spec)
 
+    def verify(self) -> None:
+        """On a worker: make this host's environment and refuse (ValueError, one line) when it is not the one the
+        submitting client described (another version of the package, say)."""
+        if self.spec.environment is None:
+            raise ValueError("plant.environment: missing (the submitting client describes the environment)")
+        here = described(self.spec.model_copy(update={"environment": None})).environment
+        if here != self.spec.environment:
+            theirs = self.spec.environment
+            diff = [k for k in GymEnvironment.model_fields if getattr(here, k) != getattr(theirs, k)]
+            raise ValueError(f"plant.environment: {self.spec.id} on this host differs from the submitter's "
+                             f"({', '.join(diff)})")
+
     def starts(self, seed: int, run: int, indices: np.ndarray) -> np.ndarray:
         """Reset seeds float64[len(indices), episodes] (uint32 values): per evaluation, or per run when fixed."""
         out = np.empty((len(indices), self.episodes))
@@ -158,18 +251,16 @@ class GymTask(Task):
 
 
 def build_gym_task(spec: GymnasiumSpec) -> GymTask:
-    """The task of a :class:`GymnasiumSpec` (makes or re-uses the process's environment)."""
-    env = environment(spec)
-    rows = observation_rows(env.observation_space, spec.obs_scale, spec.input_range, f"{spec.id}: ")
-    layout = action_layout(env.action_space, spec.action, f"{spec.id}: ")
-    env_spec = env.spec
-    threshold = spec.success_return if spec.success_return is not None else getattr(env_spec, "reward_threshold",
-                                                                                     None)
-    steps = spec.max_episode_steps or env_spec.max_episode_steps
+    """The task of a :class:`GymnasiumSpec`, from its ``environment`` description (none: the environment is made
+    here and described first; the coordinator is never given such a spec)."""
+    d = spec.environment if spec.environment is not None else described(spec).environment
+    rows = range_rows(np.asarray(d.observation_low), np.asarray(d.observation_high), spec.input_range)
+    layout = _layout(_described_action(d), spec.action)
+    threshold = spec.success_return if spec.success_return is not None else d.reward_threshold
     return GymTask(PLANT_GYMNASIUM, np.zeros(1), rows, layout.mode, rows.shape[0], layout.n_outputs,
-                   layout.real_outputs, int(steps), np.zeros(spec.episodes), spec.start == "random",
+                   layout.real_outputs, int(d.max_episode_steps), np.zeros(spec.episodes), spec.start == "random",
                    spec=spec, layout=layout, success_return=math.inf if threshold is None else float(threshold),
-                   episodes=spec.episodes, nondeterministic=bool(getattr(env_spec, "nondeterministic", False)))
+                   episodes=spec.episodes, nondeterministic=d.nondeterministic)
 
 
 Spec = GymnasiumSpec      # the [plant] model of this module (plants/interface.py)

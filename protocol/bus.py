@@ -21,6 +21,7 @@ class BusOptions:
     config_file: str | None = None          # a Zenoh JSON5 file (TLS, user/password, access control)
     lease_ms: int = 2000
     extra: dict = field(default_factory=dict)
+    insecure: bool = False                  # accept listening beyond loopback without TLS and authentication
 
     def overrides(self) -> dict[str, str]:
         """Zenoh config keys -> JSON5 values applied on top of the file (or of the defaults)."""

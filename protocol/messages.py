@@ -152,6 +152,9 @@ class StatusReply(_Message):
 
     type: Literal["status_reply"] = "status_reply"
     experiments: list[ExperimentStatus]
+    refused_results: Count = Field(0, description="results dropped since the coordinator started: not from their "
+                                                  "batch's lease holder (another worker id, an unknown batch)")
+    bad_messages: Count = Field(0, description="undecodable or invalid messages since the coordinator started")
 
 
 # --------------------------------------------------------------------------------------------- workers

@@ -15,7 +15,7 @@ from pydantic import Field, model_validator
 
 from plants.acrobot import AcrobotSpec
 from plants.cartpole import PoleSpec
-from plants.gymnasium_plant import GymnasiumSpec
+from plants.gymnasium_plant import GymnasiumSpec, described
 from plants.mountain_car import MountainCarSpec
 from plants.patterns import PatternSpec
 from plants.pendulum import PendulumSpec
@@ -23,7 +23,7 @@ from plants.pi import PiSpec
 from plants.registry import plant_specs
 from plants.spec_base import FrozenSpec
 
-__all__ = ["ExperimentSpec", "load_spec", "parse_spec", "with_assignments", "PlantSpec", "ModelSpec", "SearchSpec",
+__all__ = ["ExperimentSpec", "load_spec", "parse_spec", "with_assignments", "with_environment", "needs_environment", "PlantSpec", "ModelSpec", "SearchSpec",
            "Budget", "AcrobotSpec", "GymnasiumSpec", "MountainCarSpec", "PatternSpec", "PendulumSpec", "PiSpec",
            "PoleSpec"]
 
@@ -240,6 +240,23 @@ class ExperimentSpec(FrozenSpec):
 def parse_spec(data: dict) -> ExperimentSpec:
     """Validate a mapping; raises pydantic.ValidationError naming the offending field."""
     return ExperimentSpec.model_validate(data)
+
+
+def with_environment(spec: ExperimentSpec) -> ExperimentSpec:
+    """``spec`` with its plant's environment made and described where the spec is written (the submitting
+    client, ``grn run``): a gymnasium plant's spaces are checked here, and the coordinator needs no Gymnasium.
+    ValueError in one line starting with the field when the environment cannot be made or mapped."""
+    if isinstance(spec.plant, GymnasiumSpec) and spec.plant.environment is None:
+        return spec.model_copy(update={"plant": described(spec.plant)})
+    return spec
+
+
+def needs_environment(spec: ExperimentSpec) -> str | None:
+    """Why the coordinator cannot take ``spec`` as it is (a gymnasium plant the submitter did not describe)."""
+    if isinstance(spec.plant, GymnasiumSpec) and spec.plant.environment is None:
+        return ("plant.environment: missing: the submitting client describes the environment it made "
+                "(grn submit and Client.submit do; a coordinator makes no environment)")
+    return None
 
 
 def load_spec(path: str | Path, assignments: Iterable[str] = ()) -> ExperimentSpec:

@@ -243,9 +243,9 @@ def test_wrong_length_unknown_id_and_wrong_worker_are_rejected_and_change_nothin
     unknown = d.complete("0" * 32, "A", f, s, t, r)
     assert not unknown.accepted and "unknown batch id" in unknown.reason and unknown.key is None
     other = d.complete(a.batch_id, "B", f, s, t, r)
-    assert not other.accepted and "leased to 'A'" in other.reason
+    assert not other.accepted and other.foreign and "leased to another worker, not to 'B'" in other.reason
     assert (d.queued_rows, d.outstanding) == before and d.completed == 0
-    assert d.rejected_invalid == 7 and d.rejected_stale == 1 and d.rejected_duplicates == 0
+    assert d.rejected_invalid == 7 and d.rejected_foreign == 1 and d.rejected_duplicates == 0
     out = d.complete(a.batch_id, "A", f, s, t, None)   # reasons omitted: all None
     assert out.accepted and out.finished.reasons == (None,) * 4
 
@@ -482,7 +482,8 @@ def test_random_interleavings_finish_every_item_exactly_once(n_workers, max_batc
     c = d.counters
     assert c["issued"] == len(leases) and c["completed"] == n_accepted
     assert c["finished_items"] == len(items) - len(cancelled) and c["cancelled_items"] == len(cancelled)
-    assert c["rejected_duplicates"] + c["rejected_stale"] + c["rejected_invalid"] == n_rejected
+    assert (c["rejected_duplicates"] + c["rejected_stale"] + c["rejected_invalid"] + c["rejected_foreign"]
+            == n_rejected)
     assert c["reissued"] == sum(l.reissue for l in leases.values())
 
 

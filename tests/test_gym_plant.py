@@ -18,6 +18,7 @@ from grn.errors import SpecError  # noqa: E402
 from grn.spec_input import as_spec  # noqa: E402
 from plants.gymnasium_plant import (GYM_ARGMAX, GYM_BANG_BANG, GYM_BOX, STATUS_ENV_ERROR, GymTask,  # noqa: E402
                                     action_layout, observation_rows)
+from plants import gymnasium_env  # noqa: E402
 from plants.kinds import STATUS_NAN  # noqa: E402
 from protocol.spec import load_spec  # noqa: E402
 from workers.evaluate import evaluate  # noqa: E402
@@ -27,6 +28,12 @@ from workers.setup import setup  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 CARTPOLE = ROOT / "examples" / "gymnasium" / "cartpole.toml"
 MODULE = __name__   # environments below are named "<this module>:Class" (module:Class entry points)
+
+
+@pytest.fixture(autouse=True)
+def _allow_this_module(monkeypatch):
+    """This host's operator allows specs to import this module (as `--allow-import test_gym_plant` would)."""
+    monkeypatch.setattr(gymnasium_env, "_allowed", gymnasium_env.allowed_imports() | {MODULE, "no_such_module"})
 
 
 class _Toy(gym.Env):

@@ -21,6 +21,7 @@ import uuid
 import numpy as np
 import zenoh
 
+from plants.gymnasium_plant import GymTask
 from plants.kinds import STATUS_REFUSED
 from plants.registry import evaluation_seeds
 from protocol import codec
@@ -49,7 +50,10 @@ class _Setups:
         key = hashlib.sha256(json.dumps([plant, model], sort_keys=True).encode()).hexdigest()
         if key not in self._cache:
             spec = ExperimentSpec.model_validate({"plant": plant, "model": model})
-            self._cache[key] = setup(spec)
+            task, built = setup(spec)
+            if isinstance(task, GymTask):
+                task.verify()   # this host's environment is the one the submitter described
+            self._cache[key] = task, built
             if len(self._cache) > 64:
                 self._cache.pop(next(iter(self._cache)))
         return self._cache[key]
