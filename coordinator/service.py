@@ -825,7 +825,8 @@ def _notify(event: threading.Event) -> None:
 
 def describe_endpoints(opts: BusOptions) -> str:
     """``listening on A, connecting to B`` for a start-up line (what the user passed, or the loopback default)."""
-    parts = [f"listening on {', '.join(opts.listen)}" if opts.listen else "listening on loopback only"]
+    parts = [f"listening on {', '.join(opts.listen)}" if opts.listen else
+             "listening nowhere" if opts.mode == "client" else "listening on loopback only"]
     if opts.connect:
         parts.append(f"connecting to {', '.join(opts.connect)}")
     if opts.config_file:

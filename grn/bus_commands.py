@@ -14,10 +14,12 @@ import signal
 import sys
 import threading
 
+import zenoh
 from rich.console import Console
 
 from grn import site
 from grn.client import Client, ClientError
+from grn.errors import without_source_location
 from grn.live_view import follow
 from grn.specfile import spec_from_file
 from protocol.bus import DEFAULT_ENDPOINT, BusOptions
@@ -110,34 +112,47 @@ def _namespace(text: str) -> str:
 
 
 def bus_options(args: argparse.Namespace, *, serves: bool, mode: str = "peer") -> BusOptions:
-    """The command's :class:`BusOptions` from its flags."""
+    """The command's :class:`BusOptions` from its flags (with ``--site``: its role's config and TLS files, the
+    site's router as the default endpoint, client mode for everything but the router). Refuses, in one line
+    (:class:`ExposureError`), a session that would listen beyond loopback without TLS and authentication."""
+    site_dir, role = getattr(args, "site", None), getattr(args, "role", "client")
+    if site_dir:
+        return _site_options(args, site_dir, role)
     connect, listen = tuple(args.connect), tuple(args.listen)
     if serves and not listen and (mode == "router" or not connect):
         listen = (DEFAULT_ENDPOINT,)   # a router always serves; a coordinator that connects listens on loopback only
     if not serves and not connect and not listen:
         connect = (DEFAULT_ENDPOINT,)
-    site_dir, role = getattr(args, "site", None), getattr(args, "role", "client")
-    if args.mode is None and (not serves or (site_dir and role != "router")):
+    if args.mode is None and not serves:
         # zenoh peers exchange data only over links they open to each other, never through a router: a worker
-        # or client that reaches the bus through a router must be a client of it (on a site, so does the
-        # coordinator: the router enforces every role's rights)
+        # or client that reaches the bus through a router must be a client of it
         mode = "client"
-    config_file = args.zenoh_config
-    if site_dir:
-        if args.zenoh_config:
-            raise ExposureError("--site and --zenoh-config both give the Zenoh config: pass one")
-        try:
-            config_file = str(site.role_config(site_dir, role, getattr(args, "site_name", None)))
-        except ValueError as exc:   # a role or name this site has no files for: one line
-            print(f"--site: {exc}", file=sys.stderr)
-            raise SystemExit(2) from None
-        where = site.load_site(site_dir)
-        if not args.connect and role != "router":
-            connect = (where.endpoint,)
-        if role == "router" and not args.listen:
-            listen = (f"tls/0.0.0.0:{where.port}",)
-    opts = BusOptions(mode=args.mode or mode, connect=connect, listen=listen, namespace=args.namespace,
-                      config_file=config_file, insecure=getattr(args, "insecure", False))
+    return _checked(BusOptions(mode=args.mode or mode, connect=connect, listen=listen, namespace=args.namespace,
+                               config_file=args.zenoh_config, insecure=getattr(args, "insecure", False)))
+
+
+def _site_options(args: argparse.Namespace, site_dir: str, role: str) -> BusOptions:
+    """A site's session: the router listens on the site's TLS port; every other role connects to it as a Zenoh
+    client (the router enforces every role's rights) and listens nowhere."""
+    if args.zenoh_config:
+        raise ExposureError("--site and --zenoh-config both give the Zenoh config: pass one")
+    name = getattr(args, "site_name", None)
+    try:
+        config_file = str(site.role_config(site_dir, role, name))
+    except ValueError as exc:   # a role or name this site has no files for: one line
+        print(f"--site: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
+    where = site.load_site(site_dir)
+    router = role == "router"
+    connect = tuple(args.connect) or (() if router else (where.endpoint,))
+    listen = tuple(args.listen) or ((f"tls/0.0.0.0:{where.port}",) if router else ())
+    return _checked(BusOptions(mode=args.mode or ("router" if router else "client"), connect=connect, listen=listen,
+                               namespace=args.namespace, config_file=config_file,
+                               insecure=getattr(args, "insecure", False),
+                               extra=site.tls_paths(site_dir, role, name)))
+
+
+def _checked(opts: BusOptions) -> BusOptions:
     check_exposure(zenoh_config(opts), opts.insecure)   # refused here, in one line, before any process starts
     return opts
 
@@ -158,7 +173,12 @@ def _wait_for_signal() -> None:
 
 def cmd_router(args: argparse.Namespace) -> int:
     opts = bus_options(args, serves=True, mode="router")
-    with open_session(opts):
+    try:
+        session = open_session(opts)
+    except zenoh.ZError as exc:   # the port is taken, a certificate file is missing ...: one line
+        print(f"router: cannot start: {without_source_location(str(exc))}", file=sys.stderr)
+        return 2
+    with session:
         print(f"router: listening on {', '.join(opts.listen)}"
               f"{'; connecting to ' + ', '.join(opts.connect) if opts.connect else ''}", file=sys.stderr, flush=True)
         _wait_for_signal()
@@ -227,15 +247,25 @@ def watch(client: Client, eid: str, *, as_json: bool) -> dict | None:
     return follow(client, eid, console=console, live=console.is_terminal)
 
 
+def failure_of(client: Client, eid: str) -> str | None:
+    """The coordinator's one line on why ``eid`` failed (None if it does not say)."""
+    try:
+        client.summary(eid, wait_s=0)
+    except ClientError as exc:
+        return str(exc) if exc.code == "experiment_failed" else None
+    return None
+
+
 def cmd_watch(args: argparse.Namespace) -> int:
     try:
         with client_for(args) as c:
             summary = watch(c, args.experiment, as_json=args.json)
+            reason = None if summary is not None else failure_of(c, args.experiment)
     except ClientError as exc:
         print(str(exc), file=sys.stderr)
         return 2
     if summary is None:
-        print(f"experiment {args.experiment} failed (see the coordinator's log)", file=sys.stderr)
+        print(reason or f"experiment {args.experiment} failed (see the coordinator's log)", file=sys.stderr)
         return 1
     _print_summary(summary, args.json)
     return 0

@@ -424,8 +424,9 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--out", metavar="FILE", help="write here instead of stdout")
     ex.set_defaults(func=cmd_export)
 
-    from grn import proteins_cli
+    from grn import proteins_cli, site_cli
     proteins_cli.add_commands(sub)
+    site_cli.add_commands(sub)
 
     ro = sub.add_parser("router", help="a Zenoh router (no zenohd is packaged; this is one)")
     bus.add_bus_flags(ro, serves=True, role="router")

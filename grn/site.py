@@ -36,7 +36,7 @@ from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 __all__ = ["Site", "Issued", "ROLES", "ISSUABLE_ROLES", "DEFAULT_PORT", "init_site", "issue", "load_site",
-           "role_config", "access_control"]
+           "role_config", "tls_paths", "access_control"]
 
 ROLES = ("router", "coordinator", "worker", "client")
 ISSUABLE_ROLES = ("worker", "client")      # the roles `issue` makes further certificates for
@@ -128,14 +128,14 @@ def init_site(directory: Path, router_hosts: list[str], *, days: int = 825, port
     """
     directory = Path(directory)
     hosts = _hosts(router_hosts)
-    if not 1 <= int(port) <= 65535:
-        raise ValueError(f"port must be 1-65535; got {port!r}")
+    if not isinstance(port, int) or isinstance(port, bool) or not 1 <= port <= 65535:
+        raise ValueError(f"port must be a whole number 1-65535; got {port!r}")
     _check_days(days)
     if directory.exists() and (not directory.is_dir() or any(directory.iterdir())):
         raise ValueError(f"{directory} is not an empty directory; a site is made in a new or empty one")
     directory.mkdir(mode=0o700, parents=True, exist_ok=True)
     directory = directory.resolve()
-    site = Site(directory, hosts, int(port))
+    site = Site(directory, hosts, port)
 
     ca_key = ec.generate_private_key(ec.SECP256R1())
     ca = _ca_certificate(ca_key, days)
@@ -219,6 +219,16 @@ def role_config(directory: Path, role: str, name: str | None = None) -> Path:
     if not path.is_file():
         raise ValueError(f"site {site.directory} has no {path.name}")
     return path
+
+
+def tls_paths(directory: Path, role: str, name: str | None = None) -> dict[str, str]:
+    """Zenoh config keys -> the role's TLS files in ``directory`` as it is found now: applied over the config
+    file, so that a site directory copied to another path or host works as it is."""
+    d, stem = Path(directory).resolve(), _stem(role, name)
+    side = "listen" if role == "router" else "connect"
+    return {"transport/link/tls/root_ca_certificate": str(d / "ca.pem"),
+            f"transport/link/tls/{side}_certificate": str(d / f"{stem}-cert.pem"),
+            f"transport/link/tls/{side}_private_key": str(d / f"{stem}-key.pem")}
 
 
 def access_control(common_names: dict[str, list[str]]) -> dict:

@@ -154,8 +154,8 @@ def test_no_process_listens_beyond_loopback_unless_told(bus):
     # a whole `grn run` with its private coordinator and workers, and a router with no flags at all
     run = _grn("run", str(spec), "--workers", "1", "--db", str(bus.dir / "run.sqlite"), cwd=bus.dir, env=_env(bus))
     plain = bus.start("plain-router", "router")     # no flags at all: the default endpoint
-    # the positive control: a router told to listen on every interface does so
-    told = bus.start("router-told", "router", "--listen", f"tcp/0.0.0.0:{open_port}")
+    # the positive control: a router told to listen on every interface, accepting an open network, does so
+    told = bus.start("router-told", "router", "--listen", f"tcp/0.0.0.0:{open_port}", "--insecure")
     try:
         procs = [psutil.Process(p.pid) for p in (router, coordinator, worker, watcher, plain, told)]
         procs.append(psutil.Process(run.pid))
