@@ -1,5 +1,7 @@
-# grn-control on one Docker host: a Zenoh router, the coordinator (its SQLite store in a volume) and workers.
+# grn-control on one Docker host: a Zenoh router, the coordinator (its SQLite store in a volume) and workers, on
+# a site made first (mutual TLS, each role's rights enforced by the router; compose/site is mounted read-only):
 #
+#   grn site init compose/site --router-host router --router-host localhost
 #   docker compose -f compose/docker-compose.yml up -d --build --scale worker=8
 #
 # Written in JSON, which is YAML, so that tests/test_compose.py reads it without PyYAML (only these
@@ -14,8 +16,9 @@
     "router": {
       "build": {"context": "..", "dockerfile": "compose/Dockerfile"},
       "image": "grn-control:latest",
-      "command": ["router", "--listen", "tcp/0.0.0.0:7447"],
+      "command": ["router", "--site", "/site"],
       "ports": ["7447:7447"],
+      "volumes": ["./site:/site:ro"],
       "healthcheck": {
         "test": ["CMD", "python", "-c", "import socket; socket.create_connection(('127.0.0.1', 7447), 2)"],
         "interval": "5s", "timeout": "5s", "start_period": "30s", "retries": 3
@@ -25,13 +28,12 @@
     "coordinator": {
       "build": {"context": "..", "dockerfile": "compose/Dockerfile"},
       "image": "grn-control:latest",
-      "command": ["coordinator", "--mode", "client", "--connect", "tcp/router:7447",
-                  "--db", "/data/grn.sqlite", "--lease", "30"],
+      "command": ["coordinator", "--site", "/site", "--db", "/data/grn.sqlite", "--lease", "30"],
       "environment": {"GRN_NAMESPACE": "${GRN_NAMESPACE:-default}"},
-      "volumes": ["grn-data:/data"],
+      "volumes": ["grn-data:/data", "./site:/site:ro"],
       "depends_on": {"router": {"condition": "service_healthy"}},
       "healthcheck": {
-        "test": ["CMD", "grn", "status", "--mode", "client", "--connect", "tcp/router:7447"],
+        "test": ["CMD", "grn", "status", "--site", "/site"],
         "interval": "30s", "timeout": "15s", "start_period": "20s", "retries": 3
       },
       "stop_grace_period": "30s",
@@ -40,8 +42,9 @@
     "worker": {
       "build": {"context": "..", "dockerfile": "compose/Dockerfile"},
       "image": "grn-control:latest",
-      "command": ["worker", "--mode", "client", "--connect", "tcp/router:7447", "--jobs", "1"],
+      "command": ["worker", "--site", "/site", "--jobs", "1"],
       "environment": {"GRN_NAMESPACE": "${GRN_NAMESPACE:-default}"},
+      "volumes": ["./site:/site:ro"],
       "depends_on": {"router": {"condition": "service_healthy"}},
       "restart": "unless-stopped"
     }

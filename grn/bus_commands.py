@@ -33,7 +33,7 @@ def add_bus_flags(p: argparse.ArgumentParser, *, serves: bool, waits: bool = Tru
     """The shared bus flags. ``serves``: the command listens by default (router, coordinator); ``waits``: it
     waits ``--timeout`` seconds for a coordinator; ``role``: its files in a ``--site`` directory."""
     g = p.add_argument_group("bus (every process listens only where told: loopback unless --listen)")
-    g.add_argument("--site", metavar="DIR", type=_site_dir,
+    g.add_argument("--site", metavar="DIR",
                    help=f"a site from `grn site init`: mutual TLS and access control with the {role} role's "
                         "certificate and Zenoh config (default connect: the site's router)")
     g.add_argument("--role", choices=site.ROLES, default=role,
@@ -73,15 +73,6 @@ def _endpoint(text: str) -> str:
     if not _ENDPOINT.match(text):
         raise argparse.ArgumentTypeError(f"{text!r} is not a Zenoh endpoint (expected PROTOCOL/ADDRESS, "
                                          f"e.g. {DEFAULT_ENDPOINT})")
-    return text
-
-
-def _site_dir(text: str) -> str:
-    """``--site``'s type: a directory made by ``grn site init``."""
-    try:
-        site.load_site(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
     return text
 
 
@@ -137,12 +128,12 @@ def _site_options(args: argparse.Namespace, site_dir: str, role: str) -> BusOpti
     if args.zenoh_config:
         raise ExposureError("--site and --zenoh-config both give the Zenoh config: pass one")
     name = getattr(args, "site_name", None)
-    try:
+    try:   # not a site, or a role or name this site has no files for: one line
         config_file = str(site.role_config(site_dir, role, name))
-    except ValueError as exc:   # a role or name this site has no files for: one line
+        where = site.load_site(site_dir)
+    except ValueError as exc:
         print(f"--site: {exc}", file=sys.stderr)
         raise SystemExit(2) from None
-    where = site.load_site(site_dir)
     router = role == "router"
     connect = tuple(args.connect) or (() if router else (where.endpoint,))
     listen = tuple(args.listen) or ((f"tls/0.0.0.0:{where.port}",) if router else ())

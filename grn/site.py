@@ -1,8 +1,8 @@
 """A grn "site": the CA, certificates and Zenoh configs of a mutual-TLS bus whose router enforces each role's rights.
 
-    site = init_site(Path("site"), ["bus.example.org", "10.0.0.5"])     # grn site init site bus.example.org ...
-    issue(Path("site"), "worker", "gpu1")                                # grn site issue site worker gpu1
-    role_config(Path("site"), "worker", "gpu1")                          # -> site/zenoh-worker-gpu1.json5
+    site = init_site(Path("site"), ["bus.example.org", "10.0.0.5"])   # grn site init site --router-host ...
+    issue(Path("site"), "worker", "gpu1")                              # grn site issue site worker gpu1
+    role_config(Path("site"), "worker", "gpu1")                        # -> site/zenoh-worker-gpu1.json5
 
 Everything connects to the router in Zenoh client mode over ``tls/HOST:PORT`` and shows a certificate of the
 site's CA (a connection without one, or with one of another CA, fails the TLS handshake). The router's
@@ -199,7 +199,7 @@ def load_site(directory: Path) -> Site:
         return Site(directory, tuple(data["router_hosts"]), int(data["port"]), issued)
     except (OSError, ValueError, KeyError, TypeError, AttributeError):
         raise ValueError(f"{directory} is not a grn site (no valid {MANIFEST}; make one with "
-                         f"`grn site init DIR HOST...`)") from None
+                         f"`grn site init DIR --router-host HOST`)") from None
 
 
 def role_config(directory: Path, role: str, name: str | None = None) -> Path:

@@ -18,6 +18,7 @@ from grn.cli import build_parser
 ROOT = Path(__file__).resolve().parents[1]
 COMPOSE = ROOT / "compose"
 ROUTER_PORT = 7447
+SITE = "/site"   # where every service mounts compose/site (made by `grn site init compose/site ...`) read-only
 
 
 def load_compose(path: Path = COMPOSE / "docker-compose.yml") -> dict:
@@ -63,21 +64,24 @@ def test_each_command_is_a_grn_command_line(compose, name):
     assert args.func.__name__ == f"cmd_{name}"
 
 
-def test_the_router_listens_on_the_published_port(compose):
+def test_the_router_serves_the_site_on_the_published_port(compose):
     router = compose["services"]["router"]
     args = parse(command(router))
-    assert args.listen == [f"tcp/0.0.0.0:{ROUTER_PORT}"] and not args.connect
+    assert args.site == SITE and args.role == "router" and not args.listen and not args.connect
     assert f"{ROUTER_PORT}:{ROUTER_PORT}" in router["ports"]
+    assert f"./site:{SITE}:ro" in router["volumes"]
 
 
 @pytest.mark.parametrize("name", ["coordinator", "worker"])
-def test_coordinator_and_workers_reach_only_the_router_in_client_mode(compose, name):
-    args = parse(command(compose["services"][name]))
-    assert args.connect == [f"tcp/router:{ROUTER_PORT}"] and not args.listen
-    assert args.mode == "client"
+def test_coordinator_and_workers_reach_only_the_router_with_their_roles_certificate(compose, name):
+    service = compose["services"][name]
+    args = parse(command(service))
+    # on a site: the role's certificate, client mode, the site's router (tls/router:7447), no listener
+    assert args.site == SITE and args.role == name and not args.listen and not args.connect and not args.insecure
+    assert f"./site:{SITE}:ro" in service["volumes"]
     # started once the router accepts connections: a coordinator's client-mode session that finds no router
     # fails to open (a worker's retries)
-    assert compose["services"][name]["depends_on"]["router"]["condition"] == "service_healthy"
+    assert service["depends_on"]["router"]["condition"] == "service_healthy"
     assert compose["services"]["router"]["healthcheck"]["test"][0] == "CMD"
 
 
@@ -134,7 +138,7 @@ def test_the_worker_is_scalable(compose):
     assert "container_name" not in worker
     assert "hostname" not in worker
     assert not worker.get("ports"), "a fixed host port cannot be bound by more than one replica"
-    assert not worker.get("volumes"), "workers are stateless"
+    assert worker.get("volumes") == [f"./site:{SITE}:ro"], "workers are stateless: only the site, read-only"
     assert parse(command(worker)).jobs == 1, "one process per container: scale with --scale worker=N"
 
 
@@ -151,7 +155,7 @@ def test_the_health_check_is_a_grn_status(compose):
     test = compose["services"]["coordinator"]["healthcheck"]["test"]
     assert test[:2] == ["CMD", "grn"]
     args = parse(test[2:])
-    assert args.command == "status" and args.mode == "client" and args.connect == [f"tcp/router:{ROUTER_PORT}"]
+    assert args.command == "status" and args.site == SITE and args.role == "client"
 
 
 def test_namespaces_come_from_the_environment(compose):
@@ -193,11 +197,9 @@ def test_dockerfile_builds_the_package_with_grn_as_entrypoint():
 def test_readme_explains_scaling_other_hosts_and_security():
     text = (COMPOSE / "README.md").read_text()
     assert "docker compose up --scale worker=8" in text
-    assert re.search(r"grn worker --mode client --connect tcp/ROUTER:7447", text)
-    assert re.search(r"grn router --listen tcp/0\.0\.0\.0:7447", text)
-    assert "--zenoh-config" in text and "tls/" in text
-    for f in ("zenoh-router.json5", "zenoh-peer.json5"):
-        assert f in text and (COMPOSE / f).exists()
+    assert "grn site init compose/site --router-host router --router-host localhost" in text
+    assert re.search(r"grn worker --site \S+", text) and "grn site issue" in text and "--insecure" in text
+    assert "docs/security.md" in text
     # every grn command line shown in the README parses
     for line in text.splitlines():
         m = re.match(r"\s{4,}(grn \S.*)", line)
@@ -205,18 +207,4 @@ def test_readme_explains_scaling_other_hosts_and_security():
             continue
         argv = shlex.split(m.group(1).split("  #")[0])[1:]
         argv = [a.replace("EXP", "exp-1").replace("SPEC.toml", "spec.toml") for a in argv]
-        # --zenoh-config must name a readable file: the README's container paths stand for the files in compose/
-        argv = [str(COMPOSE / Path(a).name) if a.endswith(".json5") else a for a in argv]
         parse(argv)
-
-
-def test_json5_files_name_the_settings_the_readme_describes():
-    router = (COMPOSE / "zenoh-router.json5").read_text()
-    peer = (COMPOSE / "zenoh-peer.json5").read_text()
-    for key in ("listen_private_key", "listen_certificate", "root_ca_certificate", "dictionary_file"):
-        assert key in router
-    for key in ("root_ca_certificate", "user", "password"):
-        assert key in peer
-    # grn owns these: a mode or endpoints in the files would be silently overridden by the flags
-    for text in (router, peer):
-        assert not re.search(r"^\s*(mode|connect)\s*:", text, re.M)

@@ -433,23 +433,21 @@ def reference(tmp_path_factory) -> Reference:
 # ------------------------------------------------------------------------------------------------ compose
 
 
-def compose_argv(service: str, router_port: int, db: Path | None = None) -> list[str]:
-    """The compose file's command of ``service``, wired to a router on 127.0.0.1:``router_port``."""
-    from tests.test_compose import command, load_compose
-    argv = command(load_compose()["services"][service])
-    out = []
-    for a in argv:
-        a = a.replace("tcp/router:7447", endpoint(router_port)).replace("tcp/0.0.0.0:7447", endpoint(router_port))
-        if db is not None:
-            a = a.replace("/data/grn.sqlite", str(db))
-        out.append(a)
-    return out
+def compose_argv(service: str, router_port: int, site_dir: Path, db: Path | None = None) -> list[str]:
+    """The compose file's command of ``service``, on the site ``site_dir`` (mounted at /site there) and wired to a
+    router on 127.0.0.1:``router_port``."""
+    from tests.test_compose import SITE, command, load_compose
+    argv = [a.replace(SITE, str(site_dir)) for a in command(load_compose()["services"][service])]
+    if db is not None:
+        argv = [a.replace("/data/grn.sqlite", str(db)) for a in argv]
+    where = ["--listen", f"tls/127.0.0.1:{router_port}"] if service == "router" else \
+        ["--connect", f"tls/localhost:{router_port}"]
+    return argv + where
 
 
-def json5_for(name: str, certs: Path, out: Path, **replace: str) -> Path:
-    """compose/``name`` with its /certs/ paths pointed at ``certs`` (and any other text replaced)."""
-    text = (REPO / "compose" / name).read_text().replace("/certs/", f"{certs}/")
-    for old, new in replace.items():
-        text = text.replace(old, new)
-    out.write_text(text)
-    return out
+def make_site(directory: Path, port: int) -> Path:
+    """``grn site init DIR --router-host localhost --port PORT`` (the product's own command)."""
+    res = subprocess.run([sys.executable, "-m", "grn.cli", "site", "init", str(directory), "--router-host",
+                          "localhost", "--port", str(port)], capture_output=True, text=True, cwd=REPO, timeout=60)
+    assert res.returncode == 0, res.stderr
+    return directory

@@ -2,8 +2,8 @@
 
 Every experiment test runs the reference spec over the bus and checks the ``runs`` of ``grn watch --json``'s
 summary are those of the in-process run, field for field, whatever happens on the way: more workers, killed
-or hung workers, a killed and restarted coordinator, a worker joining late, the compose file's router
-topology, TLS with user/password.
+or hung workers, a killed and restarted coordinator, a worker joining late, the compose file's commands on a
+site (mutual TLS, each role's rights enforced by the router).
 """
 from __future__ import annotations
 
@@ -14,8 +14,7 @@ import time
 
 import pytest
 
-from tests.integration.certificates import make_certificates
-from tests.integration.conftest import (compose_argv, endpoint, free_ports, json5_for, query_store, store_evaluations,
+from tests.integration.conftest import (compose_argv, endpoint, free_ports, make_site, query_store, store_evaluations,
                                         store_status, wait_for)
 
 pytestmark = pytest.mark.integration
@@ -232,62 +231,33 @@ def test_a_worker_joining_mid_experiment_is_given_work(bus, reference):
 
 
 @pytest.mark.slow
-def test_router_topology_with_the_compose_files_commands(bus, reference):
-    """router, coordinator and workers run the compose file's own commands (router address -> 127.0.0.1);
-    clients connect to the router as compose/README.md says. Nothing listens but the router."""
+def test_the_compose_files_commands_on_a_site_give_the_in_process_result(bus, reference):
+    """router, coordinator and workers run the compose file's own commands on a site from `grn site init`
+    (mounted at /site there; the router on 127.0.0.1); clients use the site's client certificate, as
+    compose/README.md says. Mutual TLS and the router's access control change no result."""
     (router_port,) = free_ports(1)
+    site = make_site(bus.dir / "site", router_port)
     db = bus.dir / "coordinator.sqlite"
-    bus.wait_listening(bus.start("router", *compose_argv("router", router_port)))
-    coordinator = bus.start("coordinator", *compose_argv("coordinator", router_port, db))
-    assert "--listen" not in coordinator.argv and "--connect" in coordinator.argv
-    bus.start("worker", *compose_argv("worker", router_port))
-    bus.start("worker", *compose_argv("worker", router_port))
-    client = ("--mode", "client")
-    bus.wait_status(router_port, *client)
-    eid = bus.submit(router_port, reference.spec, *client)
-    summary = bus.watch(router_port, eid, *client)
+    bus.wait_listening(bus.start("router", *compose_argv("router", router_port, site)))
+    coordinator = bus.start("coordinator", *compose_argv("coordinator", router_port, site, db))
+    assert "--listen" not in coordinator.argv and "--site" in coordinator.argv
+    bus.start("worker", *compose_argv("worker", router_port, site))
+    bus.start("worker", *compose_argv("worker", router_port, site))
+    target, client = f"tls/localhost:{router_port}", ("--site", str(site))
+    bus.wait_status(target, *client)
+    eid = bus.submit(target, reference.spec, *client)
+    summary = bus.watch(target, eid, *client)
     assert summary["runs"] == reference.runs
     check_store(db, reference, eid)
-    res = bus.grn("status", eid, "--connect", endpoint(router_port), *client)
+    res = bus.grn("status", eid, "--connect", target, *client)
     assert res.returncode == 0, res.stderr
     fields = res.stdout.strip().split("\t")
     assert fields[:3] == [eid, "done", "runs 4/4"]
     assert f"evaluations {sum(reference.evaluations.values())}" in fields
-
-
-@pytest.mark.slow
-def test_tls_and_password_with_the_compose_json5_files(bus):
-    """compose/zenoh-router.json5 and zenoh-peer.json5 as compose/README.md uses them: a TLS router checking
-    user/password; coordinator, worker and clients in client mode. A wrong password and plain TCP see nothing."""
-    from coordinator.experiment import run_one
-    from protocol.spec import load_spec
-    from workers.evaluate import evaluate
-
-    certs = make_certificates(bus.dir / "certs")
-    router_cfg = json5_for("zenoh-router.json5", certs, bus.dir / "router.json5")
-    peer_cfg = json5_for("zenoh-peer.json5", certs, bus.dir / "peer.json5")
-    wrong_cfg = json5_for("zenoh-peer.json5", certs, bus.dir / "wrong.json5", **{'"change-me"': '"wrong"'})
-    spec = bus.dir / "small.toml"
-    spec.write_text('title = "tls"\nruns = 1\nseed = 5\n[plant]\nname = "single-pole"\n[model]\nname = "imro"\n'
-                    '[budget]\nevaluations = 200\n')
-    (port,) = free_ports(1)
-    tls = f"tls/localhost:{port}"
-    client = ("--mode", "client", "--zenoh-config", str(peer_cfg))
-    bus.wait_listening(bus.start("router", "router", "--listen", f"tls/127.0.0.1:{port}", "--zenoh-config",
-                                 str(router_cfg)))
-    bus.start("coordinator", "coordinator", "--connect", tls, *client, "--db", str(bus.dir / "c.sqlite"))
-    bus.start("worker", "worker", "--connect", tls, *client, "--jobs", "1")
-    bus.wait_status(tls, *client)
-    eid = bus.submit(tls, spec, *client)
-    summary = bus.watch(tls, eid, *client, timeout=60)
-    want = run_one(load_spec(spec), 0, evaluate).summary()
-    assert summary["runs"] == [json.loads(json.dumps(want))]
-
-    for name, target, flags in (("wrong password", tls, ("--mode", "client", "--zenoh-config", str(wrong_cfg))),
-                                ("plain TCP", endpoint(port), ("--mode", "client")),
-                                ("plain TCP, peer mode", endpoint(port), ())):
-        res = bus.grn("status", eid, "--connect", target, *flags, "--timeout", "3", timeout=30)
-        assert res.returncode != 0 and eid not in res.stdout, (name, res)
+    # plain TCP to the TLS port, and TLS without a certificate, reach no coordinator
+    for flags in (("--connect", endpoint(router_port)), ("--connect", target, "--mode", "client")):
+        res = bus.grn("status", eid, *flags, "--timeout", "3", timeout=30)
+        assert res.returncode != 0 and eid not in res.stdout, (flags, res)
 
 
 def test_a_coordinator_behind_a_router_is_reached_without_direct_links(bus):
