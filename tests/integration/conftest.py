@@ -218,8 +218,11 @@ class Bus:
         self.env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO), os.environ.get("PYTHONPATH")]))
 
     # ---- processes -------------------------------------------------------------------------------------
-    def start(self, name: str, command: str, *args: str) -> Proc:
+    def start(self, name: str, command: str, *args: str, host: str | None = None) -> Proc:
+        """``grn COMMAND ARGS`` in this test's namespace; ``host``: in that network namespace (:class:`Lan`)."""
         argv = [sys.executable, "-m", "grn.cli", command, *args, "--namespace", self.namespace]
+        if host is not None:
+            argv = ["ip", "netns", "exec", host, *argv]
         proc = Proc(self._unique(name), argv, self.dir, self.env)
         self.procs.append(proc)
         return proc
