@@ -65,7 +65,8 @@ class GymEnvironment(FrozenSpec):
     action_low: list[Bound] = Field(default_factory=list, max_length=_MAX_DIMS)
     action_high: list[Bound] = Field(default_factory=list, max_length=_MAX_DIMS)
     action_shape: list[Annotated[int, Field(ge=1, le=_MAX_DIMS)]] = Field(default_factory=list, max_length=8)
-    action_dtype: Literal["float16", "float32", "float64"] = "float32"
+    action_dtype: Literal["float16", "float32", "float64", "int8", "int16", "int32", "int64", "uint8", "uint16",
+                          "uint32", "uint64"] = "float32"
     max_episode_steps: int = Field(gt=0, le=10**8)
     reward_threshold: Bound | None = None
     nondeterministic: bool = False
