@@ -288,15 +288,20 @@ EXAMPLES = {
     "grn proteins show": "grn proteins show fractal -0.7386,0.2633,0.9506\n"
                          "grn proteins show landscape 10,200,0,127,100,40 --png protein.png",
     "grn proteins stats": "grn proteins stats landscape --samples 10000 --json",
-    "grn router": "grn router --listen tcp/0.0.0.0:7447",
-    "grn coordinator": "grn coordinator                     # listens on tcp/127.0.0.1:7447\n"
-                       "grn coordinator --listen tcp/0.0.0.0:7447 --db results/shared.sqlite",
-    "grn worker": "grn worker                          # one process per core, to tcp/127.0.0.1:7447\n"
-                  "grn worker --connect tcp/coordinator-host:7447 --jobs 8",
+    "grn site": "grn site init site --router-host bus.lab.example,10.0.0.5\ngrn site issue site worker gpu1",
+    "grn site init": "grn site init site --router-host bus.lab.example --router-host 10.0.0.5 --port 7447",
+    "grn site issue": "grn site issue site worker gpu1      # then restart the router\n"
+                      "grn site issue site client alice",
+    "grn router": "grn router --site site                # tls/0.0.0.0:7447, the site's access control\n"
+                  "grn router                            # tcp/127.0.0.1:7447, this host only",
+    "grn coordinator": "grn coordinator --site site --db results/shared.sqlite\n"
+                       "grn coordinator                     # listens on tcp/127.0.0.1:7447",
+    "grn worker": "grn worker --site site --jobs 8\n"
+                  "grn worker                          # one process per core, to tcp/127.0.0.1:7447",
     "grn submit": "grn submit examples/imro-single-pole.toml --runs 10\n"
-                  "grn submit spec.toml --connect tcp/coordinator-host:7447",
-    "grn watch": "grn watch EXPERIMENT\ngrn watch EXPERIMENT --json --connect tcp/coordinator-host:7447",
-    "grn status": "grn status\ngrn status EXPERIMENT --connect tcp/coordinator-host:7447",
+                  "grn submit spec.toml --site site",
+    "grn watch": "grn watch EXPERIMENT\ngrn watch EXPERIMENT --json --site site",
+    "grn status": "grn status\ngrn status EXPERIMENT --site site",
     "grn reproduce": "grn reproduce --list\ngrn reproduce 6.2 --runs 10 --markdown table-6.2.md",
 }
 """Each command's examples, shown at the end of its ``--help``."""

@@ -14,7 +14,7 @@ def add_commands(sub) -> None:
     p = sub.add_parser("site", help="make a site: a CA, a certificate per role, mutual TLS and access control")
     actions = p.add_subparsers(dest="site_command", required=True, metavar="ACTION")
     init = actions.add_parser("init", help="a new site in DIR (new or empty)")
-    init.add_argument("directory", metavar="DIR")
+    init.add_argument("directory", metavar="DIR", help="where to write the site (a new or empty directory)")
     init.add_argument("--router-host", action="append", required=True, metavar="HOST[,HOST...]",
                       help="DNS names and IP addresses the router is reached at (its certificate's names; "
                            "repeatable); the others connect to the first")
@@ -22,8 +22,8 @@ def add_commands(sub) -> None:
     init.add_argument("--days", type=int, default=825, help="how long the certificates are valid")
     init.set_defaults(func=cmd_init)
     issue = actions.add_parser("issue", help="one more worker or client certificate (restart the router after)")
-    issue.add_argument("directory", metavar="DIR")
-    issue.add_argument("role", choices=site.ISSUABLE_ROLES)
+    issue.add_argument("directory", metavar="DIR", help="a site made by `grn site init`")
+    issue.add_argument("role", choices=site.ISSUABLE_ROLES, help="whose certificate: worker or client")
     issue.add_argument("name", help="a-z, 0-9, '-', '_': the certificate's common name is ROLE-NAME")
     issue.add_argument("--days", type=int, default=825, help="how long the certificate is valid")
     issue.set_defaults(func=cmd_issue)

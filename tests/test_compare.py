@@ -143,6 +143,7 @@ def test_grn_list_counts_stored_and_solved_runs(tmp_path, capsys):
     assert main(["--db", db, "list", "--json"]) == 0
     (row,) = json.loads(capsys.readouterr().out)
     assert row == {"experiment": eid, "status": "done", "title": "", "runs": 3, "stored": 3,
-                   "solved": sum(r.solved for r in runs), "results_versions": [RESULTS_VERSION]}
+                   "solved": sum(r.solved for r in runs), "results_versions": [RESULTS_VERSION],
+                   "reason": None}
     assert main(["--db", db, "list"]) == 0
     assert capsys.readouterr().out.startswith(f"{eid}\tdone\t3/3 runs\t")

@@ -82,7 +82,7 @@ def test_grn_run_on_the_canary_spec_runs_nothing_and_exits_2(tmp_path):
 
 def test_allow_imports_is_the_operators_setting_and_reaches_child_processes(monkeypatch):
     monkeypatch.setattr(gymnasium_env, "_allowed", gymnasium_env.DEFAULT_ALLOWED_IMPORTS)
-    monkeypatch.delenv(gymnasium_env.ALLOW_IMPORT_ENV, raising=False)
+    monkeypatch.setenv(gymnasium_env.ALLOW_IMPORT_ENV, "")   # restored (unset) after the test
     assert gymnasium_env.allow_imports(["gymnasium.envs.classic_control"]) >= {"grn.envs",
                                                                                "gymnasium.envs.classic_control"}
     assert os.environ[gymnasium_env.ALLOW_IMPORT_ENV] == "gymnasium.envs.classic_control"
