@@ -102,7 +102,7 @@ def stored_spec(text: str) -> ExperimentSpec:
     """A spec as stored (JSON of every field at the time), read with the old default of any option in
     :data:`CHANGED_DEFAULTS` that it predates."""
     data = json.loads(text)
-    spec = parse_spec(data)
+    spec = parse_spec(data, stored=True)
     for part, key, old in CHANGED_DEFAULTS:
         section = data.get(part)
         if isinstance(section, dict) and key not in section and key in type(getattr(spec, part)).model_fields:

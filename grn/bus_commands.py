@@ -254,7 +254,7 @@ def cmd_watch(args: argparse.Namespace) -> int:
             reason = None if summary is not None else failure_of(c, args.experiment)
     except ClientError as exc:
         print(str(exc), file=sys.stderr)
-        return 2
+        return 1 if exc.code == "experiment_failed" else 2
     if summary is None:
         print(reason or f"experiment {args.experiment} failed (see the coordinator's log)", file=sys.stderr)
         return 1

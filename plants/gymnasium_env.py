@@ -67,9 +67,10 @@ def allow_imports(modules: Iterable[str]) -> frozenset[str]:
     return _allowed
 
 
-def check_id_form(env_id: str) -> str:
-    """``env_id`` if it is a registered id's form, or ``module:NAME`` of an allowed module; imports nothing.
-    ValueError in one line naming the module and the flag that would allow it."""
+def check_id_form(env_id: str, policy: bool = True) -> str:
+    """``env_id`` if it is a registered id's form, or ``module:NAME`` of an allowed module (``policy``; without,
+    the form only: a stored spec that is read, never made); imports nothing. ValueError in one line naming the
+    module and the flag that would allow it."""
     if len(env_id) > _ID_MAX:
         raise ValueError(f"at most {_ID_MAX} characters, got {len(env_id)}")
     if ":" not in env_id:
@@ -80,7 +81,7 @@ def check_id_form(env_id: str) -> str:
     module, _, name = env_id.partition(":")
     if not _MODULE.fullmatch(module) or not _REGISTERED.fullmatch(name):
         raise ValueError(f"{env_id!r} is not module:Env-v0 or module:Class (a dotted module name, a colon, an id)")
-    if module not in _allowed:
+    if policy and module not in _allowed:
         raise ValueError(f"importing module {module!r} is not allowed on this host (its operator allows it with "
                          f"--allow-import {module}, or GRN_ALLOW_IMPORT={module})")
     return env_id

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import Field, field_validator, model_validator
+from pydantic import Field, ValidationInfo, field_validator, model_validator
 
 from plants.kinds import STATUS_ENV_ERROR
 from plants.task import Task
@@ -110,8 +110,10 @@ class GymnasiumSpec(FrozenSpec):
 
     @field_validator("id")
     @classmethod
-    def _known_form(cls, value: str) -> str:
-        return check_id_form(value)
+    def _known_form(cls, value: str, info: ValidationInfo) -> str:
+        # a stored spec is read (reports, exports, a resume), never made: the host's import policy applies where
+        # an environment is made (resolve) and to what is submitted or run
+        return check_id_form(value, policy=not (info.context or {}).get("stored", False))
 
 
 def describe(spec: GymnasiumSpec) -> GymEnvironment:

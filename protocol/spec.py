@@ -237,9 +237,11 @@ class ExperimentSpec(FrozenSpec):
         return self
 
 
-def parse_spec(data: dict) -> ExperimentSpec:
-    """Validate a mapping; raises pydantic.ValidationError naming the offending field."""
-    return ExperimentSpec.model_validate(data)
+def parse_spec(data: dict, *, stored: bool = False) -> ExperimentSpec:
+    """Validate a mapping; raises pydantic.ValidationError naming the offending field. ``stored``: a spec read
+    back from a results database (only its form is checked: this host's import policy applies where an
+    environment is made)."""
+    return ExperimentSpec.model_validate(data, context={"stored": True} if stored else None)
 
 
 def with_environment(spec: ExperimentSpec) -> ExperimentSpec:

@@ -5,6 +5,7 @@ session listens beyond loopback without TLS and authentication. Driven without a
 in tests/integration/test_site.py do it over a real site)."""
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -293,3 +294,13 @@ def test_a_service_told_to_listen_on_the_network_without_a_site_refuses_to_start
     assert len(lines) == 1 and lines[0].startswith("refusing to listen on tcp/0.0.0.0:17499 without TLS")
     assert "grn site init" in lines[0] and "--insecure" in lines[0]
     assert not (tmp_path / "c.sqlite").exists()
+
+
+def test_a_stored_spec_is_read_without_the_import_policy_but_submitted_with_it(monkeypatch):
+    from coordinator.store import stored_spec
+    data = {"plant": {"name": "gymnasium", "id": "my_envs:Env-v0", "max_episode_steps": 5}, "model": {"name": "imro"}}
+    with pytest.raises(ValueError, match="importing module 'my_envs' is not allowed"):
+        parse_spec(data)
+    assert stored_spec(json.dumps(data)).plant.id == "my_envs:Env-v0"     # grn report, list, export: read only
+    with pytest.raises(ValueError, match="importing module 'my_envs' is not allowed"):
+        gymnasium_env.resolve("my_envs:Env-v0")                            # making it still asks

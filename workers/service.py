@@ -20,6 +20,7 @@ import uuid
 
 import numpy as np
 import zenoh
+from pydantic import ValidationError
 
 from plants.gymnasium_plant import GymTask
 from plants.kinds import STATUS_REFUSED
@@ -31,6 +32,7 @@ from protocol.session import open_session
 from protocol.messages import MAX_CAPACITY, Ack, Batch, ErrorReply, NoWork, PullRequest, Result
 from protocol.results_version import RESULTS_VERSION
 from protocol.spec import ExperimentSpec
+from protocol.spec_errors import format_errors
 from workers.evaluate import evaluate, grid_rows
 from workers.gym_rollout import warm_up_gym
 from workers.lifetime import die_with_parent
@@ -78,6 +80,10 @@ def evaluate_batch(batch: Batch, setups: _Setups, worker: str) -> Result:
         return Result(batch=batch.batch, worker=worker, results_version=RESULTS_VERSION, fitness=ev.fitness,
                       steps=ev.steps.astype(np.int64), status=ev.status.astype(np.int64), reasons=ev.reasons(),
                       compute_s=time.perf_counter() - t0)
+    except ValidationError as exc:   # the batch's plant or model spec, refused here: its first problem, one line
+        reason = f"batch refused: {format_errors(exc)[0]}"
+        log.warning("%s %s", batch.batch, reason)
+        return refused_result(batch, worker, reason)
     except Exception as exc:  # noqa: BLE001 - any failure of one batch is reported, the worker keeps serving
         reason = f"batch refused: {type(exc).__name__}: {exc}"
         log.warning("%s %s", batch.batch, reason)

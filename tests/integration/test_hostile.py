@@ -7,6 +7,8 @@ from __future__ import annotations
 import json
 import queue
 import re
+import subprocess
+import sys
 import time
 
 import msgpack
@@ -481,3 +483,35 @@ def test_watch_ignores_forged_and_garbage_messages_and_shows_the_real_progress(b
     want = run_one(SMALL_SPEC, 0, evaluate).summary()
     assert printed[-1]["experiment"] == eid and printed[-1]["runs"] == [json.loads(json.dumps(want))]
     assert "Traceback" not in watcher.stderr(), watcher.stderr()
+
+
+@pytest.mark.slow
+def test_an_environment_a_worker_cannot_make_fails_the_experiment_with_its_reason(bus, reference):
+    """The client and the coordinator's host allow a module the worker's operator does not: the worker refuses
+    the batch (its reason in one line) and keeps serving; the experiment ends `failed` with that reason, shown by
+    `grn watch`, `grn list` and `grn report`, and is never re-queued; the next experiment runs as usual."""
+    (port,) = free_ports(1)
+    db = bus.dir / "coordinator.sqlite"
+    spec = bus.dir / "cartpole.toml"
+    spec.write_text('title = "not here"\nruns = 2\nseed = 1\n[plant]\nname = "gymnasium"\n'
+                    'id = "gymnasium.envs.classic_control:CartPoleEnv"\nobs_scale = [0, 3, 0, 3]\n'
+                    'max_episode_steps = 50\n[model]\nname = "imro"\n[budget]\nevaluations = 200\n')
+    allow = ("--allow-import", "gymnasium.envs.classic_control")
+    bus.coordinator(listen=port, db=db, extra=allow)
+    bus.wait_coordinator(port)
+    worker = bus.worker(port)
+    eid = bus.submit(port, spec, *allow)
+    res = bus.grn("watch", eid, "--connect", endpoint(port), timeout=120)
+    reason = ("importing module 'gymnasium.envs.classic_control' is not allowed on this host (its operator allows "
+              "it with --allow-import gymnasium.envs.classic_control")
+    last = res.stderr.strip().splitlines()[-1]   # after the plain progress lines: the reason, in one line
+    assert res.returncode == 1 and last.startswith(f"experiment {eid} failed: batch refused: ") and reason in last, res
+    assert store_status(db, eid) == "failed"
+    def grn(*args: str) -> str:   # the commands that read the store (no bus, no namespace)
+        return subprocess.run([sys.executable, "-m", "grn.cli", *args, "--db", str(db)], capture_output=True,
+                              text=True, timeout=120, env=bus.env).stdout
+    assert f"{eid}\tfailed\t" in grn("list") and reason in grn("list")
+    report = grn("report", eid)
+    assert f"experiment {eid} failed: " in report and reason in report
+    summary = bus.watch(port, bus.submit(port, reference.spec))   # the worker kept serving
+    assert summary["runs"] == reference.runs and worker.alive
