@@ -7,7 +7,7 @@ import time
 
 from protocol.results_version import RESULTS_VERSION, RESUME_HINT, UNRECORDED, label
 from coordinator.store import experiment_id
-from grn.bus_commands import client_for
+from grn.bus_commands import client_for, on_running_bus
 from grn.client import ClientError
 from grn.local_bus import LocalBus
 from protocol.spec import ExperimentSpec
@@ -59,7 +59,7 @@ def run_specs_on_bus(args, specs: list[ExperimentSpec], labels: list[str], emit,
             time.sleep(0.2)
         return 1 if failed else 0
 
-    if args.connect:
+    if on_running_bus(args):
         with client_for(args) as client:
             return serve(client)
     with LocalBus(args.workers, args.db) as bus:

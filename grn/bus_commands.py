@@ -196,6 +196,12 @@ def cmd_worker(args: argparse.Namespace) -> int:
     return 0
 
 
+def on_running_bus(args: argparse.Namespace) -> bool:
+    """Whether a batch command (reproduce, sweep) goes to a running coordinator (``--connect`` or ``--site``)
+    rather than to a private bus or local processes."""
+    return bool(args.connect or getattr(args, "site", None))
+
+
 def client_for(args: argparse.Namespace) -> Client:
     """A client of the coordinator the command's bus flags name, waiting ``--timeout`` for it."""
     return Client(bus_options(args, serves=False), wait_s=args.timeout)

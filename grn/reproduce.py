@@ -13,6 +13,7 @@ from coordinator.report import Stat, describe, fisher_p, format_p, pooled, summa
 from protocol.results_version import mix_message
 from coordinator.store import ResultsVersionError, Store, StoreError, experiment_id
 from grn.bus_batch import run_specs_on_bus
+from grn.bus_commands import on_running_bus
 from grn.thesis_tables import ROWS, Row, pole_length_siblings
 from protocol.spec import ExperimentSpec, parse_spec, with_assignments
 from protocol.spec_errors import format_errors
@@ -192,7 +193,7 @@ def main(args) -> int:
             print(f"{row.table}\t{row.label}\t{row.slug}\t{experiment_id(spec)}")
         return 0
     try:   # --stored reads: it neither creates a database nor adds tables to one; --connect stores remotely
-        store = Store.open_existing(args.db) if args.stored else None if args.connect else Store(args.db)
+        store = Store.open_existing(args.db) if args.stored else None if on_running_bus(args) else Store(args.db)
         if store is not None and (args.stored or args.resume):
             check_versions(store, specs, stored=args.stored)
     except StoreError as exc:
@@ -234,7 +235,7 @@ def main(args) -> int:
                 print(f"(not stored yet: {rows[i].label})", file=sys.stderr)
                 continue
             emit(i, eid, summarise(runs), "")
-    elif args.connect or args.workers:
+    elif on_running_bus(args) or args.workers:
         rc = run_specs_on_bus(args, specs, [r.label for r in rows], emit)
         print_pooled()
         return rc

@@ -15,6 +15,7 @@ from coordinator.local import run_experiments
 from coordinator.report import compare, format_p
 from coordinator.store import Store
 from grn.bus_batch import run_specs_on_bus
+from grn.bus_commands import on_running_bus
 from protocol.spec import ExperimentSpec
 
 __all__ = ["split_values", "variants", "main"]
@@ -67,7 +68,7 @@ def main(spec_of, args) -> int:
         done[i] = (eid, runs)
         print(f"done: {labels[i]} ({eid}{note})", file=sys.stderr, flush=True)
 
-    if args.connect or args.workers:
+    if on_running_bus(args) or args.workers:
         code = run_specs_on_bus(args, specs, labels,
                                 lambda i, eid, summary, note: finished(i, eid, _runs_of(summary), note))
         if code or len(done) < len(specs):

@@ -304,3 +304,11 @@ def test_a_stored_spec_is_read_without_the_import_policy_but_submitted_with_it(m
     assert stored_spec(json.dumps(data)).plant.id == "my_envs:Env-v0"     # grn report, list, export: read only
     with pytest.raises(ValueError, match="importing module 'my_envs' is not allowed"):
         gymnasium_env.resolve("my_envs:Env-v0")                            # making it still asks
+
+
+def test_batch_commands_with_a_site_go_to_its_coordinator():
+    from grn.bus_commands import on_running_bus
+    from grn.cli import build_parser
+    assert on_running_bus(build_parser().parse_args(["reproduce", "6.2", "--site", "site"]))
+    assert on_running_bus(build_parser().parse_args(["sweep", "s.toml", "--vary", "runs=1,2", "--site", "site"]))
+    assert not on_running_bus(build_parser().parse_args(["reproduce", "6.2"]))
