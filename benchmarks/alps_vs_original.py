@@ -27,7 +27,6 @@ from protocol.spec import load_spec  # noqa: E402
 from workers.evaluate import evaluate  # noqa: E402
 
 
-
 def port_run(spec, run: int):
     """One run with the port as the search (its own random stream, so not the same runs as ours)."""
     driver = RunDriver(spec, run, chunk=None)

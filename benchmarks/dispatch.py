@@ -40,7 +40,6 @@ from grn.local_bus import LocalBus, free_port  # noqa: E402
 from protocol.bus import BusOptions  # noqa: E402
 from protocol.spec import parse_spec  # noqa: E402
 
-
 TRIVIAL = {"title": "dispatch capacity", "plant": {"name": "pattern", "pattern": 1}, "model": {"name": "imro"},
            "runs": 40, "seed": 1, "budget": {"evaluations": 2500, "stop_at_success": False}}
 

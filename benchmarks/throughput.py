@@ -50,17 +50,16 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
 import numpy as np  # noqa: E402
+import reference as ref  # noqa: E402
 from numba import njit  # noqa: E402
 
-import reference as ref  # noqa: E402
+from models import fgrn, imro, imro_landscape, proteins, rnn  # noqa: E402
 from models.registry import MODEL_FGRN, MODEL_IMRO, MODEL_IMRO_LANDSCAPE, build_model  # noqa: E402
 from plants import acrobot, cartpole, dispatch  # noqa: E402
-from plants.kinds import (PLANT_ACROBOT, PLANT_CARTPOLE, PLANT_PATTERN,  # noqa: E402
-                          STATUS_FAILED)
+from plants.kinds import PLANT_ACROBOT, PLANT_CARTPOLE, PLANT_PATTERN, STATUS_FAILED  # noqa: E402
 from plants.registry import build_task  # noqa: E402
 from protocol.spec import parse_spec  # noqa: E402
 from workers.evaluate import trace  # noqa: E402
-from models import fgrn, imro, imro_landscape, proteins, rnn  # noqa: E402
 from workers.rollout import _work_bound, rollout_batch  # noqa: E402
 
 MODELS = ("imro", "rnn", "fgrn", "imro-landscape")
@@ -585,7 +584,8 @@ def main(argv=None) -> int:
                 "(--compile-per-pair measures each pair in its own process)."))
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     note(f"load average at the end: {load:.2f} on {os.cpu_count()} cores (CPU-time rates exclude time lost to "
-         f"other processes, not their cache and memory traffic); whole benchmark {time.perf_counter() - t_start:.0f} s.")
+         "other processes, not their cache and memory traffic); "
+         f"whole benchmark {time.perf_counter() - t_start:.0f} s.")
     for key, why in missed:
         note(f"target missed: {key[0]} on {key[1]}: " + ", ".join(why))
     if profiles:

@@ -53,7 +53,7 @@ class Layer:
     age: np.ndarray       # int64[n]
 
     @staticmethod
-    def empty(size: int) -> "Layer":
+    def empty(size: int) -> Layer:
         return Layer(np.zeros((0, size)), np.zeros(0), np.zeros(0, dtype=np.int64))
 
     def __len__(self) -> int:
@@ -63,10 +63,10 @@ class Layer:
         """Indices best first; ties to the older individual, then to the earlier one."""
         return np.lexsort((np.arange(len(self)), -self.age, -self.fitness))
 
-    def take(self, idx: np.ndarray) -> "Layer":
+    def take(self, idx: np.ndarray) -> Layer:
         return Layer(self.genomes[idx], self.fitness[idx], self.age[idx])
 
-    def concat(self, other: "Layer") -> "Layer":
+    def concat(self, other: Layer) -> Layer:
         return Layer(np.concatenate([self.genomes, other.genomes]), np.concatenate([self.fitness, other.fitness]),
                      np.concatenate([self.age, other.age]))
 

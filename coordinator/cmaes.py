@@ -116,7 +116,7 @@ class CMAES:
                 "verb_disp": 0, "CMA_diagonal": self.spec.diagonal, "tolflatfitness": 10}
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")   # cma warns about its options' interplay on small dimensions
-            import cma   # here, on first use: it imports scipy.stats and matplotlib.pyplot (1.3 s of every start-up)
+            import cma  # here, on first use: it imports scipy.stats and matplotlib.pyplot (1.3 s of every start-up)
             self.es = cma.CMAEvolutionStrategy(mean, self.spec.sigma0, opts)
 
     def _randn(self, *shape: int) -> np.ndarray:

@@ -8,9 +8,10 @@ or over the bus.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from functools import cached_property
-from typing import Callable, Protocol
+from typing import Protocol
 
 import numpy as np
 from numba import njit
@@ -233,7 +234,7 @@ class RunDriver:
                 "finished": self.finished, "generations": self.generations, "search": self.search.state()}
 
     @classmethod
-    def restore(cls, spec: ExperimentSpec, state: dict, chunk: int | None = None) -> "RunDriver":
+    def restore(cls, spec: ExperimentSpec, state: dict, chunk: int | None = None) -> RunDriver:
         d = cls(spec, int(state["run"]), chunk)
         d.used, d.best, d.best_steps = int(state["used"]), float(state["best"]), int(state["best_steps"])
         d.best_genome, d.final = state["best_genome"], state["final"]

@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import os
 import signal
+from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
-from typing import Callable, Iterator
 
 from coordinator.experiment import RunResult, run_one
 from coordinator.store import Store, experiment_id
@@ -116,7 +116,7 @@ def run_experiments(specs: list[ExperimentSpec], store: Store, jobs: int | None 
     if not specs:
         return
     eids, results, left = (list(x) for x in zip(*(_begin(spec, store, resume) for spec in specs)))
-    for i, spec in enumerate(specs):
+    for i in range(len(specs)):
         if not left[i]:
             store.finish(eids[i])
             yield i, eids[i], sorted(results[i], key=lambda r: r.run)

@@ -26,7 +26,7 @@ class Stat:
                 "n": self.n}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Stat":
+    def from_dict(cls, d: dict) -> Stat:
         """The inverse of :meth:`as_dict` (a summary's statistics block)."""
         return cls(d["mean"], d["sd"], d["median"], d["best"], d["worst"], d["n"])
 

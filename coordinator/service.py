@@ -44,8 +44,21 @@ from plants.kinds import STATUS_REFUSED
 from protocol import codec
 from protocol.bus import BusOptions
 from protocol.keys import Keys
-from protocol.messages import (Ack, Batch, ErrorReply, Event, ExperimentStatus, NoWork, Progress, PullRequest,
-                               Result, StatusReply, StatusRequest, SubmitReply, SubmitRequest)
+from protocol.messages import (
+    Ack,
+    Batch,
+    ErrorReply,
+    Event,
+    ExperimentStatus,
+    NoWork,
+    Progress,
+    PullRequest,
+    Result,
+    StatusReply,
+    StatusRequest,
+    SubmitReply,
+    SubmitRequest,
+)
 from protocol.results_version import RESULTS_VERSION, other_code
 from protocol.session import open_session
 from protocol.spec import ExperimentSpec, needs_environment, parse_spec
@@ -154,7 +167,7 @@ class Coordinator:
         return set(self._workers)
 
     # ---- lifecycle -----------------------------------------------------------------------------------
-    def start(self) -> "Coordinator":
+    def start(self) -> Coordinator:
         Store(self.db_path).close()  # an unusable database raises StoreError here, not in the loop's thread
         self.session = open_session(self.opts)
         s = self.session
@@ -187,7 +200,7 @@ class Coordinator:
             self.session.close()
             self.session = None
 
-    def __enter__(self) -> "Coordinator":
+    def __enter__(self) -> Coordinator:
         return self.start()
 
     def __exit__(self, *exc) -> None:
@@ -695,7 +708,6 @@ class Coordinator:
                 self._deliver_run(store, exp, run, fin.fitness[offset:offset + n])
 
     def _deliver_run(self, store: Store, exp: _Experiment, run: int, fitness: np.ndarray) -> None:
-        eid = exp.eid
         driver = exp.drivers[run]
         driver.deliver(fitness)
         exp.waiting.discard(run)

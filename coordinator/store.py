@@ -177,7 +177,7 @@ class Store:
             raise StoreError(f"{self.path}: cannot create the results database ({exc.strerror or exc})") from None
 
     @classmethod
-    def open_existing(cls, path: str | Path) -> "Store":
+    def open_existing(cls, path: str | Path) -> Store:
         """An existing results database (:class:`StoreError` if there is none), for reading."""
         return cls(path, create=False)
 

@@ -5,11 +5,11 @@ from __future__ import annotations
 import sys
 import time
 
-from protocol.results_version import RESULTS_VERSION, RESUME_HINT, UNRECORDED, label
 from coordinator.store import experiment_id
 from grn.bus_commands import client_for, on_running_bus
 from grn.client import ClientError
 from grn.local_bus import LocalBus
+from protocol.results_version import RESULTS_VERSION, RESUME_HINT, UNRECORDED, label
 from protocol.spec import ExperimentSpec
 
 

@@ -25,7 +25,7 @@ DB_HELP = (f"results database, an SQLite file (default: {DEFAULT_DB}"
 
 
 def cmd_run(args) -> int:
-    from grn import run_command   # imports the coordinator and numba: not for `grn --help`
+    from grn import run_command  # imports the coordinator and numba: not for `grn --help`
     spec = spec_from_file(args.spec, args.runs, args.seed, args.set)
     workers = (os.cpu_count() or 1) if args.workers is None else args.workers
     again = shlex.join(["grn", *args.argv, *([] if "--resume" in args.argv else ["--resume"])])
@@ -45,9 +45,8 @@ def cmd_warmup(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from coordinator.report import format_table, summarise
+    from coordinator.report import format_table, summarise, summary_object
     from coordinator.store import Store
-    from coordinator.report import summary_object
     store = Store(args.db, create=False)
     try:
         eid = args.experiment or store.latest()
@@ -74,8 +73,8 @@ def cmd_compare(args) -> int:
     """Two experiments side by side. Experiments of different results versions (different code) are compared
     all the same, since measuring a change of code is a use of it, after one warning line on stderr."""
     from coordinator.report import compare, format_comparison
-    from protocol.results_version import versions_warning
     from coordinator.store import Store
+    from protocol.results_version import versions_warning
     store = Store(args.db, create=False)
     try:
         sides = [(eid, store.spec(eid), store.runs(eid)) for eid in (args.baseline, args.variant)]
@@ -92,8 +91,8 @@ def cmd_compare(args) -> int:
 
 
 def cmd_list(args) -> int:
-    from protocol.results_version import versions_cell
     from coordinator.store import Store
+    from protocol.results_version import versions_cell
     rows = Store(args.db, create=False).overview()
     if args.json:
         print(json.dumps(rows))
@@ -117,7 +116,7 @@ def cmd_genome(args) -> int:
         runs, key=lambda r: (-r.best_fitness, r.run))[:1]
     if not pick:
         return fail(f"no run {args.run} in {args.experiment}")
-    from grn.policy import genome_record   # with the seed and evaluation index grn.policy replays it by
+    from grn.policy import genome_record  # with the seed and evaluation index grn.policy replays it by
     print(json.dumps({"experiment": args.experiment, **genome_record(spec, pick[0])}))
     return 0
 

@@ -84,7 +84,7 @@ class Client:
         except zenoh.ZError:  # a link to a hung peer can time the close out; nothing is lost
             pass
 
-    def __enter__(self) -> "Client":
+    def __enter__(self) -> Client:
         return self
 
     def __exit__(self, *exc) -> None:

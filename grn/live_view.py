@@ -132,7 +132,7 @@ class StatusPoller:
                 pass
             self._stop.wait(self.period_s)
 
-    def __enter__(self) -> "StatusPoller":
+    def __enter__(self) -> StatusPoller:
         self._thread.start()
         return self
 

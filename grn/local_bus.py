@@ -62,7 +62,7 @@ class LocalBus:
         self.procs: list[subprocess.Popen] = []
         self.client: Client | None = None
 
-    def __enter__(self) -> "LocalBus":
+    def __enter__(self) -> LocalBus:
         try:
             warm_kernels(self.console)
             self.coordinator.start()

@@ -142,7 +142,7 @@ def genome_record(spec, result) -> dict:
 
 
 def _from_store(eid: str, run: int | None, db: str | Path | None) -> dict:
-    from coordinator.store import Store   # the store is only needed for an experiment id
+    from coordinator.store import Store  # the store is only needed for an experiment id
     if db is None:
         db = DEFAULT_DB
     store = Store(db, create=False)

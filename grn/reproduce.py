@@ -10,11 +10,11 @@ from pathlib import Path
 
 from coordinator.local import run_experiments
 from coordinator.report import Stat, describe, fisher_p, format_p, pooled, summarise, welch_p
-from protocol.results_version import mix_message
 from coordinator.store import ResultsVersionError, Store, StoreError, experiment_id
 from grn.bus_batch import run_specs_on_bus
 from grn.bus_commands import on_running_bus
 from grn.thesis_tables import ROWS, Row, pole_length_siblings
+from protocol.results_version import mix_message
 from protocol.spec import ExperimentSpec, parse_spec, with_assignments
 from protocol.spec_errors import format_errors
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 import difflib
 import json
 import math
-from typing import Iterator
+from collections.abc import Iterator
 
 import numpy as np
 from pydantic import ValidationError
@@ -12,8 +12,7 @@ from pydantic import ValidationError
 from grn.policy import parse_genome
 from models.registry import build_model
 from plants import dispatch
-from plants.kinds import (ACTION_PATTERN, ACTION_PI_BITS, ACTION_PI_SERIES, STATUS_FAILED, STATUS_GOAL,
-                          STATUS_TIMEOUT)
+from plants.kinds import ACTION_PATTERN, ACTION_PI_BITS, ACTION_PI_SERIES, STATUS_FAILED, STATUS_GOAL, STATUS_TIMEOUT
 from plants.registry import Task, build_task
 from protocol.spec import parse_spec
 from protocol.spec_errors import format_errors

@@ -24,4 +24,4 @@ def spec_from_file(path: str, runs: int | None = None, seed: int | None = None,
     try:
         return with_environment(load_spec(path, sets))
     except (OSError, ValueError) as exc:   # pydantic's ValidationError and TOMLDecodeError are ValueErrors
-        raise SystemExit(fail("\n".join(format_errors(exc, path, sets))))
+        raise SystemExit(fail("\n".join(format_errors(exc, path, sets)))) from None

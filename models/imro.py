@@ -117,7 +117,7 @@ class IMROConfig:
                 b.scalar("stop.eta", 0.0, 1.0, 0.5, clip=(0.0, 1.0))
         return b.build()
 
-    def _pair_terms(self, b: LayoutBuilder, part: "_Components", name: str) -> None:
+    def _pair_terms(self, b: LayoutBuilder, part: _Components, name: str) -> None:
         """Sigma-pi promoter terms (§8.2, first point; Schilstra and Bolouri 2002), after the gene's other
         parameters so that every offset inside a gene stays as in §6.3: a mask P over the N(N-1)/2 position
         pairs j < k (one mutation unit, like M) and their weights V. V starts in [-W_max / beta_max,
@@ -131,7 +131,7 @@ class IMROConfig:
             b.mask(f"{name}.P", q)
             b.vector(f"{name}.V", q, -v_max, v_max, v_max / 2)
 
-    def _input_genes(self, b: LayoutBuilder, part: "_Components") -> None:
+    def _input_genes(self, b: LayoutBuilder, part: _Components) -> None:
         """Input genes (§6.3.3): levels 0 but L_max at the input's own position (mutation +-L_max/2), beta."""
         for i in range(self.n_inputs):
             # §6.3.3: 0 (absent, one positive mutation from present); the ppsn2012 code: -L_max
@@ -142,7 +142,7 @@ class IMROConfig:
             with part:
                 b.scalar(f"in{i}.beta", -self.input_beta_max, self.input_beta_max, self.input_beta_max / 2)
 
-    def _promoter(self, b: LayoutBuilder, part: "_Components", name: str) -> None:
+    def _promoter(self, b: LayoutBuilder, part: _Components, name: str) -> None:
         n = self.state_size
         with part:
             b.mask(f"{name}.M", n)

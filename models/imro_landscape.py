@@ -25,8 +25,16 @@ from numba import njit
 
 from models import proteins
 from models.genome import GenomeLayout, LayoutBuilder
-from models.imro import (AGEING_PPSN2012, BOOLEAN_ACTIVE, OUTPUT_BOOLEAN, IMROConfig, _Components, activation,
-                         scalar_output, top_input_level)
+from models.imro import (
+    AGEING_PPSN2012,
+    BOOLEAN_ACTIVE,
+    OUTPUT_BOOLEAN,
+    IMROConfig,
+    _Components,
+    activation,
+    scalar_output,
+    top_input_level,
+)
 
 WIDTH = 224      # §7.1: 225 - 1, a multiple of N = 8
 LANDSCAPE_PARAMS = 6

@@ -8,9 +8,16 @@ import numpy as np
 from models import proteins
 from models.fgrn import INPUT_RANGES, FGRNConfig, FGRNGenetics, FGRNLayout
 from models.genome import GenomeLayout
+from models.imro import (
+    AGEING_PPSN2012,
+    AGEING_THESIS,
+    BOOLEAN_ACTIVE,
+    BOOLEAN_GAMMA,
+    OUTPUT_BOOLEAN,
+    OUTPUT_REAL,
+    IMROConfig,
+)
 from models.imro_landscape import IMROLandscapeConfig
-from models.imro import (AGEING_PPSN2012, AGEING_THESIS, BOOLEAN_ACTIVE, BOOLEAN_GAMMA, OUTPUT_BOOLEAN,
-                         OUTPUT_REAL, IMROConfig)
 from models.rnn import RNNConfig
 from protocol.spec import FGRNSpec, IMROSpec, RNNSpec
 

@@ -43,8 +43,8 @@ from pydantic import Field
 
 from plants.interface import Rules, fixed_start, goal_fitness, goal_solved, goal_steps, one_kernel, pad
 from plants.kinds import ACTION_ARGMAX3, PLANT_ACROBOT, STATUS_GOAL, STATUS_TIMEOUT
-from plants.task import Task
 from plants.spec_base import FrozenSpec
+from plants.task import Task
 
 CODE = PLANT_ACROBOT
 NAME = "acrobot"

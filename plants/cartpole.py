@@ -46,8 +46,8 @@ from pydantic import Field, model_validator
 
 from plants.interface import Rules, pad, padded_no_consts
 from plants.kinds import ACTION_BANG_BANG, ACTION_REAL, PLANT_CARTPOLE, STATUS_FAILED, STATUS_TIMEOUT
-from plants.task import Task
 from plants.spec_base import FrozenSpec
+from plants.task import Task
 
 CODE = PLANT_CARTPOLE
 NAME = "cart-pole"
@@ -103,7 +103,7 @@ class PoleSpec(FrozenSpec):
                                                 "damping fitness (Gruau et al. 1996; not in the thesis)")
 
     @model_validator(mode="after")
-    def _check(self) -> "PoleSpec":
+    def _check(self) -> PoleSpec:
         if self.name == "double-pole" and self.pole_length != 1.0:
             raise ValueError("double-pole: pole_length is fixed at 1.0 m (with the 0.1 m short pole)")
         return self

@@ -27,11 +27,11 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import Field, ValidationInfo, field_validator, model_validator
 
-from plants.kinds import STATUS_ENV_ERROR
-from plants.task import Task
 from plants import gymnasium_env
 from plants.gymnasium_env import ActionSpace, action_space, check_id_form, environment, observation_range
+from plants.kinds import STATUS_ENV_ERROR
 from plants.spec_base import FrozenSpec
+from plants.task import Task
 
 __all__ = ["PLANT_GYMNASIUM", "GymnasiumSpec", "GymEnvironment", "described", "describe",
            "GYM_ARGMAX", "GYM_BANG_BANG", "GYM_BOX", "STATUS_ENV_ERROR", "ActionLayout",
@@ -72,7 +72,7 @@ class GymEnvironment(FrozenSpec):
     nondeterministic: bool = False
 
     @model_validator(mode="after")
-    def _consistent(self) -> "GymEnvironment":
+    def _consistent(self) -> GymEnvironment:
         if len(self.observation_low) != len(self.observation_high):
             raise ValueError("observation_low and observation_high differ in length")
         if not self.discrete and not (len(self.action_low) == len(self.action_high) == self.action_n

@@ -21,11 +21,19 @@ import numpy as np
 from numba import njit
 from pydantic import Field
 
-from plants.interface import (Rules, goal_fitness, goal_grid_solved, goal_solved, goal_steps, one_kernel,
-                              padded_no_consts, unit_scale)
+from plants.interface import (
+    Rules,
+    goal_fitness,
+    goal_grid_solved,
+    goal_solved,
+    goal_steps,
+    one_kernel,
+    padded_no_consts,
+    unit_scale,
+)
 from plants.kinds import ACTION_ARGMAX3, PLANT_MOUNTAIN_CAR, STATUS_GOAL, STATUS_TIMEOUT
-from plants.task import Task
 from plants.spec_base import FrozenSpec
+from plants.task import Task
 
 CODE = PLANT_MOUNTAIN_CAR
 NAME = "mountain car"

@@ -12,11 +12,20 @@ from typing import Literal
 
 import numpy as np
 
-from plants.interface import (Rules, fixed_start, full_length, match_fitness, never_ends, no_step, one_kernel,
-                              padded_no_consts, unit_scale)
+from plants.interface import (
+    Rules,
+    fixed_start,
+    full_length,
+    match_fitness,
+    never_ends,
+    no_step,
+    one_kernel,
+    padded_no_consts,
+    unit_scale,
+)
 from plants.kinds import ACTION_PATTERN, PLANT_PATTERN
-from plants.task import Task
 from plants.spec_base import FrozenSpec
+from plants.task import Task
 
 CODE = PLANT_PATTERN
 NAME = "activation pattern"

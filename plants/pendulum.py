@@ -27,8 +27,8 @@ from pydantic import Field
 
 from plants.interface import Rules, full_length, one_kernel, pad
 from plants.kinds import ACTION_ARGMAX3, ACTION_REAL, PLANT_PENDULUM, STATUS_TIMEOUT
-from plants.task import Task
 from plants.spec_base import FrozenSpec
+from plants.task import Task
 
 CODE = PLANT_PENDULUM
 NAME = "pendulum"

@@ -23,11 +23,20 @@ import numpy as np
 from numba import njit
 from pydantic import Field
 
-from plants.interface import (Rules, fixed_start, full_length, match_fitness, never_ends, no_step, one_kernel,
-                              padded_no_consts, unit_scale)
+from plants.interface import (
+    Rules,
+    fixed_start,
+    full_length,
+    match_fitness,
+    never_ends,
+    no_step,
+    one_kernel,
+    padded_no_consts,
+    unit_scale,
+)
 from plants.kinds import ACTION_PI_BITS, ACTION_PI_SERIES, PLANT_PI
-from plants.task import Task
 from plants.spec_base import FrozenSpec
+from plants.task import Task
 
 CODE = PLANT_PI
 NAME = "pi"

@@ -1,8 +1,8 @@
 """The task a rollout runs: the plant's arrays, its start states, and success as a function of fitness."""
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
@@ -17,10 +17,10 @@ class Rules:
     - ``grid_solved(task, steps, status)``: bool[N], which generalisation-grid rows pass (None: no grid).
     """
 
-    draw_start: Callable[["Task", np.random.Generator], np.ndarray]
-    solved: Callable[["Task", np.ndarray], np.ndarray]
-    steps_of: Callable[["Task", np.ndarray], np.ndarray]
-    grid_solved: Callable[["Task", np.ndarray, np.ndarray], np.ndarray] | None = None
+    draw_start: Callable[[Task, np.random.Generator], np.ndarray]
+    solved: Callable[[Task, np.ndarray], np.ndarray]
+    steps_of: Callable[[Task, np.ndarray], np.ndarray]
+    grid_solved: Callable[[Task, np.ndarray, np.ndarray], np.ndarray] | None = None
 
 
 @dataclass(frozen=True, eq=False)

@@ -20,8 +20,19 @@ import math
 from typing import Annotated, Any, Literal, Union
 
 import numpy as np
-from pydantic import (BaseModel, ConfigDict, Field, PlainSerializer, PlainValidator, StringConstraints, TypeAdapter,
-                      ValidationError, ValidationInfo, field_validator, model_validator)
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PlainSerializer,
+    PlainValidator,
+    StringConstraints,
+    TypeAdapter,
+    ValidationError,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
 
 from .keys import ID_MAX_LENGTH, ID_PATTERN
 from .spec import ExperimentSpec, ModelSpec, PlantSpec
@@ -140,7 +151,7 @@ class ExperimentStatus(BaseModel):
     workers: Count = Field(0, description="workers currently evaluating its batches")
 
     @model_validator(mode="after")
-    def _check(self) -> "ExperimentStatus":
+    def _check(self) -> ExperimentStatus:
         if self.runs_done > self.runs or self.solved > self.runs:
             raise ValueError(f"runs_done ({self.runs_done}) and solved ({self.solved}) cannot exceed runs "
                              f"({self.runs})")
@@ -249,7 +260,7 @@ class Batch(_ArrayMessage):
         return v
 
     @model_validator(mode="after")
-    def _grid(self) -> "Batch":
+    def _grid(self) -> Batch:
         if self.kind == "grid":
             if self.max_steps is None or self.seeds is None:
                 raise ValueError("a grid batch needs max_steps and seeds")
@@ -390,7 +401,7 @@ class ErrorReply(_Message):
     field: str | None = None
 
     @classmethod
-    def from_validation_error(cls, exc: ValidationError, code: str = "invalid") -> "ErrorReply":
+    def from_validation_error(cls, exc: ValidationError, code: str = "invalid") -> ErrorReply:
         """An ErrorReply naming the first offending field of a pydantic ValidationError."""
         errors = exc.errors()
         loc = ".".join(str(p) for p in errors[0]["loc"]) if errors else ""

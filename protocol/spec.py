@@ -23,9 +23,9 @@ from plants.pi import PiSpec
 from plants.registry import plant_specs
 from plants.spec_base import FrozenSpec
 
-__all__ = ["ExperimentSpec", "load_spec", "parse_spec", "with_assignments", "with_environment", "needs_environment", "PlantSpec", "ModelSpec", "SearchSpec",
-           "Budget", "AcrobotSpec", "GymnasiumSpec", "MountainCarSpec", "PatternSpec", "PendulumSpec", "PiSpec",
-           "PoleSpec"]
+__all__ = ["ExperimentSpec", "load_spec", "parse_spec", "with_assignments", "with_environment", "needs_environment",
+           "PlantSpec", "ModelSpec", "SearchSpec", "Budget", "AcrobotSpec", "GymnasiumSpec", "MountainCarSpec",
+           "PatternSpec", "PendulumSpec", "PiSpec", "PoleSpec"]
 
 SCHEMA_VERSION = 1
 
@@ -83,7 +83,7 @@ class IMROSpec(FrozenSpec):
                                               "input proteins, only regulatory ones (§8.2; direct proteins only)")
 
     @model_validator(mode="after")
-    def _extensions_need_direct_proteins(self) -> "IMROSpec":
+    def _extensions_need_direct_proteins(self) -> IMROSpec:
         if self.protein != "direct":
             if self.iterations > 1:
                 raise ValueError("model.iterations > 1 needs model.protein = 'direct' (IMRO(Landscape) runs one "
@@ -170,7 +170,7 @@ class ALPSSpec(FrozenSpec):
                                           "(the default) was in effect")
 
     @model_validator(mode="after")
-    def _check(self) -> "ALPSSpec":
+    def _check(self) -> ALPSSpec:
         if self.elitism >= self.layer_size:
             raise ValueError("elitism must be smaller than layer_size")
         return self
@@ -189,7 +189,7 @@ class FGASpec(FrozenSpec):
     random_parent_probability: float = Field(0.01, ge=0, le=1)
 
     @model_validator(mode="after")
-    def _check(self) -> "FGASpec":
+    def _check(self) -> FGASpec:
         if self.children > self.population:
             raise ValueError("children must not exceed population")
         return self
@@ -230,7 +230,7 @@ class ExperimentSpec(FrozenSpec):
     seed: int = Field(0, ge=0, lt=2**63)
 
     @model_validator(mode="after")
-    def _search_fits_model(self) -> "ExperimentSpec":
+    def _search_fits_model(self) -> ExperimentSpec:
         if self.search.name == "cma-es" and self.model.name == "fgrn":
             raise ValueError("search cma-es needs a fixed-layout genome (imro or rnn); the FGRN's genome grows and "
                              "shrinks: use alps or fga")

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import numpy as np
 
-
 # The original code's ALPS settings as our ALPSSpec options: layer 25, tournament 4 over the whole layer and the
 # one below (no top-40% pool, no random parents), elitism 4, age gap 10, 10 layers.
 CODE_SETTINGS = {"layer_size": 25, "tournament": 4, "parent_pool_fraction": 1.0, "random_parent_probability": 0.0,

@@ -666,7 +666,8 @@ class FGRN:
     """The FGRN controller on the ``models.fgrn`` genome vector, as gene objects and protein lists.
 
     ``dims`` as models.fgrn (n_in, n_reg, n_out, encoding, portions, P, F, max, input range, CT check, output x,
-    real, length, environment first, lone protein keeps its concentration); ``bitmap(definition) -> list`` builds a protein (default: fractal proteins)."""
+    real, length, environment first, lone protein keeps its concentration); ``bitmap(definition) -> list`` builds
+    a protein (default: fractal proteins)."""
 
     def __init__(self, genome, dims, seed: int = 0, bitmap=None):
         g = [float(v) for v in genome]

@@ -6,10 +6,10 @@ import math
 
 import numpy as np
 import pytest
+from toys import ToyModel
 
 from coordinator.alps import ALPS, Layer, age_limits
 from protocol.spec import ALPSSpec
-from toys import ToyModel
 
 LAYER = 25
 GAP = 10
@@ -396,9 +396,8 @@ def port_differences(first_seed: int = 0, runs: int = 30, generations: int = 45)
     generation by generation, the mean ages where both have at least 10 non-empty samples (a layer a cohort is
     just leaving is empty in most runs), each more than 4 standard errors plus a slack apart, and the best
     fitness reached (Mann-Whitney). [] if they agree."""
-    from scipy import stats
-
     from code_alps import CODE_SETTINGS, CodeALPS
+    from scipy import stats
     spec = ALPSSpec(name="alps", **CODE_SETTINGS)
     ours = [_trace(ALPS(spec, ToyModel(), np.random.default_rng(first_seed + s)), generations) for s in range(runs)]
     port = [_trace(CodeALPS(ToyModel(), np.random.default_rng(first_seed + 1000 + s)), generations)

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from toys import ToyModel
 
 from coordinator.alps import ALPS, Layer, age_limits
 from coordinator.dispatch import Dispatcher, WorkItem
 from coordinator.experiment import RunDriver, run_one
 from coordinator.fga import FGA
 from protocol.spec import ALPSSpec, ExperimentSpec, FGASpec
-from toys import ToyModel
 from workers.evaluate import evaluate
 
 LAYER = 25

@@ -6,11 +6,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from toys import ToyModel
 
 from coordinator.alps import ALPS, Layer, _parents, _rank
 from models.bitgen import handle
 from protocol.spec import ALPSSpec, parse_spec
-from toys import ToyModel
 from workers.setup import setup
 
 

@@ -135,9 +135,9 @@ def test_grn_sweep_on_local_workers_over_zenoh_gives_the_pool_numbers(tmp_path):
 
 def test_grn_list_counts_stored_and_solved_runs(tmp_path, capsys):
     from coordinator.local import run_experiment
-    from protocol.results_version import RESULTS_VERSION
     from coordinator.store import Store
     from grn.cli import main
+    from protocol.results_version import RESULTS_VERSION
     db = str(tmp_path / "l.sqlite")
     eid, runs = run_experiment(parse_spec({**BASE, "runs": 3}), Store(db), jobs=1)
     assert main(["--db", db, "list", "--json"]) == 0

@@ -13,8 +13,8 @@ import math
 
 import numpy as np
 import pytest
-
 import reference as ref
+
 from models import imro, rnn
 from models.imro import AGEING_PPSN2012, BOOLEAN_ACTIVE, BOOLEAN_GAMMA, IMROConfig
 from models.registry import MODEL_IMRO, MODEL_RNN, build_model
@@ -266,7 +266,7 @@ def cross_check_random_genomes(plant_key: str, model_key: str, receptor_bits: bo
     picked = pick_genomes(task, model, seed=11 + len(plant_key), cap=cap, receptor_bits=receptor_bits)
     assert picked
     seen = set()
-    for genome, start, fitness, steps, status in picked:
+    for genome, start, _fitness, _steps, status in picked:
         st = check_against_reference(spec, task, model, genome, start, cap)
         assert st == status                      # the batch rollout agrees with the traced one
         seen.add(int(st))
@@ -525,6 +525,7 @@ def test_model_kinds_dispatch_to_the_right_controller():
     spec, task, model = setup("pattern-3", "rnn")
     g = model.random(np.random.default_rng(2), 1)[0]
     f, steps, status = rollout_batch(MODEL_RNN, g[None, :], model.dims, task.plant, task.params, task.obs_spec,
-                                     task.action_mode, task.fixed_start[None, :], task.max_steps, task.target, _seeds(task.fixed_start[None, :]))
+                                     task.action_mode, task.fixed_start[None, :], task.max_steps, task.target,
+                                     _seeds(task.fixed_start[None, :]))
     r = ref.rollout(ref.task_from_spec(spec.plant), ref.RNN(g.tolist(), model.dims.tolist()))
     assert f[0] == r.fitness and status[0] == r.status

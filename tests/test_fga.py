@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pydantic
 import pytest
+from toys import ToyModel
 
 from coordinator.experiment import make_search, run_one, setup
 from coordinator.fga import FGA
@@ -12,7 +13,6 @@ from coordinator.store import dumps_state, loads_state
 from models.registry import build_model
 from protocol.spec import FGASpec, RNNSpec, parse_spec
 from workers.evaluate import evaluate
-from toys import ToyModel
 
 
 def make(seed: int = 0, *, deterministic: bool = True, model=None, **spec) -> FGA:
@@ -116,7 +116,7 @@ def test_a_genome_expires_at_maximum_age():
     s.tell(np.arange(100, 0, -1, dtype=float))  # genome 0 is the best
     champion = g0[0]
     ages = []
-    for gen in range(1, 12):
+    for _ in range(1, 12):
         g, k = s.ask()
         f = np.where(np.isnan(k), 0.0, k)  # children are worse than anybody carried over
         s.tell(f)

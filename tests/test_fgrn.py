@@ -488,7 +488,8 @@ def test_incremental_merge_equals_the_full_merge_after_every_step(plant, opts):
             fgrn._step(g, 0, dims, work, 0, obs, 0, out, 0)
             fgrn._step(g, 0, dims, full, 0, obs, 0, out_full, 0)
             after = work[flags:flags + n_prot]
-            if before.min() >= 0 and (before[:n_reg] != after[:n_reg]).any() and (before[n_reg:] == after[n_reg:]).all():
+            if (before.min() >= 0 and (before[:n_reg] != after[:n_reg]).any()
+                    and (before[n_reg:] == after[n_reg:]).all()):
                 incremental += 1
             assert np.array_equal(work[cyto:cyto + 2 * length], full[cyto:cyto + 2 * length]), (gi, t)
             assert np.array_equal(work[flags + n_prot:end], full[flags + n_prot:end]), (gi, t)

@@ -35,8 +35,8 @@ import numpy as np
 import pytest
 
 from coordinator.experiment import RunDriver, run_one
-from protocol.results_version import RESULTS_VERSION
 from plants.registry import evaluation_seeds
+from protocol.results_version import RESULTS_VERSION
 from protocol.spec import ExperimentSpec, parse_spec
 from workers.evaluate import evaluate
 

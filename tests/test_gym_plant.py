@@ -16,9 +16,16 @@ from gymnasium import spaces  # noqa: E402
 from coordinator.experiment import run_one  # noqa: E402
 from grn.errors import SpecError  # noqa: E402
 from grn.spec_input import as_spec  # noqa: E402
-from plants.gymnasium_plant import (GYM_ARGMAX, GYM_BANG_BANG, GYM_BOX, STATUS_ENV_ERROR, GymTask,  # noqa: E402
-                                    action_layout, observation_rows)
 from plants import gymnasium_env  # noqa: E402
+from plants.gymnasium_plant import (  # noqa: E402
+    GYM_ARGMAX,
+    GYM_BANG_BANG,
+    GYM_BOX,
+    STATUS_ENV_ERROR,
+    GymTask,
+    action_layout,
+    observation_rows,
+)
 from plants.kinds import STATUS_NAN  # noqa: E402
 from protocol.spec import load_spec  # noqa: E402
 from workers.evaluate import evaluate  # noqa: E402

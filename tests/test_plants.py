@@ -12,8 +12,8 @@ import math
 
 import numpy as np
 import pytest
-
 import reference as ref
+
 from models.registry import build_model
 from plants import acrobot, cartpole, kinds, mountain_car
 from plants.registry import build_task

@@ -22,8 +22,22 @@ from pydantic import ValidationError
 from protocol import codec
 from protocol.codec import CodecError, decode, encode
 from protocol.keys import Keys, check_id
-from protocol.messages import (MESSAGE_TYPES, Ack, Batch, ErrorReply, Event, ExperimentStatus, NoWork, Progress,
-                               PullRequest, Result, StatusReply, StatusRequest, SubmitReply, SubmitRequest)
+from protocol.messages import (
+    MESSAGE_TYPES,
+    Ack,
+    Batch,
+    ErrorReply,
+    Event,
+    ExperimentStatus,
+    NoWork,
+    Progress,
+    PullRequest,
+    Result,
+    StatusReply,
+    StatusRequest,
+    SubmitReply,
+    SubmitRequest,
+)
 from protocol.results_version import RESULTS_VERSION
 from protocol.spec import IMROSpec, PoleSpec, parse_spec
 

@@ -37,6 +37,7 @@ def test_reproduce_on_local_workers_over_zenoh_gives_the_pool_numbers(tmp_path):
 
 def test_pooled_statistics_equal_those_of_the_union_of_the_groups():
     import numpy as np
+
     from coordinator.report import describe, pooled
 
     values = np.random.default_rng(3).gamma(2.0, 900.0, size=137)
@@ -48,6 +49,7 @@ def test_pooled_statistics_equal_those_of_the_union_of_the_groups():
 
 def test_a_one_metre_row_is_compared_with_the_thesis_three_pole_rows_pooled():
     from scipy import stats
+
     from grn.reproduce import compare_pooled
     from grn.thesis_tables import ROWS, pole_length_siblings
 

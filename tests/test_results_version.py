@@ -12,7 +12,6 @@ import pytest
 
 from coordinator.experiment import RunDriver
 from coordinator.local import run_experiment, run_experiments
-from protocol.results_version import RESULTS_VERSION, UNRECORDED
 from coordinator.service import Coordinator
 from coordinator.store import ResultsVersionError, Store, dumps_state, experiment_id
 from grn.bus_batch import run_specs_on_bus, stored_elsewhere
@@ -23,6 +22,7 @@ from grn.thesis_tables import ROWS
 from protocol.bus import BusOptions
 from protocol.codec import encode
 from protocol.messages import ErrorReply, SubmitReply, SubmitRequest
+from protocol.results_version import RESULTS_VERSION, UNRECORDED
 from protocol.spec import parse_spec
 from workers.evaluate import evaluate
 

@@ -129,7 +129,7 @@ def test_router_acl_shape(site_dir: Path):
     assert acl["enabled"] is True and acl["default_permission"] == "deny"
     rules = {r["id"]: r for r in acl["rules"]}
     assert len(rules) == len(acl["rules"])
-    for role, expected in EXPECTED_RULES.items():
+    for expected in EXPECTED_RULES.values():
         for rule_id, flow, messages, keys in expected:
             assert rules.pop(rule_id) == {"id": rule_id, "messages": messages, "flows": [flow],
                                           "permission": "allow", "key_exprs": keys}

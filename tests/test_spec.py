@@ -7,8 +7,17 @@ import math
 import pytest
 from pydantic import ValidationError
 
-from protocol.spec import (ALPSSpec, Budget, ExperimentSpec, IMROSpec, PatternSpec, PoleSpec, RNNSpec, load_spec,
-                           parse_spec)
+from protocol.spec import (
+    ALPSSpec,
+    Budget,
+    ExperimentSpec,
+    IMROSpec,
+    PatternSpec,
+    PoleSpec,
+    RNNSpec,
+    load_spec,
+    parse_spec,
+)
 from protocol.spec_errors import MAX_PROBLEMS, field_path, format_errors
 
 

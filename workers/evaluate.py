@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 
 from models.registry import Model
-from plants.kinds import STATUS_FAILED, STATUS_NAN
 from plants.gymnasium_plant import GymTask
+from plants.kinds import STATUS_FAILED, STATUS_NAN
 from plants.registry import Task
 from workers.evaluation import Evaluation
 from workers.gym_rollout import evaluate_gym, trace_gym

@@ -15,9 +15,9 @@ import numpy as np
 from numba import njit
 
 from models.registry import Model
+from plants.gymnasium_env import discard_environment
 from plants.gymnasium_plant import GYM_ARGMAX, GYM_BANG_BANG, STATUS_ENV_ERROR, GymTask
 from plants.kinds import STATUS_NAN, STATUS_TIMEOUT
-from plants.gymnasium_env import discard_environment
 from workers.evaluation import Evaluation
 from workers.rollout import TRACE_EXTRA, controller_reset, controller_step, observe, output_size, work_size
 

@@ -37,8 +37,16 @@ from numba import njit
 from models import fgrn, imro, imro_landscape, rnn
 from models.registry import MODEL_FGRN, MODEL_IMRO, MODEL_IMRO_LANDSCAPE
 from plants import dispatch, pi
-from plants.kinds import (ACTION_BANG_BANG, ACTION_PATTERN, ACTION_PI_BITS, ACTION_PI_SERIES, ACTION_REAL,
-                         STATUS_FAILED, STATUS_NAN, STATUS_TIMEOUT)
+from plants.kinds import (
+    ACTION_BANG_BANG,
+    ACTION_PATTERN,
+    ACTION_PI_BITS,
+    ACTION_PI_SERIES,
+    ACTION_REAL,
+    STATUS_FAILED,
+    STATUS_NAN,
+    STATUS_TIMEOUT,
+)
 
 TRACE_EXTRA = 2        # trace row: state, observation, action, reward
 

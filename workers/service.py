@@ -28,9 +28,9 @@ from plants.registry import evaluation_seeds
 from protocol import codec
 from protocol.bus import BusOptions
 from protocol.keys import Keys
-from protocol.session import open_session
 from protocol.messages import MAX_CAPACITY, Ack, Batch, ErrorReply, NoWork, PullRequest, Result
 from protocol.results_version import RESULTS_VERSION
+from protocol.session import open_session
 from protocol.spec import ExperimentSpec
 from protocol.spec_errors import format_errors
 from workers.evaluate import evaluate, grid_rows
@@ -299,7 +299,8 @@ def serve_many(opts: BusOptions, jobs: int) -> None:
     """``jobs`` worker processes (one per core by default); SIGTERM is passed on to each."""
     ctx = mp.get_context("spawn")
     print(f"worker host {socket.gethostname()}: {jobs} processes, "
-          f"{'connecting to ' + ', '.join(opts.connect) if opts.connect else 'on loopback'}; namespace {opts.namespace}",
+          f"{'connecting to ' + ', '.join(opts.connect) if opts.connect else 'on loopback'}; "
+          f"namespace {opts.namespace}",
           file=sys.stderr, flush=True)
     procs = [ctx.Process(target=serve, args=(opts,), kwargs={"announce": i == 0, "parent_pid": os.getpid()},
                          daemon=False) for i in range(jobs)]

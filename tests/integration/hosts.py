@@ -40,7 +40,7 @@ class Lan:
     subnet: int = field(default_factory=lambda: random.randint(1, 254))
     _made: list[tuple[str, str]] = field(default_factory=list)   # ("netns" | "link", name), in creation order
 
-    def __enter__(self) -> "Lan":
+    def __enter__(self) -> Lan:
         try:
             bridge = f"gb{self.tag}"
             self._add("link", bridge, ["link", "add", bridge, "type", "bridge"])

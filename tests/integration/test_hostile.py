@@ -19,8 +19,17 @@ import zenoh
 from plants.kinds import STATUS_REFUSED
 from protocol import codec
 from protocol.keys import Keys
-from protocol.messages import (Ack, Batch, ErrorReply, NoWork, PullRequest, Result, StatusReply, StatusRequest,
-                               SubmitRequest)
+from protocol.messages import (
+    Ack,
+    Batch,
+    ErrorReply,
+    NoWork,
+    PullRequest,
+    Result,
+    StatusReply,
+    StatusRequest,
+    SubmitRequest,
+)
 from protocol.results_version import RESULTS_VERSION
 from protocol.spec import load_spec, parse_spec
 from tests.integration.conftest import SPEC_TOML, endpoint, free_ports, store_evaluations, store_status, wait_for

@@ -14,8 +14,16 @@ import time
 
 import pytest
 
-from tests.integration.conftest import (compose_argv, endpoint, free_ports, make_site, query_store, store_evaluations,
-                                        store_status, wait_for)
+from tests.integration.conftest import (
+    compose_argv,
+    endpoint,
+    free_ports,
+    make_site,
+    query_store,
+    store_evaluations,
+    store_status,
+    wait_for,
+)
 
 pytestmark = pytest.mark.integration
 
@@ -211,7 +219,7 @@ def test_a_worker_joining_mid_experiment_is_given_work(bus, reference):
     db = bus.dir / "coordinator.sqlite"
     bus.coordinator(listen=port, db=db)
     bus.wait_coordinator(port)
-    first = bus.worker(port, name="first")
+    bus.worker(port, name="first")
     client = bus.client(port)
     eid = bus.submit(port, reference.spec)
     wait_for(running(bus, client, eid, evaluations=1), 60, "progress with one worker", diagnostics=bus.diagnostics)

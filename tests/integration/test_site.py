@@ -106,8 +106,9 @@ def test_each_certificate_does_only_what_its_role_needs(bus):
 
     # a worker certificate announces itself and pulls work, but cannot submit, ask the status, or serve any key
     tokens = [worker.liveliness().declare_token(keys.worker_token("w1"))]   # the coordinator answers announced workers
-    wait_for(lambda: any(isinstance(m, NoWork) for m in replies(worker, keys.work, codec.encode(pull_request("w1", 8)))),
-             20, "a worker certificate's pull answered")
+    pull = codec.encode(pull_request("w1", 8))
+    wait_for(lambda: any(isinstance(m, NoWork) for m in replies(worker, keys.work, pull)), 20,
+             "a worker certificate's pull answered")
     assert replies(worker, keys.submit, codec.encode(SubmitRequest(spec=SMALL))) == []
     assert replies(worker, keys.status, _status()) == []
     rogue = worker.declare_queryable(keys.status, lambda q: q.reply(q.key_expr, b"rogue"))
