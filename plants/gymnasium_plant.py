@@ -125,8 +125,11 @@ def describe(spec: GymnasiumSpec) -> GymEnvironment:
     a = action_space(env.action_space, spec.action, what)
     env_spec = env.spec
     threshold = getattr(env_spec, "reward_threshold", None)
-    box = {} if a.discrete else {"action_low": a.low.tolist(), "action_high": a.high.tolist(),
-                                 "action_shape": list(a.shape), "action_dtype": np.dtype(a.dtype).name}
+    box: dict[str, Any] = {}
+    if not a.discrete:
+        assert a.low is not None and a.high is not None   # a Box's bounds (action_space)
+        box = {"action_low": a.low.tolist(), "action_high": a.high.tolist(), "action_shape": list(a.shape),
+               "action_dtype": np.dtype(a.dtype).name}
     return GymEnvironment(observation_low=lo.tolist(), observation_high=hi.tolist(), discrete=a.discrete,
                           action_n=a.n, action_start=a.start, **box,
                           max_episode_steps=int(spec.max_episode_steps or env_spec.max_episode_steps),
@@ -200,6 +203,7 @@ def _layout(a: ActionSpace, action: str) -> ActionLayout:
         if action == "bang-bang":
             return ActionLayout(GYM_BANG_BANG, 1, False, a.start)
         return ActionLayout(GYM_ARGMAX, a.n, True, a.start)
+    assert a.low is not None and a.high is not None   # a Box's bounds (action_space)
     return ActionLayout(GYM_BOX, a.n, True, 0, a.low, a.high - a.low, a.shape, a.dtype)
 
 
@@ -256,7 +260,7 @@ class GymTask(Task):
 def build_gym_task(spec: GymnasiumSpec) -> GymTask:
     """The task of a :class:`GymnasiumSpec`, from its ``environment`` description (none: the environment is made
     here and described first; the coordinator is never given such a spec)."""
-    d = spec.environment if spec.environment is not None else described(spec).environment
+    d = spec.environment if spec.environment is not None else describe(spec)
     rows = range_rows(np.asarray(d.observation_low), np.asarray(d.observation_high), spec.input_range)
     layout = _layout(_described_action(d), spec.action)
     threshold = spec.success_return if spec.success_return is not None else d.reward_threshold
