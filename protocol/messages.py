@@ -288,7 +288,7 @@ class Batch(_ArrayMessage):
         return _MODEL.validate_python(self.model)
 
 
-_PLANT: TypeAdapter = TypeAdapter(PlantSpec)
+_PLANT: TypeAdapter = TypeAdapter(PlantSpec)   # type: ignore[arg-type]  # an Annotated union (pydantic >= 2.14)
 _MODEL: TypeAdapter = TypeAdapter(ModelSpec)
 
 

@@ -90,7 +90,7 @@ def _walk(loc: Sequence[str | int], root: type[BaseModel]):
                     cls = tags[loc[i + 1]]
                     i += 1
             elif _is_model(field.annotation):
-                cls = field.annotation
+                cls = field.annotation   # type: ignore[assignment]  # a BaseModel subclass (_is_model)
         i += 1
     return parts, owner, tags, cls
 
