@@ -225,6 +225,8 @@ def cmd_status(args: argparse.Namespace) -> int:
     except ClientError as exc:
         print(str(exc), file=sys.stderr)
         return 2
+    if not reply.experiments:
+        print("no experiments (the coordinator holds none queued, running or finished since it started)")
     for e in reply.experiments:
         print(f"{e.experiment}\t{e.state}\truns {e.runs_done}/{e.runs}\tsolved {e.solved}\t"
               f"evaluations {e.evaluations}\tworkers {e.workers}\t{e.title}")

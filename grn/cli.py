@@ -6,10 +6,8 @@ rollouts (numba) take seconds to load, which ``grn --help``, ``grn list`` and th
 from __future__ import annotations
 
 import argparse
-import difflib
 import json
 import os
-import re
 import shlex
 import sys
 from importlib.metadata import PackageNotFoundError, version
@@ -18,8 +16,12 @@ from pathlib import Path
 from coordinator.limits import MAX_EXPERIMENTS, MAX_WORK
 from grn import bus_commands as bus
 from grn.defaults import DEFAULT_DB
+from grn.parser import OneLineParser
 from grn.specfile import fail, spec_from_file
 
+DESCRIPTION = ("Evolve gene-regulatory-network controllers (IMRO, FGRN, RNN) after Krohn's thesis: run experiments "
+               "and thesis tables, on\nthis host or over Zenoh on many, report and compare them, replay plants, draw "
+               "figures.")
 DB_HELP = (f"results database, an SQLite file (default: {DEFAULT_DB}"
            + (", from GRN_DB)" if "GRN_DB" in os.environ else "; set GRN_DB to change it)"))
 
@@ -147,6 +149,8 @@ def cmd_simulate(args) -> int:
 def cmd_plot(args) -> int:
     from coordinator.store import Store, StoreError
     from grn import plots
+    if Path(args.out).exists() and not Path(args.out).is_dir():
+        return fail(f"--out {args.out}: is a file; --out names the directory the figures go to")
     try:
         store = Store.open_existing(args.db)
     except StoreError as exc:
@@ -225,24 +229,6 @@ def _key_value(text: str) -> str:
     if not text.partition("=")[0].strip() or "=" not in text:
         raise argparse.ArgumentTypeError(f"expected KEY=VALUE such as pole_length=2, got {text!r}")
     return text
-
-
-class _Parser(argparse.ArgumentParser):
-    """Errors in one line, without the usage: ``grn run: error: --workers must be >= 0, got -1``."""
-
-    def error(self, message: str):
-        m = re.match(r"argument (\S+): (must be .*)", message)
-        text = f"{m[1]} {m[2]}" if m else message.removeprefix("argument ")
-        choice = re.match(r"(\S+): invalid choice: '(.*)' \(choose from (.*)\)$", text)
-        if choice:
-            names = re.findall(r"'([^']*)'", choice[3])
-            match = difflib.get_close_matches(choice[2], names, n=1)
-            what = "command" if choice[1] == "COMMAND" or choice[1].endswith("_command") else choice[1]
-            text = (f"unknown {what} {choice[2]!r}" + (f" (did you mean {match[0]}?)" if match else "")
-                    + f"; one of: {', '.join(names)}")
-        if "required" in text or "unrecognized" in text:
-            text += f" (`{self.prog} --help` lists them)"
-        self.exit(2, f"{self.prog}: error: {text}\n")
 
 
 class _Help(argparse.RawDescriptionHelpFormatter):
@@ -324,8 +310,8 @@ def _add_allow_import_flag(parser: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="grn", description=__doc__ + f"\n\nResults are stored in {DEFAULT_DB} unless --db PATH or "
-                "GRN_DB says otherwise.")
+    p = OneLineParser(prog="grn", description=f"{DESCRIPTION}\n\nResults are stored in {DEFAULT_DB} unless --db PATH "
+                      "or GRN_DB says otherwise.")
     p.add_argument("--version", action="version", version=f"grn {_version()}")
     p.add_argument("--db", default=DEFAULT_DB, metavar="PATH", help=DB_HELP)
     common = argparse.ArgumentParser(add_help=False)

@@ -22,13 +22,14 @@ from pathlib import Path
 import numpy as np
 
 from grn.figures import figure, save_png
+from grn.parser import OneLineParser
 from models import proteins as P
 from models.proteins import ENCODINGS
 
 __all__ = ["add_commands", "cmd_show", "cmd_stats", "parse_params"]
 
 
-class _Parser(argparse.ArgumentParser):
+class _Parser(OneLineParser):
     """Treats "-0.73,0.26,0.95" as a value, not an option (argparse only knows plain negative numbers)."""
 
     def __init__(self, *a, **k) -> None:

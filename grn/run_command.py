@@ -9,6 +9,7 @@ pure functions of (spec, run), so the result equals that of an uninterrupted run
 from __future__ import annotations
 
 import json
+import shlex
 import signal
 import sys
 from collections.abc import Iterator
@@ -21,6 +22,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from coordinator.local import run_experiment
 from coordinator.report import format_table, summary_object
 from coordinator.store import Store, experiment_id
+from grn.defaults import DEFAULT_DB
 from grn.local_bus import evaluate_on_bus
 from protocol.spec import ExperimentSpec
 
@@ -77,7 +79,8 @@ def run(spec: ExperimentSpec, opts: RunOptions) -> int:
         print(json.dumps(summary))
     else:
         print(format_table(f"{summary['experiment']}  ({spec.title or opts.spec_path})", summary))
-        print(f"\nstored in {opts.db}; `grn report {summary['experiment']}` prints it again")
+        db = "" if opts.db == DEFAULT_DB else f" --db {shlex.quote(str(opts.db))}"
+        print(f"\nstored in {opts.db}; `grn report {summary['experiment']}{db}` prints it again")
     return 0
 
 

@@ -7,6 +7,7 @@ and a stagnating top layer can be read off directly; FGA shows its one populatio
 from __future__ import annotations
 
 import json
+import sys
 from collections.abc import Callable
 
 from coordinator.experiment import RunDriver, RunResult, run_one
@@ -32,17 +33,29 @@ def trace_run(spec: ExperimentSpec, run: int, on_row: Callable[[dict], None]) ->
     return res
 
 
+HEADER = "generation  evaluations  best fitness  | per layer: size, best fitness, mean age"
+
+
 def _line(row: dict) -> str:
     cells = " | ".join("-" if l["size"] == 0 else f"{l['size']:>2} {l['best']:>9.6g} age {l['mean_age']:5.1f}"
                        for l in row["layers"])
-    end = f"  solved at {row['solved_at']}" if row.get("finished") and row["solved_at"] else ""
-    return f"gen {row['generation']:>4}  evals {row['evaluations']:>6}  best {row['best']:>9.6g}  | {cells}{end}"
+    if row.get("finished"):   # the run's end: its evaluations and best may be within the last generation
+        solved = f", solved at {row['solved_at']}" if row["solved_at"] else ", not solved"
+        return f"end        {row['evaluations']:>11}  {row['best']:>12.6g}  | {cells}{solved}"
+    return f"{row['generation']:>10}  {row['evaluations']:>11}  {row['best']:>12.6g}  | {cells}"
 
 
 def main(spec: ExperimentSpec, run: int, every: int, as_json: bool) -> int:
+    """Print run ``run`` of ``spec`` every ``every`` generations and at its end; 2 for a run the spec has not."""
+    if run >= spec.runs:
+        print(f"--run {run}: the spec has runs 0-{spec.runs - 1} (runs = {spec.runs})", file=sys.stderr)
+        return 2
+
     def show(row: dict) -> None:
         if row.get("finished") or row["generation"] % every == 0:
             print(json.dumps(row) if as_json else _line(row), flush=True)
 
+    if not as_json:
+        print(HEADER, flush=True)
     trace_run(spec, run, show)
     return 0

@@ -119,6 +119,8 @@ def resolve(env_id: str):
         return registry[env_id]
     match = difflib.get_close_matches(env_id, list(registry), n=1, cutoff=0.6)
     hint = f" (did you mean {match[0]}?)" if match else ""
+    if env_id.startswith("grn/"):   # the project's own envs are registered by importing grn.envs
+        hint = f" (the thesis's plants are registered by grn.envs: write grn.envs:{env_id})"
     raise ValueError(f"unknown Gymnasium environment {env_id!r}{hint}; expected a registered id such as "
                      "CartPole-v1, module:Env-v0 to import the package that registers it, or module:Class")
 

@@ -187,3 +187,19 @@ def test_a_spec_path_that_cannot_be_opened_is_refused_in_one_line(tmp_path, caps
     rc, out, err = _grn(capsys, "--db", str(tmp_path / "r.sqlite"), "run", str(spec), "--workers", "0")
     assert rc == 2 and not out and err.strip() == f"{spec}: cannot read: {reason}"
     assert not (tmp_path / "r.sqlite").exists()
+
+
+def test_grn_help_opens_with_what_grn_does_and_run_names_its_database_in_the_closing_hint(tmp_path):
+    from grn.cli import DESCRIPTION
+    out = subprocess.run([sys.executable, "-m", "grn.cli", "--help"], capture_output=True, text=True, cwd=REPO,
+                         timeout=120).stdout
+    assert out.split("\n\n")[1].replace("\n", " ") == DESCRIPTION.replace("\n", " ") and "``" not in out
+    spec = tmp_path / "tiny.toml"
+    spec.write_text('runs = 1\n[plant]\nname = "pattern"\n[model]\nname = "imro"\n[budget]\nevaluations = 50\n')
+    db = tmp_path / "my results.sqlite"
+    run = subprocess.run([sys.executable, "-m", "grn.cli", "run", str(spec), "--workers", "0", "--jobs", "1",
+                          "--db", str(db)], capture_output=True, text=True, cwd=REPO, timeout=240)
+    assert run.returncode == 0, run.stderr
+    hint = run.stdout.strip().splitlines()[-1]
+    eid = hint.split("`grn report ")[1].split(" ")[0]
+    assert hint.endswith(f"`grn report {eid} --db '{db}'` prints it again")

@@ -126,6 +126,9 @@ CASES: list[tuple[list[str], str]] = [
     (["status", "--connect", "tcp 127.0.0.1", "--timeout", "1"], "is not a Zenoh endpoint"),
     (["status", "--timeout", "-1"], "--timeout must be >= 0"),
     (["status", "--namespace", "a/b", "--timeout", "1"], "namespace"),
+    # figures
+    (["plot", "--out", "ok.toml"], "--out ok.toml: is a file; --out names the directory the figures go to"),
+    (["proteins", "show", "fractl", "1,2"], "unknown encoding 'fractl' (did you mean fractal?); one of: fractal"),
 ]
 
 

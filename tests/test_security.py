@@ -312,3 +312,8 @@ def test_batch_commands_with_a_site_go_to_its_coordinator():
     assert on_running_bus(build_parser().parse_args(["reproduce", "6.2", "--site", "site"]))
     assert on_running_bus(build_parser().parse_args(["sweep", "s.toml", "--vary", "runs=1,2", "--site", "site"]))
     assert not on_running_bus(build_parser().parse_args(["reproduce", "6.2"]))
+
+
+def test_a_grn_id_without_its_module_is_told_how_to_write_it():
+    with pytest.raises(SpecError, match=r"registered by grn.envs: write grn.envs:grn/DoublePole-v0"):
+        as_spec({"plant": {"name": "gymnasium", "id": "grn/DoublePole-v0"}, "model": {"name": "imro"}})

@@ -1,5 +1,6 @@
 """`grn trace`: one run generation by generation, the same run as `grn run`."""
 import json
+import tomllib
 
 import pytest
 
@@ -44,3 +45,19 @@ def test_trace_command_prints_every_kth_generation(tmp_path, capsys):
     with pytest.raises(SystemExit) as refused:       # a usage error, as argparse makes it
         main(["trace", str(toml), "--every", "0"])
     assert refused.value.code == 2 and "--every must be >= 1, got 0" in capsys.readouterr().err
+
+
+def test_trace_text_has_a_header_ends_with_an_end_line_and_refuses_a_run_the_spec_has_not(tmp_path, capsys):
+    toml = tmp_path / "s.toml"
+    toml.write_text('runs = 2\nseed = 1\n[plant]\nname = "single-pole"\n[model]\nname = "imro"\n'
+                    '[budget]\nevaluations = 200\n')
+    assert main(["trace", str(toml), "--run", "1"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("generation  evaluations  best fitness")
+    generations = [int(line.split()[0]) for line in lines[1:-1]]
+    assert generations == sorted(set(generations)) and lines[-1].startswith("end ")   # no generation twice
+    res = run_one(ExperimentSpec.model_validate(tomllib.loads(toml.read_text())), 1, evaluate)
+    assert int(lines[-1].split()[1]) == res.evaluations
+    assert lines[-1].endswith(f"solved at {res.evaluations_to_success}" if res.solved else "not solved")
+    assert main(["trace", str(toml), "--run", "2"]) == 2
+    assert capsys.readouterr().err.strip() == "--run 2: the spec has runs 0-1 (runs = 2)"

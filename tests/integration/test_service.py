@@ -252,7 +252,7 @@ def test_the_compose_files_commands_on_a_site_give_the_in_process_result(bus, re
     bus.start("worker", *compose_argv("worker", router_port, site))
     bus.start("worker", *compose_argv("worker", router_port, site))
     target, client = f"tls/localhost:{router_port}", ("--site", str(site))
-    bus.wait_status(target, *client)
+    assert bus.wait_status(target, *client).startswith("no experiments")   # a fresh coordinator says so
     eid = bus.submit(target, reference.spec, *client)
     summary = bus.watch(target, eid, *client)
     assert summary["runs"] == reference.runs
