@@ -54,8 +54,10 @@ class ExperimentView:
             finished = isinstance(msg, Event) and msg.kind == "run_done"
         if finished and self.plain:
             d = msg.data
+            best = d.get("best_fitness")
+            shown = f"{best:g}" if isinstance(best, (int, float)) else best   # as the local runs print it
             self._say(f"run {msg.run} done: solved={d.get('solved')} evaluations={d.get('evaluations')} "
-                      f"best={d.get('best_fitness')}")
+                      f"best={shown}")
 
     def on_status(self, status: ExperimentStatus) -> None:
         with self._lock:

@@ -19,6 +19,11 @@ from protocol.spec import ExperimentSpec, parse_spec, with_assignments
 from protocol.spec_errors import format_errors
 
 
+def table_order(table: str) -> tuple[int, ...]:
+    """A thesis table number as a sort key: ``"4.11"`` -> (4, 11), after (4, 5)."""
+    return tuple(int(part) for part in table.split("."))
+
+
 def row_spec(row: Row, runs: int | None = None, assignments: list[str] | None = None) -> ExperimentSpec:
     """The row's spec with ``--set KEY=VALUE`` assignments, then ``--runs``.
 
@@ -188,8 +193,8 @@ def main(args) -> int:
         specs = _specs(rows, args)
     except ValueError as exc:
         return _fail(str(exc))
-    if args.list:
-        for row, spec in zip(rows, specs):
+    if args.list:   # in table order (3.3 before 4.5 before 4.11), the rows of a table as the thesis lists them
+        for row, spec in sorted(zip(rows, specs), key=lambda rs: table_order(rs[0].table)):
             print(f"{row.table}\t{row.label}\t{row.slug}\t{experiment_id(spec)}")
         return 0
     try:   # --stored reads: it neither creates a database nor adds tables to one; --connect stores remotely

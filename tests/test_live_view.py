@@ -51,7 +51,8 @@ def test_plain_mode_prints_a_line_per_finished_run_and_a_summary_at_most_every_p
     view.on_message(Event(experiment="exp-1", kind="run_done", run=4,
                           data={"solved": True, "evaluations": 321, "best_fitness": 100000.0}))
     view.on_status(_status())
-    assert out.getvalue().splitlines() == ["run 4 done: solved=True evaluations=321 best=100000.0"]
+    # the best fitness printed as a local run prints it (100000, not the JSON float's 100000.0)
+    assert out.getvalue().splitlines() == ["run 4 done: solved=True evaluations=321 best=100000"]
     view.every_s = 0.0
     view.on_status(_status(runs_done=13))
     assert out.getvalue().splitlines()[-1].startswith("runs 13/50 done, 7 solved")

@@ -200,3 +200,12 @@ def test_a_refused_set_names_the_row_and_the_field(tmp_path, capsys):
     assert main(["--db", str(tmp_path / "r.sqlite"), "reproduce", "6.2", "--stored"]) == 2   # reads: creates none
     assert capsys.readouterr().err.startswith(f"no results database at {tmp_path / 'r.sqlite'}")
     assert not (tmp_path / "r.sqlite").exists()
+
+
+def test_list_is_in_table_order(capsys):
+    from grn.cli import main
+    from grn.reproduce import table_order
+    assert main(["reproduce", "--list"]) == 0
+    tables = [line.split("\t")[0] for line in capsys.readouterr().out.splitlines()]
+    assert tables == sorted(tables, key=table_order) and tables.index("4.11") > tables.index("4.5")
+    assert table_order("4.11") > table_order("4.10") > table_order("4.9")
