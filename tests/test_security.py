@@ -314,6 +314,9 @@ def test_batch_commands_with_a_site_go_to_its_coordinator():
     assert not on_running_bus(build_parser().parse_args(["reproduce", "6.2"]))
 
 
-def test_a_grn_id_without_its_module_is_told_how_to_write_it():
+def test_a_grn_id_without_its_module_is_told_how_to_write_it(monkeypatch):
+    import gymnasium
+    # as in a process that has not imported grn.envs (an earlier test may have: its ids are registered then)
+    monkeypatch.delitem(gymnasium.envs.registry, "grn/DoublePole-v0", raising=False)
     with pytest.raises(SpecError, match=r"registered by grn.envs: write grn.envs:grn/DoublePole-v0"):
         as_spec({"plant": {"name": "gymnasium", "id": "grn/DoublePole-v0"}, "model": {"name": "imro"}})
