@@ -29,7 +29,7 @@ import signal
 import sys
 import threading
 import time
-from collections import OrderedDict, deque
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -37,7 +37,7 @@ import zenoh
 
 from coordinator.dispatch import Dispatcher, WorkItem
 from coordinator.experiment import RunDriver, RunResult, setup
-from coordinator.limits import MAX_EXPERIMENTS, MAX_WORK, REFUSED_WORKERS_KEPT
+from coordinator.limits import MAX_EXPERIMENTS, MAX_WORK, SaidOnce
 from coordinator.report import summary_object
 from coordinator.store import Store, checkpoint_text, experiment_id
 from plants.kinds import STATUS_REFUSED
@@ -157,9 +157,14 @@ class Coordinator:
         self._answerer: threading.Thread | None = None
         self.session = None
         self.bad_messages = 0
-        self.refused_workers: set[str] = set()    # workers of another results version (said once each)
+        self._version_said = SaidOnce()           # workers of another results version (said once each)
         self.refused_results = 0                  # results not from their batch's lease holder, dropped
-        self._refused_said: OrderedDict[str, None] = OrderedDict()   # their worker ids, said once each
+        self._refused_said = SaidOnce()           # their worker ids, said once each
+
+    @property
+    def refused_workers(self) -> set[str]:
+        """Workers of another results version refused lately (the most recent ``REFUSED_WORKERS_KEPT``)."""
+        return set(self._version_said)
 
     @property
     def workers(self) -> set[str]:
@@ -433,19 +438,13 @@ class Coordinator:
         """Count a result that is not its lease holder's (dropped); log it once per worker id, remembering at most
         ``REFUSED_WORKERS_KEPT`` ids (invented ids cannot grow the set without limit)."""
         self.refused_results += 1
-        if worker in self._refused_said:
-            self._refused_said.move_to_end(worker)
-            return
-        self._refused_said[worker] = None
-        if len(self._refused_said) > REFUSED_WORKERS_KEPT:
-            self._refused_said.popitem(last=False)
-        log.warning("result from worker %s dropped: %s (said once per worker)", worker, reason)
+        if self._refused_said.first(worker):
+            log.warning("result from worker %s dropped: %s (said once per worker)", worker, reason)
 
     def _refuse(self, worker: str, version: int) -> ErrorReply:
         """The ErrorReply to a worker whose code is of another results version (logged once per worker)."""
         text = other_code(f"worker {worker}", version)
-        if worker not in self.refused_workers:
-            self.refused_workers.add(worker)
+        if self._version_said.first(worker):
             log.warning("%s", text)
         return ErrorReply(code="results_version", message=text, field="results_version")
 

@@ -149,6 +149,7 @@ class Store:
     def __init__(self, path: str | Path, *, create: bool = True) -> None:
         self.path = Path(path)
         self._versioned = True
+        self._failures = True   # the failures table is there (a reader of an older database may not find it)
         exists = self.path.exists()
         if exists:
             _check_header(self.path)
@@ -171,6 +172,7 @@ class Store:
                                      f"(no experiments table)")
                 # a database no code with results versions has opened: every run in it is unrecorded
                 self._versioned = "run_versions" in tables
+                self._failures = "failures" in tables
         except sqlite3.DatabaseError as exc:
             raise StoreError(f"{self.path}: cannot use it as the results database ({exc})") from None
         except OSError as exc:
@@ -227,14 +229,10 @@ class Store:
 
     def failure(self, eid: str) -> str | None:
         """Why a failed experiment failed (its one-line reason), if it was recorded."""
-        if not self._has_table("failures"):
+        if not self._failures:
             return None
         row = self.db.execute("SELECT reason FROM failures WHERE experiment = ?", (eid,)).fetchone()
         return row[0] if row else None
-
-    def _has_table(self, name: str) -> bool:
-        return self.db.execute("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = ?",
-                               (name,)).fetchone() is not None
 
     def set_status(self, eid: str, status: str) -> None:
         """Change the experiment's status only (``interrupted`` keeps its runs and checkpoints for a resume)."""

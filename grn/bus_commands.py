@@ -40,7 +40,7 @@ def add_bus_flags(p: argparse.ArgumentParser, *, serves: bool, waits: bool = Tru
                    help="with --site: whose certificate and rights to use (default: %(default)s)")
     g.add_argument("--site-name", metavar="NAME", default=None,
                    help="with --site: a certificate issued by `grn site issue DIR ROLE NAME` (default: the role's "
-                        "first one)")
+                        "own, common name ROLE)")
     g.add_argument("--insecure", action="store_true",
                    help="accept listening beyond loopback without TLS and authentication (anyone who reaches the "
                         "port joins the bus)")

@@ -35,7 +35,7 @@ from plants.task import Task
 
 __all__ = ["PLANT_GYMNASIUM", "GymnasiumSpec", "GymEnvironment", "described", "describe",
            "GYM_ARGMAX", "GYM_BANG_BANG", "GYM_BOX", "STATUS_ENV_ERROR", "ActionLayout",
-           "GymTask", "build_gym_task", "observation_rows", "action_layout"]
+           "GymTask", "build_gym_task", "range_rows", "action_layout"]
 
 # beside the codes of plants.kinds: a plant stepped in Python, never by the compiled rollout
 PLANT_GYMNASIUM = 100
@@ -141,8 +141,7 @@ def described(spec: GymnasiumSpec) -> GymnasiumSpec:
     """``spec`` with its ``environment`` made here and described (the submitting client's step). ValueError in
     one line, starting with the field (``plant.id: ...``, ``plant: ...``), when it cannot be."""
     try:
-        check_id_form(spec.id)
-        gymnasium_env.resolve(spec.id)
+        gymnasium_env.resolve(spec.id)   # the id's form and this host's import policy first
     except ValueError as exc:
         raise ValueError(f"plant.id: {exc}") from None
     try:
@@ -151,15 +150,10 @@ def described(spec: GymnasiumSpec) -> GymnasiumSpec:
         raise ValueError(f"plant: {exc}") from None
 
 
-def observation_rows(space, obs_scale: list[float] | None, input_range: str, what: str = "") -> np.ndarray:
-    """obs_spec rows (0, i, scale, offset) mapping each flattened observation dimension i affinely from its
-    range (:func:`plants.gymnasium_env.observation_range`) onto [-1, 1] (``symmetric``) or [0, 1] (``unit``)."""
-    lo, hi = observation_range(space, obs_scale, what)
-    return range_rows(lo, hi, input_range)
-
-
 def range_rows(lo: np.ndarray, hi: np.ndarray, input_range: str) -> np.ndarray:
-    """obs_spec rows (0, i, scale, offset) mapping [lo_i, hi_i] affinely onto the input range."""
+    """obs_spec rows (0, i, scale, offset) mapping each flattened observation dimension i affinely from its range
+    [lo_i, hi_i] (:func:`plants.gymnasium_env.observation_range`) onto [-1, 1] (``symmetric``) or [0, 1]
+    (``unit``)."""
     lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
     n = lo.size
     span = hi - lo
@@ -186,11 +180,6 @@ class ActionLayout:
     dtype: Any = np.float32
 
 
-def action_layout(space, action: str, what: str = "") -> ActionLayout:
-    """The mapping of a Discrete or Box action space (``action``: argmax or bang-bang, Discrete(2) only)."""
-    return _layout(action_space(space, action, what), action)
-
-
 def _described_action(d: GymEnvironment) -> ActionSpace:
     if d.discrete:
         return ActionSpace(True, d.action_n, d.action_start)
@@ -198,7 +187,9 @@ def _described_action(d: GymEnvironment) -> ActionSpace:
                        np.asarray(d.action_high, np.float64), tuple(d.action_shape), np.dtype(d.action_dtype))
 
 
-def _layout(a: ActionSpace, action: str) -> ActionLayout:
+def action_layout(a: ActionSpace, action: str) -> ActionLayout:
+    """How outputs become an action of a mapped action space (:func:`plants.gymnasium_env.action_space`, or a
+    described one); ``action``: argmax, or bang-bang (Discrete(2) only)."""
     if a.discrete:
         if action == "bang-bang":
             return ActionLayout(GYM_BANG_BANG, 1, False, a.start)
@@ -231,7 +222,7 @@ class GymTask(Task):
         submitting client described (another version of the package, say)."""
         if self.spec.environment is None:
             raise ValueError("plant.environment: missing (the submitting client describes the environment)")
-        here = described(self.spec.model_copy(update={"environment": None})).environment
+        here = described(self.spec).environment   # this host's, in place of the submitter's
         if here != self.spec.environment:
             theirs = self.spec.environment
             diff = [k for k in GymEnvironment.model_fields if getattr(here, k) != getattr(theirs, k)]
@@ -262,7 +253,7 @@ def build_gym_task(spec: GymnasiumSpec) -> GymTask:
     here and described first; the coordinator is never given such a spec)."""
     d = spec.environment if spec.environment is not None else describe(spec)
     rows = range_rows(np.asarray(d.observation_low), np.asarray(d.observation_high), spec.input_range)
-    layout = _layout(_described_action(d), spec.action)
+    layout = action_layout(_described_action(d), spec.action)
     threshold = spec.success_return if spec.success_return is not None else d.reward_threshold
     return GymTask(PLANT_GYMNASIUM, np.zeros(1), rows, layout.mode, rows.shape[0], layout.n_outputs,
                    layout.real_outputs, int(d.max_episode_steps), np.zeros(spec.episodes), spec.start == "random",

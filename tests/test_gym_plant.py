@@ -17,6 +17,7 @@ from coordinator.experiment import run_one  # noqa: E402
 from grn.errors import SpecError  # noqa: E402
 from grn.spec_input import as_spec  # noqa: E402
 from plants import gymnasium_env  # noqa: E402
+from plants.gymnasium_env import action_space, observation_range  # noqa: E402
 from plants.gymnasium_plant import (  # noqa: E402
     GYM_ARGMAX,
     GYM_BANG_BANG,
@@ -24,7 +25,7 @@ from plants.gymnasium_plant import (  # noqa: E402
     STATUS_ENV_ERROR,
     GymTask,
     action_layout,
-    observation_rows,
+    range_rows,
 )
 from plants.kinds import STATUS_NAN  # noqa: E402
 from protocol.spec import load_spec  # noqa: E402
@@ -163,12 +164,12 @@ def test_specs_that_cannot_be_built_are_one_line_errors(plant, message):
 def test_observations_map_their_range_onto_the_input_range():
     space = spaces.Box(np.array([-2.0, 0.0, -np.inf]), np.array([2.0, 10.0, np.inf]), dtype=np.float64)
     for input_range, lo, hi in (("symmetric", -1.0, 1.0), ("unit", 0.0, 1.0)):
-        rows = observation_rows(space, [0, 0, 4], input_range)
+        rows = range_rows(*observation_range(space, [0, 0, 4]), input_range)
         assert rows[:, 1].tolist() == [0, 1, 2]
         ends = np.array([[-2.0, 0.0, -4.0], [2.0, 10.0, 4.0], [0.0, 5.0, 0.0]])
         mapped = ends * rows[:, 2] + rows[:, 3]
         np.testing.assert_allclose(mapped, [[lo] * 3, [hi] * 3, [(lo + hi) / 2] * 3], atol=1e-15)
-    rows = observation_rows(spaces.Discrete(5, start=-2), None, "symmetric")
+    rows = range_rows(*observation_range(spaces.Discrete(5, start=-2), None), "symmetric")
     np.testing.assert_allclose(np.array([-2.0, 2.0]) * rows[0, 2] + rows[0, 3], [-1.0, 1.0])
 
 
@@ -194,7 +195,7 @@ def test_discrete_actions_are_the_argmax_of_n_outputs(model):
 
 
 def test_discrete_start_and_the_bang_bang_gene():
-    lay = action_layout(spaces.Discrete(3, start=-1), "argmax")
+    lay = action_layout(action_space(spaces.Discrete(3, start=-1), "argmax"), "argmax")
     assert (lay.mode, lay.n_outputs, lay.start) == (GYM_ARGMAX, 3, -1)
     task, m = setup(_spec({"id": "CartPole-v1", "obs_scale": [0, 3, 0, 3], "action": "bang-bang"}))
     assert (task.layout.mode, task.n_outputs, task.real_outputs) == (GYM_BANG_BANG, 1, False)
